@@ -122,7 +122,11 @@ def test_out_is_refused_without_force_and_replaced_with_it(tmp_path: Path) -> No
     assert invoke_runner(args, tmp_path).exit_code == 0
     r = invoke_runner(args, tmp_path)
     assert r.exit_code == 1 and "already exists" in r.stderr and "--force" in r.stderr
-    (tmp_path / "o" / "plot.png").write_bytes(b"")
+    (tmp_path / "o" / "plot.png").write_bytes(b"")  # not a name trapctl writes: the user's file
+    r = invoke_runner([*args, "--force"], tmp_path)
+    assert r.exit_code == 1 and "plot.png" in r.stderr and (tmp_path / "o" / "plot.png").exists()
+    (tmp_path / "o" / "plot.png").unlink()
+    assert invoke_runner(["plot", "o"], tmp_path).exit_code == 0  # trapctl's own figures go with the old run
     assert invoke_runner([*args, "--force"], tmp_path).exit_code == 0
     assert sorted(p.name for p in (tmp_path / "o").iterdir()) == ["run.mcap", "spec.yaml", "summary.json", "timing.json"]
     keep = tmp_path / "precious"

@@ -59,11 +59,13 @@ def test_compare_refuses_different_scenarios(compared, tmp_path: Path) -> None: 
     from trapctl.runs import run_experiment
 
     other = run_experiment(paper_experiment("circle-r2", duration=5.0), out=tmp_path / "other")
-    with pytest.raises(SpecError, match="different scenarios.*--force"):
+    with pytest.raises(SpecError, match="different scenarios.*--mixed"):
         compare_runs([compared.path / "c1", other.path], out=tmp_path / "x", figures=False)
     assert not (tmp_path / "x").exists()
-    forced = compare_runs([compared.path / "c1", other.path], out=tmp_path / "y", force=True, figures=False)
-    assert len(forced.rows) == 2
+    with pytest.raises(SpecError, match="different scenarios"):  # --force replaces --out, nothing more
+        compare_runs([compared.path / "c1", other.path], out=tmp_path / "x", force=True, figures=False)
+    mixed = compare_runs([compared.path / "c1", other.path], out=tmp_path / "y", mixed=True, figures=False)
+    assert len(mixed.rows) == 2
 
 
 def test_rows_rank_by_ise() -> None:

@@ -186,12 +186,14 @@ def test_clean_keeps_the_folder_of_a_run_still_writing(tmp_path: Path) -> None:
     assert not runs.exists() or list(runs.iterdir()) == []
 
 
-def test_clean_refuses_a_file_and_accepts_a_missing_folder(tmp_path: Path) -> None:
+def test_clean_refuses_a_file_and_a_missing_folder(tmp_path: Path) -> None:
     (tmp_path / "afile").write_text("x")
     code, _out, err = cli(["clean", "afile"], tmp_path)
     assert code == 2 and "not a folder" in err
-    code, out, _err = cli(["clean", "nowhere"], tmp_path)
-    assert code == 0 and "nothing to clean" in out
+    code, _out, err = cli(["clean", "nowhere"], tmp_path)  # a typo must not look like "all clean"
+    assert code == 2 and "nowhere: no such folder" in err and len(err.strip().splitlines()) == 1
+    code, out, _err = cli(["clean"], tmp_path)  # the default runs/ not made yet: nothing to clean
+    assert code == 0 and "nothing to clean in runs" in out
 
 
 def test_ctrl_c_while_force_replaces_a_run_keeps_the_old_one(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:

@@ -10,12 +10,16 @@ matplotlib): the commands import what they need, so ``trapctl --help`` is instan
 
 from __future__ import annotations
 
+import errno
 import functools
+import io
 import json
 import math
+import os
+import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any, TypeVar
+from typing import TYPE_CHECKING, Annotated, Any, NoReturn, TypeVar
 
 import typer
 
@@ -31,6 +35,7 @@ EXIT_INTERRUPTED = 130
 EXIT_TERMINATED = 143  # 128 + SIGTERM
 EXIT_FAILED = 1
 EXIT_MISMATCH = 1
+EXIT_PIPE = 141  # 128 + SIGPIPE: stdout was closed early (`| head`), as for other Unix tools
 
 app = typer.Typer(
     name="trapctl",
@@ -45,7 +50,68 @@ F = TypeVar("F", bound=Callable[..., Any])
 
 def _err(message: str) -> None:
     # One line, always: a multi-line message would read like a traceback.
-    typer.echo("trapctl: " + " ".join(str(message).split()), err=True)
+    try:
+        typer.echo("trapctl: " + " ".join(str(message).split()), err=True)
+    except (OSError, ValueError):  # stderr closed or full: nowhere left to say it
+        pass
+
+
+# What the running command has finished on disk (its folder is complete), so that trouble
+# with stdout afterwards (a closed pipe, a full disk, a strict encoding) never turns a
+# success into a failure: see _output_failed.
+_COMPLETED: list[str] = []
+
+
+def _completed(what: str) -> None:
+    """Mark the command's work on disk as complete (e.g. ``"run folder runs/x"``)."""
+    _COMPLETED.append(what)
+
+
+def _stdout_broken() -> bool:
+    try:
+        sys.stdout.flush()
+    except (OSError, ValueError):
+        return True
+    return False
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null, so nothing is written (or fails) at exit any more."""
+    try:
+        fd = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(fd, sys.stdout.fileno())
+        os.close(fd)
+    except (OSError, ValueError, AttributeError, io.UnsupportedOperation):
+        pass
+
+
+def _output_failed(exc: OSError) -> int:
+    """Stdout could not be written (closed pipe, full disk, I/O error): the exit code.
+
+    A closed pipe is quiet, like other Unix tools; anything else is one line on stderr. If
+    the command's folder was complete, the exit code stays 0: the work is done and on disk.
+    Otherwise 141 for a closed pipe, 1 for any other output error.
+    """
+    pipe = isinstance(exc, BrokenPipeError) or exc.errno == errno.EPIPE
+    _silence_stdout()
+    if not pipe:
+        done = f"; the {_COMPLETED[-1]} is complete" if _COMPLETED else ""
+        _err(f"{'warning' if _COMPLETED else 'error'}: cannot write to stdout ({exc.strerror or exc}){done}")
+    if _COMPLETED:
+        return 0
+    return EXIT_PIPE if pipe else EXIT_FAILED
+
+
+def _path_error(exc: OSError) -> tuple[str, int] | None:
+    """A file system error that names a path the user gave: (one line, exit code)."""
+    name = exc.filename
+    if exc.errno == errno.ENAMETOOLONG:
+        return f"error: {name or 'a path'}: a name in this path is longer than the file system allows", 2
+    if exc.errno == errno.ELOOP:
+        return f"error: {name or 'a path'}: too many levels of symbolic links", 2
+    if name is not None:
+        return f"error: {name}: {exc.strerror or exc}", EXIT_FAILED
+    return None
 
 
 class _Terminated(KeyboardInterrupt):
@@ -85,8 +151,11 @@ def _handled(fn: F) -> F:
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
         previous = _catch_sigterm()
+        _COMPLETED.clear()
         try:
-            return fn(*args, **kwargs)
+            result = fn(*args, **kwargs)
+            sys.stdout.flush()  # here, not at exit: a closed or full stdout is handled below
+            return result
         except TrapctlError as exc:
             _err(f"error: {exc}")
             raise typer.Exit(exc.exit_code) from None
@@ -96,31 +165,52 @@ def _handled(fn: F) -> F:
         except KeyboardInterrupt:
             _err("interrupted")
             raise typer.Exit(EXIT_INTERRUPTED) from None
-        except (typer.Exit, typer.Abort, typer.TyperException):
+        except typer.Exit:
+            try:  # the command chose its exit code; a stdout that cannot take the output still counts
+                sys.stdout.flush()
+            except OSError as exc:
+                raise typer.Exit(_output_failed(exc)) from None
+            except ValueError:  # stdout closed by the caller
+                pass
+            raise
+        except (typer.Abort, typer.TyperException):
             raise
         except MemoryError:
             _err("error: out of memory; shorten the run (duration / sample_time) or free memory")
             raise typer.Exit(EXIT_FAILED) from None
+        except OSError as exc:
+            if isinstance(exc, BrokenPipeError) or (exc.filename is None and _stdout_broken()):
+                raise typer.Exit(_output_failed(exc)) from None
+            found = _path_error(exc)
+            if found is None or os.environ.get("TRAPCTL_DEBUG"):
+                _internal(exc)
+            _err(found[0])
+            raise typer.Exit(found[1]) from None
         except Exception as exc:
-            import os
-
-            if os.environ.get("TRAPCTL_DEBUG"):
-                raise
-            text = " ".join(str(exc).split())
-            text = text if len(text) <= 300 else text[:300] + " …"
-            _err(f"internal error: {type(exc).__name__}: {text} "
-                 f"(a bug in trapctl, please report it; TRAPCTL_DEBUG=1 shows the traceback)")
-            raise typer.Exit(EXIT_FAILED) from None
+            _internal(exc)
         finally:
             _restore_sigterm(previous)
 
     return wrapper  # type: ignore[return-value]
 
 
+def _internal(exc: Exception) -> NoReturn:
+    """An unexpected error: a bug, still one line (exit 1) unless TRAPCTL_DEBUG asks for it."""
+    if os.environ.get("TRAPCTL_DEBUG"):
+        raise exc
+    text = " ".join(str(exc).split())
+    text = text if len(text) <= 300 else text[:300] + " …"
+    _err(f"internal error: {type(exc).__name__}: {text} "
+         f"(a bug in trapctl, please report it; TRAPCTL_DEBUG=1 shows the traceback)")
+    raise typer.Exit(EXIT_FAILED) from None
+
+
 def _console(stderr: bool = False) -> Console:
     from rich.console import Console
 
-    return Console(stderr=stderr, highlight=False)
+    # markup=False: paths, names and any user text print literally (rich would read
+    # `--out 'm[b]c'` as markup, and `x[/]` as an error after a complete run).
+    return Console(stderr=stderr, highlight=False, markup=False)
 
 
 def _version_callback(value: bool) -> None:
@@ -217,6 +307,7 @@ def run(
     experiment = load_spec(spec, _overrides(controller, seed, set_))
     if quiet:
         result = run_experiment(experiment, out=out, root=DEFAULT_ROOT, force=force)
+        _completed(f"run folder {result.path}")
         typer.echo(str(result.path))
         return
     from rich.table import Table
@@ -249,6 +340,7 @@ def run(
             )
     else:
         result = run_experiment(experiment, out=out, root=DEFAULT_ROOT, force=force)
+    _completed(f"run folder {result.path}")
     table = Table(title=f"{experiment.name} · {experiment.controller.variant}", title_justify="left")
     table.add_column("figure")
     table.add_column("value", justify="right")
@@ -311,8 +403,15 @@ _NOT_COMPARED = {"trapctl_version"}  # a log made by another trapctl version is 
 
 
 def _same(a: Any, b: Any) -> bool:
-    if isinstance(a, float) and isinstance(b, (int, float)) and not isinstance(b, bool):
+    """Equal values of the same JSON type: ``false`` is not ``0``, ``0`` is not ``0.0``."""
+    if type(a) is not type(b):
+        return False
+    if isinstance(a, float):
         return math.isclose(a, b, rel_tol=1e-12, abs_tol=0.0) or a == b
+    if isinstance(a, list):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
+    if isinstance(a, dict):
+        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
     return a == b
 
 
@@ -350,12 +449,9 @@ def inspect(
     info = log_info(log_path)
     recomputed = build_summary(read_trace(log_path, prefix))
     stored: dict[str, Any] | None
-    if summary_path.is_file() and not prefix:
+    if summary_path.exists() and not prefix:
         source = str(summary_path)
-        try:
-            stored = json.loads(summary_path.read_text(encoding="utf-8"))
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise LogError(f"{summary_path}: not a readable summary ({exc})") from None
+        stored = _read_summary(summary_path)
         if not isinstance(stored, dict):
             raise LogError(f"{summary_path}: not a JSON object")
     else:
@@ -377,6 +473,32 @@ def inspect(
     if mismatches:
         _err(f"error: {len(mismatches)} figure(s) differ between the log and {source}: {', '.join(mismatches)}")
         raise typer.Exit(EXIT_MISMATCH)
+
+
+def _read_summary(path: Path) -> Any:
+    """summary.json as JSON: a regular file (never a FIFO), any damage one clear line."""
+    import stat
+
+    from trapctl.errors import LogError
+
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+    except OSError as exc:
+        raise LogError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    with os.fdopen(fd, "rb") as f:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            raise LogError(f"{path}: not a regular file (a FIFO, device or socket); give a run folder")
+        try:
+            text = f.read(50_000_001).decode("utf-8")
+            return json.loads(text)
+        except OSError as exc:
+            raise LogError(f"{path}: cannot read ({exc.strerror or exc})") from None
+        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise LogError(f"{path}: not a readable summary (not JSON: {exc})") from None
+        except ValueError:  # e.g. an integer of 5000 digits, past Python's limit
+            raise LogError(f"{path}: not a readable summary (a number in it is too long)") from None
+        except RecursionError:
+            raise LogError(f"{path}: not a readable summary (nested too deeply)") from None
 
 
 def _list_runs(folder: Path, as_json: bool) -> None:
@@ -403,8 +525,8 @@ def _list_runs(folder: Path, as_json: bool) -> None:
 @_handled
 def clean(
     runs_dir: Annotated[
-        Path, typer.Argument(help="The folder of run folders.", show_default=True)
-    ] = Path("runs"),
+        Path | None, typer.Argument(help="The folder of run folders \\[default: runs].", show_default=False)
+    ] = None,
 ) -> None:
     """Remove the unfinished .partial-* folders that killed runs left; print each one removed.
 
@@ -415,9 +537,17 @@ def clean(
     from trapctl.errors import SpecError
     from trapctl.runs import clean as clean_runs
 
-    if runs_dir.exists() and not runs_dir.is_dir():
+    if runs_dir is None:  # the default: a project without runs/ yet has nothing to clean
+        runs_dir = Path("runs")
+        if not runs_dir.exists():
+            typer.echo(f"nothing to clean in {runs_dir}")
+            return
+    if not runs_dir.exists():
+        raise SpecError(f"{runs_dir}: no such folder; give the folder that holds the run folders (default: runs)")
+    if not runs_dir.is_dir():
         raise SpecError(f"{runs_dir}: not a folder; give the folder that holds the run folders")
     result = clean_runs(runs_dir)
+    _completed(f"clean of {runs_dir}")
     for path in result.removed:
         typer.echo(f"removed {path}")
     for path in result.in_use:
@@ -499,7 +629,10 @@ def compare(
     ] = None,
     seed: Annotated[int | None, typer.Option("--seed", help="Override the spec's seed.")] = None,
     force: Annotated[
-        bool, typer.Option("--force", "-f", help="Replace an existing --out; compare runs of different scenarios.")
+        bool, typer.Option("--force", "-f", help="Replace an existing --out, if it is a compare folder trapctl wrote.")
+    ] = False,
+    mixed: Annotated[
+        bool, typer.Option("--mixed", help="Compare finished runs even if their scenarios differ.")
     ] = False,
     plots: Annotated[bool, typer.Option("--plots/--no-plots", help="Write the figures (PNG).")] = True,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Print only the folder.")] = False,
@@ -521,6 +654,8 @@ def compare(
     if specs and len(targets) > 1:
         raise SpecError("compare: give either one spec or run folders, not both")
     if specs:
+        if mixed:
+            raise SpecError("compare: --mixed applies to finished runs; a spec gives one scenario")
         from trapctl.spec import load_spec
 
         experiment = load_spec(specs[0], _overrides(None, seed, set_))
@@ -547,8 +682,9 @@ def compare(
     else:
         if set_ or seed is not None:
             raise SpecError("compare: --set and --seed apply to a spec, not to finished runs")
-        result = compare_runs(targets, out=out, force=force, figures=plots)
+        result = compare_runs(targets, out=out, force=force, mixed=mixed, figures=plots)
         title = f"{len(targets)} runs (from their logs), ranked by ISE"
+    _completed(f"compare folder {result.path}")
     if quiet:
         typer.echo(str(result.path))
         return
@@ -576,13 +712,26 @@ def plot(
     from trapctl.plots import plot_run
 
     trace = next(iter(load_runs([run_dir]).values()))
-    for path in plot_run(trace, out or run_dir):
+    files = plot_run(trace, out or run_dir)
+    _completed(f"figures in {out or run_dir}")
+    for path in files:
         typer.echo(str(path))
+
+
+def _forgiving_streams() -> None:
+    """Never fail on a character the terminal's encoding lacks (``PYTHONIOENCODING=ascii``,
+    a C locale, a path that is not UTF-8): print a replacement instead of failing a run."""
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.reconfigure(errors="replace")  # type: ignore[union-attr]
+        except (AttributeError, ValueError, OSError):
+            pass
 
 
 def main() -> None:
     """Console-script entry point (``trapctl``)."""
     code: Any = 0
+    _forgiving_streams()
     try:
         app(prog_name="trapctl")
     except SystemExit as exc:
@@ -606,4 +755,10 @@ def main() -> None:
         # even if we catch it later, and then exits by SIGINT (-2) instead of our 130. Each
         # exec() of a string clears that mark first.
         exec("None")  # noqa: S102 - a constant, to reset the interpreter's flag
+        # Whatever is still buffered goes out now, not at interpreter exit, where a closed pipe
+        # would print "Exception ignored … BrokenPipeError" and exit 120.
+        try:
+            sys.stdout.flush()
+        except (OSError, ValueError):
+            _silence_stdout()
     raise SystemExit(code)

@@ -169,43 +169,27 @@ def _write_log(folder: Path, traces: dict[str, Trace]) -> Path:
     return path
 
 
-def _new_folder(out: str | Path | None, root: str | Path, name: str, force: bool) -> tuple[Path, Path]:
-    """(final, temporary sibling) for a compare folder written atomically."""
-    from trapctl.runs import PARTIAL_PREFIX
+def _new_folder(out: str | Path | None, root: str | Path, name: str, force: bool) -> tuple[Path, Path, int | None, bool]:
+    """(final, locked temporary sibling, its lock, numbered) for a compare folder written
+    atomically. An automatic name is numbered at the end, like a run's (two compares in one
+    second); an explicit ``out`` that cannot be placed is refused before any work."""
+    from trapctl.folders import locked_temp, preflight
 
     if out is None:
         stamp = datetime.now(timezone.utc).strftime("%Y%m%d-%H%M%S")
-        final = Path(root) / f"{stamp}-{name}-compare"
-        k = 2
-        while final.exists():
-            final = Path(root) / f"{stamp}-{name}-compare-{k}"
-            k += 1
+        final, numbered = Path(root) / f"{stamp}-{name}-compare", True
     else:
-        final = Path(out)
-        if final.exists() and not force:
-            raise OutputError(f"{final}: already exists; choose another --out or pass --force to replace it")
+        final, numbered = Path(out), False
+        preflight(final, force=force, kind="compare")
+    what = f"{final}: cannot create the compare folder"
     try:
         final.parent.mkdir(parents=True, exist_ok=True)
-        import secrets
-
-        tmp = final.parent / f"{PARTIAL_PREFIX}{name}-compare-{secrets.token_hex(4)}"
-        tmp.mkdir()
+    except FileExistsError:
+        raise OutputError(f"{what}: {final.parent} is a file, not a folder") from None
     except OSError as exc:
-        raise OutputError(f"{final}: cannot create the compare folder ({exc.strerror or exc})") from None
-    return final, tmp
-
-
-def _place(tmp: Path, final: Path, force: bool) -> None:
-    if final.exists():
-        if not force:
-            raise OutputError(f"{final}: already exists; pass --force to replace it")
-        if not (final / "comparison.json").is_file():
-            raise OutputError(f"{final}: exists and is not a trapctl compare folder; refusing to replace it")
-        shutil.rmtree(final)
-    try:
-        tmp.rename(final)
-    except OSError as exc:
-        raise OutputError(f"{final}: cannot create the compare folder ({exc.strerror or exc})") from None
+        raise OutputError(f"{what} ({exc.strerror or exc})") from None
+    tmp, lock = locked_temp(final.parent, f"{name}-compare", what)
+    return final, tmp, lock, numbered
 
 
 def run_comparison(
@@ -222,39 +206,45 @@ def run_comparison(
 
     ``progress(variant, done, total)`` reports each controller's simulation.
     """
-    from trapctl.runs import lock_partial, run_experiment
+    from trapctl.folders import unlock
+    from trapctl.runs import run_experiment
 
     if not variants:
         raise SpecError("--controllers: give at least one controller variant")
     if len(set(variants)) != len(variants):
         raise SpecError(f"--controllers: each variant once, got {','.join(variants)}")
     exps = {v: with_controller(experiment, v) for v in variants}
-    final, tmp = _new_folder(out, root, experiment.name, force)
-    try:
-        with lock_partial(tmp):  # `trapctl clean` leaves a compare that is still running alone
-            traces: dict[str, Trace] = {}
-            for v, exp in exps.items():
-                cb = None if progress is None else (lambda d, t, v=v: progress(v, d, t))
-                res = run_experiment(exp, out=tmp / v, progress=cb)
-                traces[v] = res.trace
-            meta = {"scenario": experiment.name, "source": "spec", "controllers": list(variants)}
-            return _finish(tmp, final, force, traces, f"Comparison: {experiment.name}", meta, figures)
+    final, tmp, lock, numbered = _new_folder(out, root, experiment.name, force)
+    try:  # the lock, held from creation to placement: `trapctl clean` leaves a live compare alone
+        traces: dict[str, Trace] = {}
+        for v, exp in exps.items():
+            cb = None if progress is None else (lambda d, t, v=v: progress(v, d, t))
+            res = run_experiment(exp, out=tmp / v, progress=cb)
+            traces[v] = res.trace
+        meta = {"scenario": experiment.name, "source": "spec", "controllers": list(variants)}
+        return _finish(tmp, lock, final, numbered, force, traces, f"Comparison: {experiment.name}", meta, figures)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+    finally:
+        unlock(lock)
 
 
 def _finish(
-    tmp: Path, final: Path, force: bool, traces: dict[str, Trace], title: str,
-    meta: dict[str, Any], figures: bool,
+    tmp: Path, lock: int | None, final: Path, numbered: bool, force: bool, traces: dict[str, Trace],
+    title: str, meta: dict[str, Any], figures: bool,
 ) -> Comparison:
     """Write the table, compare.mcap and figures into ``tmp``, then move it to ``final``."""
+    from trapctl.folders import place, still_there
+
     rows = comparison_rows(traces)
     files = _write_tables(tmp, rows, title, meta)
     files.append(_write_log(tmp, traces))
     if figures:
         files += _figures(tmp, traces)
-    _place(tmp, final, force)
+    # Never report a folder as complete that is not: the folder filled must be the one created.
+    still_there(tmp, lock, f"{final}: cannot create the compare folder")
+    final = place(tmp, final, force=force, numbered=numbered, kind="compare")
     files = [final / f.relative_to(tmp) for f in files]
     return Comparison(rows=rows, traces=traces, path=final, files=files)
 
@@ -288,26 +278,35 @@ def compare_runs(
     out: str | Path | None = None,
     root: str | Path = "runs",
     force: bool = False,
+    mixed: bool = False,
     figures: bool = True,
 ) -> Comparison:
-    """The comparison of finished runs, from their logs; refuses different scenarios unless ``force``."""
+    """The comparison of finished runs, from their logs.
+
+    ``force`` replaces an existing ``out`` (only a compare folder trapctl wrote); ``mixed``
+    allows runs of different scenarios (refused otherwise).
+    """
+    from trapctl.folders import unlock
+
     if len(run_dirs) < 1:
         raise SpecError("compare: give a spec or at least one run folder")
     traces = load_runs(run_dirs)
     keys = {label: scenario_key(tr.experiment) for label, tr in traces.items()}
     first_label, first = next(iter(keys.items()))
     for label, key in keys.items():
-        if key != first and not force:
+        if key != first and not mixed:
             diff = sorted(k for k in set(key) | set(first) if key.get(k) != first.get(k))
             raise SpecError(
                 f"compare: runs {first_label} and {label} are different scenarios "
-                f"(they differ in {', '.join(diff)}); pass --force to compare them anyway"
+                f"(they differ in {', '.join(diff)}); pass --mixed to compare them anyway"
             )
     name = next(iter(traces.values())).experiment.name
-    final, tmp = _new_folder(out, root, name, force)
+    final, tmp, lock, numbered = _new_folder(out, root, name, force)
     try:
         meta = {"scenario": name, "source": "logs", "runs": [str(Path(d)) for d in run_dirs]}
-        return _finish(tmp, final, force, traces, f"Comparison: {name} (from logs)", meta, figures)
+        return _finish(tmp, lock, final, numbered, force, traces, f"Comparison: {name} (from logs)", meta, figures)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+    finally:
+        unlock(lock)

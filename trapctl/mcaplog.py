@@ -27,6 +27,7 @@ from __future__ import annotations
 import heapq
 import json
 import math
+import os
 import re
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -812,24 +813,92 @@ def _open_reader(stream: IO[bytes]) -> Any:
 
 
 def _mcap_errors() -> tuple[type[BaseException], ...]:
-    # What a damaged or foreign file raises from the mcap reader or our JSON decoding.
+    # What a damaged or foreign file raises from the mcap reader, zstd, or our JSON decoding.
     import struct
 
     from mcap.exceptions import McapError
 
-    return (McapError, struct.error, EOFError, OSError, ValueError, KeyError, TypeError)
+    errors: tuple[type[BaseException], ...] = (
+        McapError, struct.error, EOFError, OSError, ValueError, KeyError, TypeError, IndexError,
+        RecursionError, OverflowError,
+    )
+    try:
+        import zstandard
+
+        errors += (zstandard.ZstdError,)
+    except ImportError:  # pragma: no cover - zstandard is a dependency
+        pass
+    return errors
+
+
+_MAGIC = b"\x89MCAP0\r\n"
+
+
+def _damage(path: Path, exc: BaseException) -> LogError:
+    """One line saying, in the user's terms, why ``path`` cannot be read as a log."""
+    import struct
+
+    from mcap.exceptions import InvalidMagic, McapError
+
+    text = " ".join(str(exc).split())
+    text = text if len(text) <= 200 else text[:200] + " …"
+    low = text.lower()
+    if isinstance(exc, InvalidMagic):
+        return LogError(f"{path}: not an MCAP file; give a run folder or a run.mcap log")
+    if type(exc).__name__ == "ZstdError" or "zstd" in low or "crc" in low or "decompress" in low:
+        return LogError(f"{path}: the MCAP log is damaged (a compressed chunk does not decode or fails "
+                        f"its checksum: {text}); the run cannot be read back from it")
+    if isinstance(exc, (EOFError, struct.error)) or "end of file" in low:
+        return LogError(f"{path}: the MCAP log is truncated or damaged ({text or type(exc).__name__}); "
+                        f"the run cannot be read back from it")
+    if isinstance(exc, OSError):
+        return LogError(f"{path}: cannot read ({exc.strerror or exc})")
+    if isinstance(exc, McapError):
+        return LogError(f"{path}: the MCAP log is damaged ({text or type(exc).__name__})")
+    return LogError(f"{path}: the MCAP log holds records trapctl cannot read "
+                    f"({type(exc).__name__}: {text}); it is damaged or was not written by trapctl")
 
 
 def _open(path: str | Path) -> IO[bytes]:
+    """Open a log for reading: a regular file only (a FIFO would block forever) that starts
+    like an MCAP file."""
+    import stat
+
     path = Path(path)
     try:
-        return open(path, "rb")
+        # O_NONBLOCK: opening a FIFO for reading waits for a writer; this way it returns, and
+        # the type check below refuses it.
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
     except FileNotFoundError:
         raise LogError(f"{path}: file not found; give a run folder or an .mcap file") from None
     except IsADirectoryError:
         raise LogError(f"{path}: is a directory; give an .mcap file") from None
     except OSError as exc:
         raise LogError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    try:
+        mode = os.fstat(fd).st_mode
+        if stat.S_ISDIR(mode):
+            raise LogError(f"{path}: is a directory; give an .mcap file")
+        if not stat.S_ISREG(mode):
+            kind = ("a FIFO" if stat.S_ISFIFO(mode) else "a socket" if stat.S_ISSOCK(mode)
+                    else "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode) else "a special file")
+            raise LogError(f"{path}: {kind}, not a log file; give a run folder or a run.mcap log")
+        os.set_blocking(fd, True)
+        f = os.fdopen(fd, "rb")
+    except BaseException:
+        os.close(fd)
+        raise
+    try:
+        head = f.read(len(_MAGIC))
+        f.seek(0)
+    except OSError as exc:
+        f.close()
+        raise LogError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    if head != _MAGIC:
+        f.close()
+        what = "an empty file, not an MCAP log" if not head else "not an MCAP file"
+        raise LogError(f"{path}: {what}; give a run folder or a run.mcap log")
+    return f
 
 
 def read_metadata(path: str | Path, name: str, prefix: str = "") -> dict[str, Any] | None:
@@ -845,7 +914,7 @@ def read_metadata(path: str | Path, name: str, prefix: str = "") -> dict[str, An
         except TrapctlError:
             raise
         except _mcap_errors() as exc:
-            raise LogError(f"{path}: not a readable MCAP log ({type(exc).__name__}: {exc})") from None
+            raise _damage(path, exc) from None
     return None
 
 
@@ -895,7 +964,7 @@ def read_trace(path: str | Path, prefix: str = "") -> Trace:
         except TrapctlError:
             raise
         except _mcap_errors() as exc:
-            raise LogError(f"{path}: not a readable trapctl log ({type(exc).__name__}: {exc})") from None
+            raise _damage(path, exc) from None
     for topic, mask in seen.items():
         if not mask.all():
             missing = int(np.count_nonzero(~mask))
@@ -947,7 +1016,7 @@ def log_info(path: str | Path) -> dict[str, Any]:
         except TrapctlError:
             raise
         except _mcap_errors() as exc:
-            raise LogError(f"{path}: not a readable MCAP log ({type(exc).__name__}: {exc})") from None
+            raise _damage(path, exc) from None
     return {
         "path": str(path),
         "library": header.library,

@@ -25,9 +25,7 @@ from __future__ import annotations
 import errno
 import json
 import os
-import secrets
 import shutil
-import tempfile
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -38,6 +36,7 @@ from typing import TYPE_CHECKING, Any
 
 from trapctl import __version__
 from trapctl.errors import OutputError, RunError, TrapctlError
+from trapctl.folders import PARTIAL_PREFIX, in_use, locked_temp, place, preflight, still_there, try_flock, unlock
 
 if TYPE_CHECKING:
     from trapctl.spec import Experiment
@@ -69,10 +68,7 @@ SUMMARY_FILE = "summary.json"
 LOG_FILE = "run.mcap"
 TIMING_FILE = "timing.json"
 RUN_FILES = (SPEC_FILE, SUMMARY_FILE, LOG_FILE, TIMING_FILE)
-PARTIAL_PREFIX = ".partial-"
 DEFAULT_ROOT = Path("runs")
-# Files a run folder may hold besides RUN_FILES (plots); --force replaces only such folders.
-_REPLACEABLE_SUFFIXES = (".png", ".svg", ".pdf")
 
 Progress = Callable[[int, int], None]
 
@@ -155,51 +151,28 @@ def write_run(folder: Path, trace: Trace) -> dict[str, Any]:
     return summary
 
 
-def _is_replaceable(folder: Path) -> bool:
-    """True for an empty folder or one holding only what a run folder holds."""
-    try:
-        entries = list(folder.iterdir())
-    except OSError:
-        return False
-    return all(
-        e.is_file() and not e.is_symlink() and (e.name in RUN_FILES or e.suffix in _REPLACEABLE_SUFFIXES)
-        for e in entries
-    )
+def _make_temp(final: Path, name: str) -> tuple[Path, list[Path], int | None]:
+    """Create and lock the temporary sibling of ``final``; every failure names ``final``.
 
-
-def _make_temp(final: Path, name: str) -> tuple[Path, list[Path]]:
-    """Create the temporary sibling of ``final``; every failure names ``final`` and the reason.
-
-    Returns the temporary folder and the parent folders created for it (deepest first), which a
-    failed run removes again if they are still empty.
+    Returns the temporary folder, the parent folders created for it (deepest first), which a
+    failed run removes again if they are still empty, and the lock (see
+    :func:`trapctl.folders.locked_temp`).
     """
     parent = final.parent
     what = f"{final}: cannot create the run folder"
-    created = [p for p in (parent, *parent.parents) if not p.exists() and not p.is_symlink()]
     try:
+        created = [p for p in (parent, *parent.parents) if not p.exists() and not p.is_symlink()]
         parent.mkdir(parents=True, exist_ok=True)
     except FileExistsError:
         raise OutputError(f"{what}: {parent} is a file, not a folder") from None
     except OSError as exc:
         raise OutputError(f"{what}: {exc.filename or parent}: {exc.strerror or exc}") from None
-    # Not tempfile.mkdtemp: its 0o700 mode would stick to the finished run folder; mkdir
-    # honours the user's umask like any folder they create.
-    retries = 3
-    while True:
-        tmp = parent / f"{PARTIAL_PREFIX}{name}-{secrets.token_hex(4)}"
-        try:
-            tmp.mkdir()
-            return tmp, created
-        except FileExistsError:
-            continue
-        except FileNotFoundError:  # a failed run next door just removed the empty parent
-            if retries <= 0:
-                raise OutputError(f"{what}: {parent} keeps disappearing") from None
-            retries -= 1
-            parent.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            _remove_empty(created)
-            raise OutputError(f"{what}: {parent} is not writable ({exc.strerror or exc})") from None
+    try:
+        tmp, fd = locked_temp(parent, name, what)
+    except OutputError:
+        _remove_empty(created)
+        raise
+    return tmp, created, fd
 
 
 def _remove_empty(folders: list[Path]) -> None:
@@ -211,35 +184,14 @@ def _remove_empty(folders: list[Path]) -> None:
             return
 
 
-def _try_flock(folder: Path) -> tuple[int | None, bool]:
-    """Try an exclusive, non-blocking ``flock`` on ``folder``: (descriptor holding it or None,
-    whether another live process holds it). No fcntl, or no locking on this file system:
-    (None, False), since nothing can be told."""
-    try:
-        import fcntl
-    except ImportError:  # not POSIX: no locks, clean() trusts the user
-        return None, False
-    try:
-        fd = os.open(folder, os.O_RDONLY)
-    except OSError:
-        return None, False
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError as exc:
-        os.close(fd)
-        return None, isinstance(exc, BlockingIOError)
-    return fd, False
-
-
 def _lock(folder: Path) -> int | None:
     """Hold an exclusive ``flock`` on ``folder`` until :func:`_unlock` (or the process dies,
-    even by SIGKILL): the mark of a temporary folder that a live run is writing."""
-    return _try_flock(folder)[0]
+    even by SIGKILL): the mark of a temporary folder that a live process is writing."""
+    return try_flock(folder)[0]
 
 
-def _unlock(fd: int | None) -> None:
-    if fd is not None:
-        os.close(fd)  # closing the last descriptor releases the flock
+_unlock = unlock
+_in_use = in_use
 
 
 @contextmanager
@@ -251,13 +203,6 @@ def lock_partial(folder: str | Path) -> Iterator[None]:
         yield
     finally:
         _unlock(fd)
-
-
-def _in_use(folder: Path) -> bool:
-    """True if a live process holds the lock of :func:`_lock` on ``folder``."""
-    fd, busy = _try_flock(folder)
-    _unlock(fd)
-    return busy
 
 
 def _fsync(path: Path, *, strict: bool = True) -> None:
@@ -281,54 +226,11 @@ def _fsync(path: Path, *, strict: bool = True) -> None:
         os.close(fd)
 
 
-def _exists_error(final: Path) -> OutputError:
-    return OutputError(f"{final}: already exists; choose another --out or pass --force to replace it")
-
-
 def _place(tmp: Path, final: Path, *, force: bool, numbered: bool) -> Path:
-    """Rename the finished temporary folder to ``final``.
-
-    ``numbered``: an automatic name that is taken (two runs in one second) gets ``-2``, ``-3``…
-    Otherwise an existing ``final`` is refused, or replaced with ``force`` when it looks like a
-    run folder (never an arbitrary directory).
-    """
-    if numbered:
-        for k in range(1, 1000):
-            target = final if k == 1 else final.with_name(f"{final.name}-{k}")
-            # Check first: os.rename onto an existing *empty* folder would succeed silently.
-            if target.exists() or target.is_symlink():
-                continue
-            try:
-                os.rename(tmp, target)
-                return target
-            except OSError as exc:
-                if target.exists():  # another run took the name meanwhile
-                    continue
-                raise OutputError(f"{target}: cannot create the run folder ({exc.strerror or exc})") from None
-        raise OutputError(f"{final}: too many runs with this name in one second")
-    if final.exists() or final.is_symlink():
-        if not force:
-            raise _exists_error(final)
-        if final.is_symlink() or not final.is_dir() or not _is_replaceable(final):
-            raise OutputError(f"{final}: exists and is not a trapctl run folder; refusing to replace it")
-        old = Path(tempfile.mkdtemp(prefix=f"{PARTIAL_PREFIX}old-", dir=final.parent))
-        try:
-            os.rename(final, old / "run")
-            try:
-                os.rename(tmp, final)
-            except BaseException:  # OSError or Ctrl-C between the renames: put the old run back
-                os.rename(old / "run", final)
-                raise
-        except OSError as exc:
-            raise OutputError(f"{final}: cannot replace ({exc.strerror or exc})") from None
-        finally:
-            shutil.rmtree(old, ignore_errors=True)
-        return final
-    try:
-        os.rename(tmp, final)
-    except OSError as exc:
-        raise OutputError(f"{final}: cannot create the run folder ({exc.strerror or exc})") from None
-    return final
+    """Rename the finished temporary folder to ``final`` (:func:`trapctl.folders.place`):
+    numbered when the name is automatic, else refused or, with ``force``, replaced atomically
+    when it is provably a run folder trapctl wrote."""
+    return place(tmp, final, force=force, numbered=numbered, kind="run")
 
 
 def run_experiment(
@@ -364,11 +266,9 @@ def run_experiment(
     else:
         final = Path(out)
         numbered = False
-        if (final.exists() or final.is_symlink()) and not force:
-            raise _exists_error(final)  # before simulating: don't wait for a run that cannot land
+        preflight(final, force=force, kind="run")  # before simulating: don't wait for a run that cannot land
     # The temporary folder is a sibling, so the final rename stays on one file system.
-    tmp, created = _make_temp(final, experiment.name)
-    lock = _lock(tmp)
+    tmp, created, lock = _make_temp(final, experiment.name)
     try:
         t_start = time.perf_counter()
         trace = simulate(experiment, progress=progress)
@@ -384,6 +284,7 @@ def run_experiment(
         for entry in sorted(tmp.iterdir()):
             _fsync(entry)
         _fsync(tmp)
+        still_there(tmp, lock, f"{final}: cannot create the run folder")
         path = _place(tmp, final, force=force, numbered=numbered)
         _fsync(path.parent, strict=False)
     except BaseException as exc:
