@@ -295,7 +295,12 @@ def run(
     ] = None,
     seed: Annotated[int | None, typer.Option("--seed", help="Override the spec's seed.")] = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar or table; print only the folder.")] = False,
-    force: Annotated[bool, typer.Option("--force", "-f", help="Replace an existing --out run folder.")] = False,
+    force: Annotated[
+        bool, typer.Option("--force", "-f", help="Replace an existing --out, if it is a run folder trapctl wrote.")
+    ] = False,
+    allow_large: Annotated[
+        bool, typer.Option("--allow-large", help="Allow a run above the size limits (README, Limits).")
+    ] = False,
 ) -> None:
     """Simulate a spec and write its run folder (spec.yaml, summary.json, run.mcap, timing.json).
 
@@ -304,7 +309,7 @@ def run(
     from trapctl.runs import DEFAULT_ROOT, run_experiment
     from trapctl.spec import load_spec
 
-    experiment = load_spec(spec, _overrides(controller, seed, set_))
+    experiment = load_spec(spec, _overrides(controller, seed, set_), allow_large=allow_large)
     if quiet:
         result = run_experiment(experiment, out=out, root=DEFAULT_ROOT, force=force)
         _completed(f"run folder {result.path}")
@@ -359,6 +364,9 @@ def run(
 @_handled
 def validate(
     specs: Annotated[list[Path], typer.Argument(help="YAML experiment specs.", show_default=False)],
+    allow_large: Annotated[
+        bool, typer.Option("--allow-large", help="Allow a run above the size limits (README, Limits).")
+    ] = False,
 ) -> None:
     """Check specs; print each resolved spec (every default filled in) or its errors.
 
@@ -373,7 +381,7 @@ def validate(
     failed = 0
     for path in specs:
         try:
-            experiment = load_spec(path)
+            experiment = load_spec(path, allow_large=allow_large)
         except SpecError as exc:
             _err(f"error: {exc}")
             failed += 1
@@ -525,7 +533,8 @@ def _list_runs(folder: Path, as_json: bool) -> None:
 @_handled
 def clean(
     runs_dir: Annotated[
-        Path | None, typer.Argument(help="The folder of run folders \\[default: runs].", show_default=False)
+        Path | None,
+        typer.Argument(help="The folder of run folders \\[default: runs].", show_default=False, metavar="RUNS_DIR"),
     ] = None,
 ) -> None:
     """Remove the unfinished .partial-* folders that killed runs left; print each one removed.
@@ -636,6 +645,9 @@ def compare(
     ] = False,
     plots: Annotated[bool, typer.Option("--plots/--no-plots", help="Write the figures (PNG).")] = True,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Print only the folder.")] = False,
+    allow_large: Annotated[
+        bool, typer.Option("--allow-large", help="Allow a run above the size limits (README, Limits).")
+    ] = False,
 ) -> None:
     """Compare controllers on one scenario: ranked table (ISE eq. 28 and the rest) and figures.
 
@@ -658,7 +670,7 @@ def compare(
             raise SpecError("compare: --mixed applies to finished runs; a spec gives one scenario")
         from trapctl.spec import load_spec
 
-        experiment = load_spec(specs[0], _overrides(None, seed, set_))
+        experiment = load_spec(specs[0], _overrides(None, seed, set_), allow_large=allow_large)
         variants = [v.strip() for v in controllers.split(",") if v.strip()]
         known = set(_variants())
         unknown = [v for v in variants if v not in known]

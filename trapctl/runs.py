@@ -102,7 +102,11 @@ def spec_yaml(experiment: Experiment) -> str:
     """The resolved spec as YAML (every default filled in), readable by ``load_spec``."""
     import yaml
 
-    return yaml.safe_dump(experiment.model_dump(mode="json"), sort_keys=False)
+    # libyaml's emitter when present (4x faster for 70 000 waypoints); it writes the same bytes
+    # as the pure-Python one for every spec (tests/test_safety.py checks), so a run folder does
+    # not depend on which one the machine has.
+    dumper = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
+    return yaml.dump(experiment.model_dump(mode="json"), Dumper=dumper, sort_keys=False)
 
 
 def build_summary(trace: Trace) -> dict[str, Any]:

@@ -433,29 +433,54 @@ def parse_spec(data: Any, source: str = "<spec>", lines: dict[tuple[Any, ...], i
 MAX_SPEC_BYTES = 1_000_000
 
 
-def _read_yaml(path: Path) -> tuple[Any, dict[tuple[Any, ...], int]]:
-    import yaml
+def _read_regular(path: Path, source: str) -> bytes:
+    """At most MAX_SPEC_BYTES + 1 bytes of a regular file; a FIFO, device or socket is refused
+    before anything is read (opening a FIFO would wait forever for a writer)."""
+    import os
+    import stat
 
-    source = str(path)
     try:
-        with path.open("rb") as f:
-            # Read one byte past the limit, no more: /dev/zero or a FIFO must not hang us.
-            raw = f.read(MAX_SPEC_BYTES + 1)
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
     except FileNotFoundError:
         raise SpecError(f"{source}: file not found; give the path of a YAML spec") from None
     except IsADirectoryError:
         raise SpecError(f"{source}: is a directory; give the path of a YAML spec file") from None
     except OSError as exc:
-        raise SpecError(f"{source}: cannot read ({exc.strerror})") from None
+        raise SpecError(f"{source}: cannot read ({exc.strerror or exc})") from None
+    with os.fdopen(fd, "rb") as f:
+        mode = os.fstat(fd).st_mode
+        if stat.S_ISDIR(mode):
+            raise SpecError(f"{source}: is a directory; give the path of a YAML spec file")
+        if not stat.S_ISREG(mode):
+            kind = ("a FIFO" if stat.S_ISFIFO(mode) else "a socket" if stat.S_ISSOCK(mode)
+                    else "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode) else "a special file")
+            raise SpecError(f"{source}: {kind}, not a regular file; give the path of a YAML spec file")
+        os.set_blocking(fd, True)
+        try:
+            # Read one byte past the limit, no more: a huge file must not be read whole.
+            return f.read(MAX_SPEC_BYTES + 1)
+        except OSError as exc:
+            raise SpecError(f"{source}: cannot read ({exc.strerror or exc})") from None
+
+
+def _read_yaml(path: Path) -> tuple[Any, dict[tuple[Any, ...], int]]:
+    import yaml
+
+    source = str(path)
+    raw = _read_regular(path, source)
     if len(raw) > MAX_SPEC_BYTES:
         raise SpecError(f"{source}: more than {MAX_SPEC_BYTES} bytes is too large for a spec")
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError:
         raise SpecError(f"{source}: not a text file (not UTF-8); give a YAML spec") from None
+    # One parse (libyaml when present: linear and light even for 70 000 waypoints): the node
+    # tree gives the line map and the duplicate-key check, then the data is built from it.
+    loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)(text)
     try:
-        node = yaml.compose(text, Loader=yaml.SafeLoader)
-        data = yaml.safe_load(text)
+        node = loader.get_single_node()
+        lines = _line_map(node, source)
+        data = loader.construct_document(node) if node is not None else None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f"{source}:{mark.line + 1}" if mark is not None else source
@@ -465,11 +490,14 @@ def _read_yaml(path: Path) -> tuple[Any, dict[tuple[Any, ...], int]]:
         raise SpecError(f"{where}: not valid YAML: {problem}") from None
     except RecursionError:
         raise SpecError(f"{source}: nested too deeply to be a spec") from None
-    return data, _line_map(node)
+    finally:
+        loader.dispose()
+    return data, lines
 
 
-def _line_map(node: Any) -> dict[tuple[Any, ...], int]:
-    """Map field paths to 1-based line numbers of the YAML nodes."""
+def _line_map(node: Any, source: str = "<spec>") -> dict[tuple[Any, ...], int]:
+    """Map field paths to 1-based line numbers of the YAML nodes; refuse a key given twice in
+    one mapping (YAML would silently keep the last), naming the key and both lines."""
     import yaml
 
     out: dict[tuple[Any, ...], int] = {}
@@ -482,9 +510,16 @@ def _line_map(node: Any) -> dict[tuple[Any, ...], int]:
             return
         seen.add(id(n))
         if isinstance(n, yaml.MappingNode):
+            first: dict[tuple[str, Any], int] = {}
             for k, v in n.value:
                 key = k.value
-                out[path + (key,)] = k.start_mark.line + 1
+                line = k.start_mark.line + 1
+                if isinstance(k, yaml.ScalarNode) and key != "<<":
+                    if (k.tag, key) in first:
+                        raise SpecError(f"{source}:{line}: {_loc_str(path + (key,))}: duplicate key "
+                                        f"(first on line {first[(k.tag, key)]}); give each key once")
+                    first[(k.tag, key)] = line
+                out[path + (key,)] = line
                 walk(v, path + (key,))
         elif isinstance(n, yaml.SequenceNode):
             for i, v in enumerate(n.value):
@@ -538,12 +573,66 @@ def apply_overrides(data: dict[str, Any], overrides: list[str], source: str = "-
     return out
 
 
-def load_spec(path: str | Path, overrides: list[str] | None = None) -> Experiment:
-    """Read, parse and validate a YAML spec file; ``--set`` style overrides validated the same way."""
+# --- the cost of a run ---------------------------------------------------------------------
+
+# Limits of a run that trapctl starts without --allow-large (README, "Limits"). Measured on the
+# reference machine: ~120 µs per sample and ~2 µs per RK4 substep of the Pioneer model, and
+# ~1.9 kB of run.mcap per sample; the limits are about 2 minutes and 1 GB of log.
+MAX_LOG_BYTES = 1_000_000_000
+MAX_STEPS = 50_000_000
+LOG_BYTES_PER_SAMPLE = 1_900
+
+
+def run_cost(experiment: Experiment) -> dict[str, int]:
+    """What a run of ``experiment`` costs, estimated before it starts.
+
+    Returns ``samples`` (duration / sample_time + 1), ``substeps`` (RK4 steps per sample of
+    the Pioneer model, 1 for the kinematic one), ``steps`` (samples × substeps) and
+    ``log_bytes`` (samples × LOG_BYTES_PER_SAMPLE, the size of run.mcap).
+    """
+    samples = experiment.n_samples + 1
+    substeps = int(getattr(experiment.robot, "substeps", 1))
+    return {"samples": samples, "substeps": substeps, "steps": samples * substeps,
+            "log_bytes": samples * LOG_BYTES_PER_SAMPLE}
+
+
+def _si(value: float, unit: str) -> str:
+    for factor, prefix in ((1e12, "T"), (1e9, "G"), (1e6, "M"), (1e3, "k")):
+        if value >= factor:
+            return f"{value / factor:.3g} {prefix}{unit}"
+    return f"{value:.3g} {unit}"
+
+
+def check_cost(experiment: Experiment, source: str) -> None:
+    """Refuse a run above the limits (MAX_STEPS integration steps, MAX_LOG_BYTES of log), in
+    one line naming the fields and the estimate; ``--allow-large`` skips this check."""
+    cost = run_cost(experiment)
+    if cost["steps"] <= MAX_STEPS and cost["log_bytes"] <= MAX_LOG_BYTES:
+        return
+    steps = (f" × {cost['substeps']} robot.substeps = {cost['steps']:.3g} integration steps"
+             if cost["substeps"] > 1 else "")
+    raise SpecError(
+        f"{source}: a very large run: {cost['samples']} samples (duration {experiment.duration:g} s "
+        f"/ sample_time {experiment.sample_time:g} s){steps}, ≈ {_si(cost['log_bytes'], 'B')} of log; "
+        f"the limits are {MAX_STEPS:.3g} integration steps and {_si(MAX_LOG_BYTES, 'B')} of log: "
+        f"shorten duration, raise sample_time or lower robot.substeps, or pass --allow-large"
+    )
+
+
+def load_spec(
+    path: str | Path, overrides: list[str] | None = None, *, allow_large: bool = False
+) -> Experiment:
+    """Read, parse and validate a YAML spec file; ``--set`` style overrides validated the same way.
+
+    A run above the cost limits (:func:`check_cost`) is refused unless ``allow_large``.
+    """
     path = Path(path)
     data, lines = _read_yaml(path)
     if overrides:
         if not isinstance(data, dict):
             parse_spec(data, str(path))  # raises the "not a mapping" error
         data = apply_overrides(data, overrides)
-    return parse_spec(data, str(path), lines)
+    experiment = parse_spec(data, str(path), lines)
+    if not allow_large:
+        check_cost(experiment, str(path))
+    return experiment
