@@ -56,7 +56,27 @@ NotBool = BeforeValidator(_not_bool)
 # Finite floats only: NaN and inf are rejected everywhere in a spec.
 Float = Annotated[float, Field(allow_inf_nan=False), NotBool]
 PosFloat = Annotated[float, Field(gt=0, allow_inf_nan=False), NotBool]
-Point2 = tuple[Float, Float]
+
+# Physical bounds (issue 15): a spec that validates must run. Beyond these, double precision
+# breaks down (an error of 1e300 m squares to inf) or the model means nothing (a 1 µm circle).
+def _bounded(lo: float, hi: float, *, gt: bool = False) -> Any:
+    low = {"gt": lo} if gt else {"ge": lo}
+    return Annotated[float, Field(**low, le=hi, allow_inf_nan=False), NotBool]
+
+
+MAX_COORD = 1e6  # m: every position within 1000 km of the origin
+Coord = _bounded(-MAX_COORD, MAX_COORD)
+Length = _bounded(1e-3, MAX_COORD)  # m: radius, side, amplitudes
+Speed = _bounded(1e-6, 1e3)  # m/s: reference speeds
+Gain = _bounded(0.0, 1e6, gt=True)  # feedback gains without a natural bound
+Point2 = tuple[Coord, Coord]
+
+
+def _field_error(field: str, text: str) -> Exception:
+    """A cross-field problem reported under ``field`` (not "(top level)"), in plain words."""
+    from pydantic_core import PydanticCustomError
+
+    return PydanticCustomError("spec_field", "{text}", {"field": field, "text": text})
 
 
 class _Model(BaseModel):
@@ -79,8 +99,8 @@ class CircleTrajectory(_Model):
     """A circle traversed at constant speed; the centre follows from start, heading, direction."""
 
     type: Literal["circle"] = "circle"
-    radius: PosFloat = Field(1.5, description="radius, m")
-    speed: PosFloat = Field(0.3, description="reference speed V_ref, m/s")
+    radius: Length = Field(1.5, description="radius, m")
+    speed: Speed = Field(0.3, description="reference speed V_ref, m/s")
     start: Point2 = Field((1.0, 0.5), description="reference position at t = 0, m")
     heading: Float = Field(0.0, description="reference heading at t = 0, rad (0 = +x)")
     direction: Direction = Field("ccw", description="ccw (turning left) or cw")
@@ -89,9 +109,15 @@ class CircleTrajectory(_Model):
 class SquareTrajectory(_Model):
     """A square at constant speed with abrupt (right-continuous) corners."""
 
+    @model_validator(mode="after")
+    def _within_reach(self) -> SquareTrajectory:
+        if max(map(abs, self.start)) + self.side * math.sqrt(2.0) > MAX_COORD:
+            raise ValueError(f"side: the square's corners must lie within ±{MAX_COORD:g} m of the origin")
+        return self
+
     type: Literal["square"] = "square"
-    side: PosFloat = Field(2.0, description="side length, m")
-    speed: PosFloat = Field(0.3, description="reference speed V_ref, m/s")
+    side: Length = Field(2.0, description="side length, m")
+    speed: Speed = Field(0.3, description="reference speed V_ref, m/s")
     start: Point2 = Field((1.0, 1.0), description="start corner, m")
     heading: Float = Field(0.0, description="heading of the first side, rad (0 = +x)")
     direction: Direction = Field("ccw", description="ccw (left turns) or cw")
@@ -102,9 +128,11 @@ class EightTrajectory(_Model):
 
     type: Literal["eight"] = "eight"
     start: Point2 = Field((1.0, -1.0), description="(x0, y0): position at t = 0, m")
-    amplitude_x: PosFloat = Field(1.5, description="A, half-width along x, m")
-    amplitude_y: PosFloat = Field(1.0, description="B, half-height of each lobe along y, m")
-    period: PosFloat = Field(60.0, description="time for one full figure eight, s")
+    amplitude_x: Length = Field(1.5, description="A, half-width along x, m")
+    amplitude_y: Length = Field(1.0, description="B, half-height of each lobe along y, m")
+    period: _bounded(0.0, 1e9, gt=True) = Field(  # type: ignore[valid-type]
+        60.0, description="time for one full figure eight, s (>= 2 sample_time)"
+    )
 
 
 class LineTrajectory(_Model):
@@ -113,7 +141,7 @@ class LineTrajectory(_Model):
     type: Literal["line"] = "line"
     start: Point2 = Field((1.0, 0.5), description="position at t = 0, m")
     heading: Float = Field(0.0, description="direction of travel, rad")
-    speed: PosFloat = Field(0.3, description="reference speed, m/s")
+    speed: Speed = Field(0.3, description="reference speed, m/s")
 
 
 class WaypointsTrajectory(_Model):
@@ -123,7 +151,7 @@ class WaypointsTrajectory(_Model):
     points: list[Point2] = Field(
         ..., min_length=2, description="waypoints [[x, y], ...], m; the first is the start"
     )
-    speed: PosFloat = Field(0.3, description="reference speed, m/s")
+    speed: Speed = Field(0.3, description="reference speed, m/s")
     loop: bool = Field(False, description="return to the first point and repeat")
 
     @model_validator(mode="after")
@@ -188,9 +216,9 @@ class C3Controller(_Model):
     """
 
     variant: Literal["c3"] = "c3"
-    k_x: PosFloat = Field(1.2, description="K_x, longitudinal gain, 1/s (2 ζ ω_n)")
-    k_y: PosFloat = Field(4.0, description="K_y, lateral gain, 1/m² (ω_n² / v_r²)")
-    k_theta: PosFloat = Field(4.0, description="K_θ, heading gain, 1/m (2 ζ ω_n / v_r)")
+    k_x: Gain = Field(1.2, description="K_x, longitudinal gain, 1/s (2 ζ ω_n)")
+    k_y: Gain = Field(4.0, description="K_y, lateral gain, 1/m² (ω_n² / v_r²)")
+    k_theta: Gain = Field(4.0, description="K_θ, heading gain, 1/m (2 ζ ω_n / v_r)")
 
 
 class C4Controller(_Model):
@@ -242,9 +270,13 @@ class TanhController(_Model):
     """
 
     variant: Literal["tanh"] = "tanh"
-    a: PosFloat = Field(1.1, description="distance of the control point ahead of the axle, m")
-    k1: PosFloat = Field(0.12, description="K1, saturation level of the feedback per axis, m/s")
-    k2: PosFloat = Field(5.0, description="K2, slope of the tanh, 1/m (linear gain K1·K2, 1/s)")
+    a: _bounded(1e-3, 1e3) = Field(  # type: ignore[valid-type]
+        1.1, description="distance of the control point ahead of the axle, m"
+    )
+    k1: _bounded(0.0, 1e3, gt=True) = Field(  # type: ignore[valid-type]
+        0.12, description="K1, saturation level of the feedback per axis, m/s"
+    )
+    k2: Gain = Field(5.0, description="K2, slope of the tanh, 1/m (linear gain K1·K2, 1/s)")
 
 
 Controller = Annotated[
@@ -256,7 +288,7 @@ Controller = Annotated[
 
 # --- robots --------------------------------------------------------------------------------
 
-Pose = tuple[Float, Float, Float]
+Pose = tuple[Coord, Coord, Float]
 
 
 class KinematicRobot(_Model):
@@ -272,10 +304,10 @@ class KinematicRobot(_Model):
 class OdometryNoise(_Model):
     """Seeded white noise added to the measured pose (the robot's true pose is unaffected)."""
 
-    position_std: Annotated[float, Field(ge=0, allow_inf_nan=False), NotBool] = Field(
+    position_std: _bounded(0.0, 1e3) = Field(  # type: ignore[valid-type]
         0.0, description="standard deviation of x and y noise, m"
     )
-    heading_std: Annotated[float, Field(ge=0, allow_inf_nan=False), NotBool] = Field(
+    heading_std: _bounded(0.0, 1e3) = Field(  # type: ignore[valid-type]
         0.0, description="standard deviation of heading noise, rad"
     )
 
@@ -284,17 +316,22 @@ class OdometryNoise(_Model):
 P3DX_THETA = (0.5338, 0.2168, -0.0134, 0.9560, -0.0843, 1.0590)
 
 
+Theta = _bounded(-1e3, 1e3)
+
+
 class Pioneer3ATRobot(_Model):
     """Unicycle behind the velocity loop of Martins et al. (2008), robot speed limits, noise, delay."""
 
     model: Literal["pioneer3at"] = "pioneer3at"
     initial_pose: Pose = Field((0.0, 0.0, 0.0), description="(x m, y m, theta rad) at t = 0")
-    dynamics: tuple[Float, Float, Float, Float, Float, Float] = Field(
+    dynamics: tuple[Theta, Theta, Theta, Theta, Theta, Theta] = Field(
         P3DX_THETA,
         description="theta1..theta6 of the velocity-input model (default: published Pioneer 3-DX set)",
     )
-    v_limit: PosFloat = Field(0.7, description="robot's own maximum |u|, m/s (datasheet)")
-    w_limit: PosFloat = Field(
+    v_limit: _bounded(0.0, 1e3, gt=True) = Field(  # type: ignore[valid-type]
+        0.7, description="robot's own maximum |u|, m/s (datasheet)"
+    )
+    w_limit: _bounded(0.0, 1e3, gt=True) = Field(  # type: ignore[valid-type]
         math.radians(140.0), description="robot's own maximum |omega|, rad/s (datasheet 140 deg/s)"
     )
     substeps: Annotated[int, Field(ge=1, le=10_000), NotBool] = Field(
@@ -312,10 +349,33 @@ class Pioneer3ATRobot(_Model):
         return self
 
 
+RK4_LIMIT = 2.5  # h·|λ| below RK4's stability bound on the real axis (2.785), with a margin
+
+
+def _check_rk4(robot: Pioneer3ATRobot, sample_time: float) -> None:
+    """Refuse dynamics too fast for the RK4 step T0/substeps (the run would blow up to NaN).
+
+    The rate is a bound on the Jacobian of the velocity model over |u| <= v_limit and
+    |ω| <= w_limit (row sums): θ4/θ1 and 2|θ3/θ1|·w_limit for u̇, θ6/θ2 + |θ5/θ2|·(v_limit +
+    w_limit) for ω̇.
+    """
+    t1, t2, t3, t4, t5, t6 = robot.dynamics
+    rate = max(abs(t4 / t1) + 2 * abs(t3 / t1) * robot.w_limit,
+               abs(t6 / t2) + abs(t5 / t2) * (robot.v_limit + robot.w_limit))
+    h = sample_time / robot.substeps
+    if h * rate > RK4_LIMIT:
+        need = math.ceil(sample_time * rate / RK4_LIMIT)
+        hint = (f"raise robot.substeps to at least {need}" if need <= 10_000
+                else "check robot.dynamics (theta1, theta2 are inertias, ~0.1-1)")
+        raise _field_error("robot.dynamics", f"the velocity loop (rate {rate:.3g} 1/s) is too fast for "
+                           f"{robot.substeps} RK4 substeps per sample of {sample_time:g} s; {hint}")
+
+
 Robot = Annotated[Union[KinematicRobot, Pioneer3ATRobot], Field(discriminator="model")]
 
 # --- experiment ----------------------------------------------------------------------------
 
+MAX_DURATION = 9e9  # s: log times are integer nanoseconds below 2**63 (~9.22e9 s)
 NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$"
 MAX_SAMPLES = 10_000_000
 
@@ -329,7 +389,9 @@ class Experiment(_Model):
     sample_time: Annotated[float, Field(ge=1e-6, allow_inf_nan=False), NotBool] = Field(
         0.1, description="T0, s (>= 1 µs: the log times samples in whole nanoseconds)"
     )
-    duration: PosFloat = Field(90.0, description="simulated time, s (>= sample_time)")
+    duration: _bounded(0.0, MAX_DURATION, gt=True) = Field(  # type: ignore[valid-type]
+        90.0, description="simulated time, s (>= sample_time; <= 9e9 s, the log's nanosecond clock)"
+    )
     limits: Limits = Field(default_factory=Limits)
     trajectory: Trajectory = Field(default_factory=CircleTrajectory)
     controller: Controller = Field(default_factory=C1Controller)
@@ -342,6 +404,12 @@ class Experiment(_Model):
             raise ValueError("duration must be >= sample_time")
         if self.duration / self.sample_time > MAX_SAMPLES:
             raise ValueError(f"duration / sample_time exceeds {MAX_SAMPLES} samples")
+        period = getattr(self.trajectory, "period", None)
+        if period is not None and period < 2 * self.sample_time:
+            raise _field_error("trajectory.period", f"{period:g} s is shorter than two samples "
+                               f"(2 sample_time = {2 * self.sample_time:g} s): the eight would be aliased")
+        if isinstance(self.robot, Pioneer3ATRobot):
+            _check_rk4(self.robot, self.sample_time)
         return self
 
     @property
@@ -384,6 +452,12 @@ def format_validation_error(
                     where = f"{source}:{lines[loc[:k]]}"
                     break
         msg = e["msg"]
+        if e["type"] == "spec_field":  # a cross-field check of ours: name its field, and its line
+            field = e["ctx"]["field"]
+            path = tuple(field.split("."))
+            where = f"{source}:{lines[path]}" if lines and path in lines else source
+            msgs.append(f"{where}: {field}: {msg}")
+            continue
         if e["type"] == "extra_forbidden":
             msg = "unknown key (remove it or check its spelling)"
         elif e["type"] == "union_tag_invalid":
