@@ -85,6 +85,11 @@ def _silence_stdout() -> None:
         pass
 
 
+# A write to stdout failed: the pipe was closed, the disk or quota is full, the device failed.
+# (Errors of trapctl's own files are OutputErrors that name the file; these name none.)
+_OUTPUT_ERRNOS = {errno.EPIPE, errno.ENOSPC, errno.EDQUOT, errno.EIO, errno.EFBIG}
+
+
 def _output_failed(exc: OSError) -> int:
     """Stdout could not be written (closed pipe, full disk, I/O error): the exit code.
 
@@ -179,7 +184,9 @@ def _handled(fn: F) -> F:
             _err("error: out of memory; shorten the run (duration / sample_time) or free memory")
             raise typer.Exit(EXIT_FAILED) from None
         except OSError as exc:
-            if isinstance(exc, BrokenPipeError) or (exc.filename is None and _stdout_broken()):
+            if isinstance(exc, BrokenPipeError) or (
+                exc.filename is None and (exc.errno in _OUTPUT_ERRNOS or _stdout_broken())
+            ):
                 raise typer.Exit(_output_failed(exc)) from None
             found = _path_error(exc)
             if found is None or os.environ.get("TRAPCTL_DEBUG"):
@@ -210,7 +217,14 @@ def _console(stderr: bool = False) -> Console:
 
     # markup=False: paths, names and any user text print literally (rich would read
     # `--out 'm[b]c'` as markup, and `x[/]` as an error after a complete run).
-    return Console(stderr=stderr, highlight=False, markup=False)
+    console = Console(stderr=stderr, highlight=False, markup=False)
+    # rich turns a closed pipe into SystemExit(1); the one handler decides instead (_handled).
+    console.on_broken_pipe = _raise_broken_pipe  # type: ignore[method-assign]
+    return console
+
+
+def _raise_broken_pipe() -> None:
+    raise BrokenPipeError(errno.EPIPE, "Broken pipe")
 
 
 def _version_callback(value: bool) -> None:

@@ -260,7 +260,7 @@ def load_runs(run_dirs: Sequence[str | Path]) -> dict[str, Trace]:
         if d.name.startswith(PARTIAL_PREFIX):
             raise LogError(f"{d}: an unfinished (partial) run folder; run `trapctl clean` to remove it")
         log = d / LOG_FILE if d.is_dir() else d
-        if not log.is_file():
+        if not log.exists():  # a FIFO or device exists too: read_trace refuses it by name
             raise LogError(f"{d}: no {LOG_FILE} here; give finished run folders")
         tr = read_trace(log)
         label = tr.experiment.controller.variant

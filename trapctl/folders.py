@@ -344,6 +344,10 @@ def preflight(final: Path, *, force: bool, kind: Kind) -> None:
     try:
         exists = final.exists() or final.is_symlink()
     except OSError as exc:
+        if exc.errno == errno.ENAMETOOLONG:
+            from trapctl.errors import SpecError
+
+            raise SpecError(f"--out {final}: a name in this path is longer than the file system allows") from None
         raise OutputError(f"{final}: cannot create the {kind} folder ({exc.strerror or exc})") from None
     if not exists:
         return

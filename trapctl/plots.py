@@ -208,8 +208,42 @@ def prepare_ise(traces: Traces) -> dict[str, float]:
 # --- drawing -------------------------------------------------------------------------------
 
 
+def _private_mplconfigdir() -> None:
+    """Give matplotlib a private config/cache folder when its default one is not writable
+    (a read-only HOME): otherwise it warns on stderr at every run. An explicit MPLCONFIGDIR,
+    or a matplotlib already imported, is left alone."""
+    import os
+    import sys
+
+    if "MPLCONFIGDIR" in os.environ or "matplotlib" in sys.modules:
+        return
+    home = os.path.expanduser("~")
+    wanted = [
+        os.path.join(os.environ.get("XDG_CONFIG_HOME") or os.path.join(home, ".config"), "matplotlib"),
+        os.path.join(os.environ.get("XDG_CACHE_HOME") or os.path.join(home, ".cache"), "matplotlib"),
+    ]
+
+    def writable(path: str) -> bool:
+        try:
+            os.makedirs(path, exist_ok=True)
+        except OSError:
+            return False
+        return os.access(path, os.W_OK | os.X_OK)
+
+    if all(writable(p) for p in wanted):
+        return
+    import atexit
+    import shutil
+    import tempfile
+
+    private = tempfile.mkdtemp(prefix="trapctl-matplotlib-")
+    atexit.register(shutil.rmtree, private, ignore_errors=True)
+    os.environ["MPLCONFIGDIR"] = private
+
+
 def _matplotlib() -> tuple[Any, Any]:
     """(Figure, FigureCanvasAgg), imported on first use."""
+    _private_mplconfigdir()
     try:
         from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
