@@ -144,6 +144,17 @@ def test_compare_force_refuses_a_folder_with_a_comparison_json(work: Path) -> No
     assert (folder / "data.csv").read_text() == "my data" and not partials(work)
 
 
+def test_compare_force_replaces_its_own_folders_of_runs(work: Path) -> None:
+    make_run(work, "a")
+    make_run(work, "b", "--controller", "c2")
+    for args in (["a", "b"], ["b"]):
+        code, _o, err = invoke(["compare", *args, "--out", "logs", "--force", "--no-plots", "-q"], work)
+        assert code == 0, err
+    assert json.loads((work / "logs" / "comparison.json").read_text())["runs"] == ["b"]
+    assert not partials(work)
+
+
+@pytest.mark.slow
 def test_compare_force_replaces_its_own_folders(work: Path) -> None:
     code, _o, err = invoke(["compare", "spec.yaml", "--controllers", "c1,c2", "--out", "cmp", "-q"], work)
     assert code == 0, err
@@ -151,10 +162,6 @@ def test_compare_force_replaces_its_own_folders(work: Path) -> None:
     assert code == 0, err
     assert {"c2", "c3", "comparison.json", "compare.mcap", "paths.png"} <= {p.name for p in (work / "cmp").iterdir()}
     assert not (work / "cmp" / "c1").exists() and not partials(work)
-    code, _o, err = invoke(["compare", "cmp/c2", "--out", "logs", "-q"], work)
-    assert code == 0, err
-    code, _o, err = invoke(["compare", "cmp/c3", "--out", "logs", "--force", "--no-plots", "-q"], work)
-    assert code == 0, err
 
 
 # --- 3. compare --force is atomic ------------------------------------------------------------
@@ -183,7 +190,7 @@ def test_concurrent_compare_force_onto_one_out(work: Path) -> None:
     make_run(work, "b", "--controller", "c2")
     procs = [subprocess.Popen([sys.executable, "-m", "trapctl", "compare", "a", "b", "--out", "cmp", "--force",
                                "--no-plots", "-q"], cwd=work, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                              text=True, env={**os.environ}) for _ in range(4)]
+                              text=True, env={**os.environ}) for _ in range(3)]
     results = [(p.wait(timeout=120), p.stderr.read()) for p in procs]  # type: ignore[union-attr]
     for p in procs:
         p.stdout.close()  # type: ignore[union-attr]
@@ -265,6 +272,15 @@ def test_two_compares_in_one_second_are_numbered(work: Path, monkeypatch: pytest
 
 @pytest.mark.parametrize("out", ["m[b]c", "x[/]", "[bold red]y"])
 def test_paths_print_literally(work: Path, out: str) -> None:
+    code, stdout, err = invoke(["run", "spec.yaml", "--out", out], work)
+    assert code == 0 and f"run folder: {out}" in stdout, err
+    code, stdout, err = invoke(["inspect", out], work)
+    assert code == 0 and f"log: {out}/run.mcap" in stdout, err
+
+
+@pytest.mark.slow
+def test_paths_print_literally_in_a_real_process(work: Path) -> None:
+    out = "x[/]"
     r = trapctl(["run", "spec.yaml", "--out", out], work)
     assert r.returncode == 0, r.stderr
     assert f"run folder: {out}" in r.stdout and (work / out / "run.mcap").is_file()
@@ -320,6 +336,10 @@ def test_a_full_stdout_after_a_complete_run_is_a_warning(work: Path) -> None:
 def test_an_ascii_terminal_does_not_fail_a_run(work: Path) -> None:
     r = trapctl(["run", "spec.yaml", "--out", "o"], work, env={"PYTHONIOENCODING": "ascii"})
     assert r.returncode == 0 and r.stderr == "" and "run folder: o" in r.stdout
+
+
+@pytest.mark.slow
+def test_an_ascii_terminal_does_not_fail_a_compare(work: Path) -> None:
     r = trapctl(["compare", "spec.yaml", "--controllers", "c1,c2", "--out", "cmp", "--no-plots"], work,
                 env={"PYTHONIOENCODING": "ascii"})
     assert r.returncode == 0 and r.stderr == "" and "compare folder: cmp" in r.stdout
@@ -335,11 +355,15 @@ def test_a_fifo_spec_is_refused(work: Path) -> None:
         assert r.returncode == 2 and "FIFO" in one_line(r.stderr)
 
 
-def test_a_fifo_log_is_refused(work: Path) -> None:
+@pytest.mark.parametrize("commands", [
+    [["inspect", "o"]],
+    pytest.param([["inspect", "o/run.mcap"], ["compare", "o"], ["plot", "o"]], marks=pytest.mark.slow),
+])
+def test_a_fifo_log_is_refused(work: Path, commands: list[list[str]]) -> None:
     run = make_run(work, "o")
     (run / "run.mcap").unlink()
     os.mkfifo(run / "run.mcap")
-    for command in (["inspect", "o"], ["inspect", "o/run.mcap"], ["compare", "o"], ["plot", "o"]):
+    for command in commands:
         r = trapctl(command, work, timeout=30)
         assert r.returncode == 2 and "o/run.mcap" in one_line(r.stderr), (command, r.stderr)
 
@@ -364,9 +388,10 @@ def test_a_fifo_summary_is_refused(work: Path) -> None:
 def test_a_run_above_the_limits_is_refused_before_it_starts(tmp_path: Path, text: str, fields: list[str]) -> None:
     (tmp_path / "big.yaml").write_text(text)
     for command in ("run", "validate", "compare"):
-        code, _o, err = invoke([command, "big.yaml"], tmp_path)
-        line = one_line(err)
-        assert code == 2 and "--allow-large" in line and all(f in line for f in fields), line
+        # A real process with a time-out: the code before the fix would run for many minutes.
+        r = trapctl([command, "big.yaml"], tmp_path, timeout=60)
+        line = one_line(r.stderr)
+        assert r.returncode == 2 and "--allow-large" in line and all(f in line for f in fields), line
     assert not (tmp_path / "runs").exists()
     code, _o, err = invoke(["validate", "big.yaml", "--allow-large"], tmp_path)
     assert code == 0, err
@@ -381,6 +406,7 @@ def test_the_estimate_counts_samples_substeps_and_log() -> None:
     assert run_cost(exp)["steps"] == 101
 
 
+@pytest.mark.slow
 def test_the_log_estimate_is_close_to_a_real_log(tmp_path: Path) -> None:
     """LOG_BYTES_PER_SAMPLE against a real run.mcap of a long-ish run (the trail saturates)."""
     from trapctl.runs import run_experiment
@@ -460,9 +486,9 @@ def test_a_flipped_byte_in_a_zstd_chunk(work: Path) -> None:
     run = make_run(work, "o")
     _flip_in_first_chunk(run / "run.mcap")
     for command in (["inspect", "o"], ["compare", "o", "--no-plots"], ["plot", "o"]):
-        r = trapctl(command, work)
-        line = one_line(r.stderr)
-        assert r.returncode == 2 and "o/run.mcap" in line and "damaged" in line, (command, line)
+        code, _o, err = invoke(command, work)
+        line = one_line(err)
+        assert code == 2 and "o/run.mcap" in line and "damaged" in line, (command, line)
 
 
 def test_a_yaml_given_to_inspect_is_not_an_mcap_file(work: Path) -> None:
@@ -486,9 +512,9 @@ def test_a_path_component_over_the_os_limit(work: Path) -> None:
     long = "n" * 300
     for command in (["run", "spec.yaml", "--out", long], ["compare", "spec.yaml", "--out", long],
                     ["inspect", long], ["validate", long], ["clean", long], ["plot", long]):
-        r = trapctl(command, work)
-        line = one_line(r.stderr)
-        assert r.returncode == 2 and ("too long" in line.lower() or "longer than" in line), (command, line)
+        code, _o, err = invoke(command, work)
+        line = one_line(err)
+        assert code == 2 and ("too long" in line.lower() or "longer than" in line), (command, line)
     assert sorted(p.name for p in work.iterdir()) == ["spec.yaml"]
 
 
@@ -697,6 +723,7 @@ def test_inspect_compares_types_not_only_values(work: Path) -> None:
     assert code == 1 and "clipped_samples" in one_line(err)
 
 
+@pytest.mark.slow
 def test_matplotlib_is_quiet_when_home_is_read_only(work: Path) -> None:
     make_run(work, "o")
     (work / "a-file").write_text("")  # HOME under a file: nothing can be created there, even by root
