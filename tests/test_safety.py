@@ -520,12 +520,13 @@ def test_a_path_component_over_the_os_limit(work: Path) -> None:
 
 def test_compare_force_onto_a_symlink(work: Path) -> None:
     make_run(work, "a")
-    (work / "target").mkdir()
-    (work / "target" / "keep.txt").write_text("keep")
-    (work / "link").symlink_to("target")
+    code, _o, err = invoke(["compare", "a", "--out", "target", "--no-plots", "-q"], work)
+    assert code == 0, err
+    before = tree(work / "target")
+    (work / "link").symlink_to("target")  # a link to a real compare folder
     code, _o, err = invoke(["compare", "a", "--out", "link", "--force", "--no-plots"], work)
     assert code == 1 and "symbolic link" in one_line(err)
-    assert (work / "link").is_symlink() and (work / "target" / "keep.txt").read_text() == "keep"
+    assert (work / "link").is_symlink() and tree(work / "target") == before and not partials(work)
 
 
 @pytest.mark.parametrize("text, field", [
@@ -546,9 +547,9 @@ def test_the_longest_duration_the_log_can_time_runs(tmp_path: Path) -> None:
     """The edge of the duration bound runs: 9 samples of 10^9 s, log times near 2^63 ns."""
     from trapctl.mcaplog import log_info
     from trapctl.runs import run_experiment
-    from trapctl.spec import MAX_DURATION, parse_spec
+    from trapctl.spec import parse_spec
 
-    exp = parse_spec({"duration": MAX_DURATION, "sample_time": 1e9, "robot": {"model": "kinematic"}})
+    exp = parse_spec({"duration": 9e9, "sample_time": 1e9, "robot": {"model": "kinematic"}})
     res = run_experiment(exp, out=tmp_path / "o")
     info = log_info(res.path / "run.mcap")
     assert info["end_ns"] == 9 * 10**18 < 2**63
@@ -662,12 +663,13 @@ def runs_or_is_refused(spec: dict[str, Any], tmp: Path) -> str:
     otherwise validation refuses it in one line naming the file."""
     import warnings
 
+    import trapctl.spec
     from trapctl.runs import run_experiment
-    from trapctl.spec import check_cost, parse_spec
 
     try:
-        exp = parse_spec(spec, "edge.yaml")
-        check_cost(exp, "edge.yaml")
+        exp = trapctl.spec.parse_spec(spec, "edge.yaml")
+        if hasattr(trapctl.spec, "check_cost"):  # (absent before issue 15)
+            trapctl.spec.check_cost(exp, "edge.yaml")
     except SpecError as exc:
         assert str(exc).startswith("edge.yaml") and "\n" not in str(exc)
         return "refused"
