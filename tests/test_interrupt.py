@@ -22,12 +22,12 @@ from typer.testing import CliRunner
 
 from trapctl.cli import app
 
-# The kinematic plant keeps each C1 sample cheap; 100 000 s is ~10⁶ samples, far more than
-# any test waits for.
+# The kinematic plant keeps each C1 sample cheap; 45 000 s is 450 000 samples, far more than
+# any test waits for, and still below the size limit that needs --allow-large.
 LONG = """\
 name: endless
 sample_time: 0.1
-duration: 100000
+duration: 45000
 trajectory: {type: circle, radius: 1.5, speed: 0.3}
 controller: {variant: c1}
 robot: {model: kinematic}

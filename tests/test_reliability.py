@@ -638,8 +638,14 @@ def test_alias_bomb_is_refused_at_once(tmp_path: Path) -> None:
 
 def test_endless_input_is_refused_without_reading_it_all(tmp_path: Path) -> None:
     # /dev/zero never ends: a reader that checks the size after reading runs out of memory.
+    # (Since issue 15 a device is refused before it is read at all; a large file still is
+    # refused after MAX_SPEC_BYTES + 1 bytes.)
     r = invoke_subprocess(["validate", "/dev/zero"], tmp_path, timeout=30, preexec_fn=_limited(1 << 30))
-    assert_one_line(r, 2, ["/dev/zero", "too large"])
+    assert_one_line(r, 2, ["/dev/zero", "not a regular file"])
+    with open(tmp_path / "big.yaml", "wb") as f:
+        f.truncate(50_000_000)  # sparse: costs no disk
+    r = invoke_subprocess(["validate", "big.yaml"], tmp_path, timeout=30, preexec_fn=_limited(1 << 30))
+    assert_one_line(r, 2, ["big.yaml", "too large"])
 
 
 NUMBER_LEAVES = [leaf for leaf in LEAVES if unwrap(leaf.annotation, ())[0] in (int, float)

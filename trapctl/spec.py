@@ -549,12 +549,15 @@ def _read_yaml(path: Path) -> tuple[Any, dict[tuple[Any, ...], int]]:
     except UnicodeDecodeError:
         raise SpecError(f"{source}: not a text file (not UTF-8); give a YAML spec") from None
     # One parse (libyaml when present: linear and light even for 70 000 waypoints): the node
-    # tree gives the line map and the duplicate-key check, then the data is built from it.
-    loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)(text)
+    # tree gives the data, then the line map and the duplicate-key check. Where libyaml refuses
+    # a text, the pure-Python parser decides (it accepts a little more, e.g. escaped
+    # surrogates, and words its errors as before).
     try:
-        node = loader.get_single_node()
-        lines = _line_map(node, source)
-        data = loader.construct_document(node) if node is not None else None
+        return _parse_yaml(text, source, getattr(yaml, "CSafeLoader", yaml.SafeLoader))
+    except yaml.YAMLError:
+        pass
+    try:
+        return _parse_yaml(text, source, yaml.SafeLoader)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f"{source}:{mark.line + 1}" if mark is not None else source
@@ -564,9 +567,16 @@ def _read_yaml(path: Path) -> tuple[Any, dict[tuple[Any, ...], int]]:
         raise SpecError(f"{where}: not valid YAML: {problem}") from None
     except RecursionError:
         raise SpecError(f"{source}: nested too deeply to be a spec") from None
+
+
+def _parse_yaml(text: str, source: str, loader_class: Any) -> tuple[Any, dict[tuple[Any, ...], int]]:
+    loader = loader_class(text)
+    try:
+        node = loader.get_single_node()
+        data = loader.construct_document(node) if node is not None else None
     finally:
         loader.dispose()
-    return data, lines
+    return data, _line_map(node, source)
 
 
 def _line_map(node: Any, source: str = "<spec>") -> dict[tuple[Any, ...], int]:
