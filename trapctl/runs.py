@@ -252,7 +252,8 @@ def run_experiment(
     experiment : the validated spec.
     out : the run folder to create; default ``<root>/<UTC stamp>-<name>-<controller>``.
     root : parent of automatically named run folders.
-    force : replace an existing ``out`` if it is a run folder (never another directory).
+    force : replace an existing ``out`` if it is provably a run folder trapctl wrote (see
+        :func:`trapctl.folders.why_not_ours`), atomically; never another directory.
     progress : ``progress(done, total)`` passed on to :func:`trapctl.simulate.simulate`.
 
     Raises
