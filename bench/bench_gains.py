@@ -26,7 +26,7 @@ from conftest import PAPER_SCENARIOS, paper_experiment  # noqa: E402
 from trapctl.controllers.trapezoidal import gain_problem  # noqa: E402
 from trapctl.gains import GainProblem, evaluate, solve_exact, solve_slsqp  # noqa: E402
 from trapctl.reference import sample_reference  # noqa: E402
-from trapctl.simulate import simulate  # noqa: E402
+from trapctl.closedloop import simulate  # noqa: E402
 
 
 def record(duration: float) -> list[tuple[str, list[GainProblem]]]:

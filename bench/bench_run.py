@@ -8,7 +8,7 @@ start-up excluded: a warm-up run imports everything first), interleaved repeats 
 - ``run``: :func:`trapctl.runs.run_experiment` into a temporary folder — simulate, then write
   spec.yaml, summary.json, run.mcap and timing.json, then rename: what ``trapctl run`` does
   after parsing its arguments;
-- ``simulate``: :func:`trapctl.simulate.simulate` alone (the baseline without logging);
+- ``simulate``: :func:`trapctl.closedloop.simulate` alone (the baseline without logging);
 - ``write``: :func:`trapctl.runs.write_run` alone on that trace (summary + the files);
 - ``run C2``: the same run with the fixed-gain controller (a baseline without the NLP).
 
@@ -34,7 +34,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from benchlib import CONFIGS, Goal, at_least, machine, print_goals, stats, timed, write_json  # noqa: E402
 
 from trapctl.runs import LOG_FILE, run_experiment, write_run  # noqa: E402
-from trapctl.simulate import simulate  # noqa: E402
+from trapctl.closedloop import simulate  # noqa: E402
 from trapctl.spec import Experiment, load_spec  # noqa: E402
 
 PLANTS = ("kinematic", "pioneer3at")
@@ -136,7 +136,7 @@ def profile_run(exp: Experiment, out: Path) -> dict[str, Any]:
             for (f, _l, n), (_cc, _nc, _tt, ct, _c) in entries.items()
             if any(suffix in _norm(f) for suffix, names in specs if n in names)
         )
-    sim = sum(ct for (f, _l, n), (*_x, ct, _c) in entries.items() if _norm(f).endswith("trapctl/simulate.py") and n == "simulate")
+    sim = sum(ct for (f, _l, n), (*_x, ct, _c) in entries.items() if _norm(f).endswith("trapctl/closedloop.py") and n == "simulate")
     groups["closed loop (simulate.py bookkeeping, reference, setup)"] = max(0.0, sim - groups["controller"] - groups["plant"])
     groups["other (run folder, temp dir, rename)"] = max(0.0, total - sum(groups.values()))
     top = sorted(

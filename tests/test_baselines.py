@@ -18,7 +18,7 @@ import pytest
 from trapctl.controllers.fuzzy import TURN_TABLE, infer, memberships
 from trapctl.controllers.tanh_sat import command_bound
 from trapctl.errors import SpecError
-from trapctl.simulate import simulate
+from trapctl.closedloop import simulate
 from trapctl.spec import C4Controller, TanhController, parse_spec
 from trapctl.trace import Trace
 

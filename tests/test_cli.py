@@ -71,7 +71,8 @@ def test_run_writes_the_four_files_and_inspect_recomputes_the_summary(cli, tmp_p
     r = cli(["run", str(CONFIGS / "square.yaml"), *SHORT], tmp_path)
     assert r.exit_code == 0, r.stderr
     (folder,) = run_folders(tmp_path)
-    assert folder.name.endswith("-square-c1") and len(folder.name.split("-")[0]) == 8
+    # the name says what --set changed (issue 9): -<field>=<value> after <name>-<controller>
+    assert folder.name.endswith("-square-c1-duration=5") and len(folder.name.split("-")[0]) == 8
     assert sorted(p.name for p in folder.iterdir()) == ["run.mcap", "spec.yaml", "summary.json", "timing.json"]
     assert str(folder.relative_to(tmp_path)) in r.stdout and "ise" in r.stdout
     summary = json.loads((folder / "summary.json").read_text())
@@ -136,12 +137,12 @@ def test_out_is_refused_without_force_and_replaced_with_it(tmp_path: Path) -> No
 
 def test_interrupted_or_failed_run_leaves_no_folder(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     import trapctl.mcaplog
-    import trapctl.simulate
+    import trapctl.closedloop
 
     def interrupt(*args: object, **kwargs: object) -> None:
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(trapctl.simulate, "simulate", interrupt)
+    monkeypatch.setattr(trapctl.closedloop, "simulate", interrupt)
     r = invoke_runner(["run", str(CONFIGS / "circle.yaml"), *SHORT], tmp_path)
     assert r.exit_code == 130 and r.stderr.strip() == "trapctl: interrupted"
     assert run_folders(tmp_path) == []

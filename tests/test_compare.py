@@ -11,7 +11,7 @@ from mcap.reader import make_reader
 
 from trapctl.compare import compare_runs, comparison_rows, run_comparison, with_controller
 from trapctl.errors import SpecError
-from trapctl.simulate import simulate
+from trapctl.closedloop import simulate
 
 from conftest import paper_experiment
 

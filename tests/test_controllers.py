@@ -10,7 +10,7 @@ import pytest
 from trapctl.controllers.trapezoidal import gain_problem
 from trapctl.gains import evaluate
 from trapctl.reference import sample_reference
-from trapctl.simulate import simulate
+from trapctl.closedloop import simulate
 from trapctl.spec import parse_spec
 
 
@@ -120,3 +120,23 @@ def test_robot_facing_away_turns_around() -> None:
                              duration=60.0))
     assert tr.e_norm[-1] < 1e-3
     assert abs(tr.theta[-1] - tr.theta_ref[-1]) < 1e-2
+
+
+def test_tanh_docstring_describes_trapctls_eight_truthfully() -> None:
+    # Issue 9, item 14: the tuning is on trapctl's default eight, not "the paper's eight"; and
+    # the numbers it quotes for that eight hold (recomputed here from the reference).
+    import numpy as np
+
+    from trapctl.controllers import tanh_sat
+    from trapctl.reference import sample_reference
+    from trapctl.spec import EightTrajectory, TanhController
+
+    doc = " ".join((tanh_sat.__doc__ or "").split())
+    assert "paper's eight" not in doc
+    assert "B = 1.0 m" in doc and "period 60 s" in doc and "configs/eight.yaml" in doc
+    eight = EightTrajectory()
+    assert (eight.amplitude_x, eight.amplitude_y, eight.period) == (1.5, 1.0, 60.0)
+    ref = sample_reference(eight, 0.01, 6001)
+    a = TanhController().a
+    assert round(float(np.min(ref.v)), 3) == 0.107 and round(float(np.max(np.abs(ref.w))), 2) == 0.42
+    assert round(float(np.max(np.hypot(ref.v, a * ref.w))), 3) == 0.476

@@ -14,7 +14,7 @@ import pytest
 from trapctl.controllers.trapezoidal import gain_problem
 from trapctl.gains import GainProblem, evaluate, solve_exact, solve_fallback, solve_slsqp
 from trapctl.reference import sample_reference
-from trapctl.simulate import simulate
+from trapctl.closedloop import simulate
 
 from conftest import PAPER_SCENARIOS, paper_experiment
 

@@ -223,10 +223,10 @@ def test_ctrl_c_inside_exec_code_still_exits_130(tmp_path: Path) -> None:
     methods, so a Ctrl-C during any lazy import hits this (1 run in ~30 of the test above).
     Made deterministic here, through ``-m`` as ``python -m trapctl`` runs."""
     (tmp_path / "interrupted_trapctl.py").write_text(
-        "import trapctl.simulate, trapctl.cli\n"
+        "import trapctl.closedloop, trapctl.cli\n"
         "def interrupted(*a, **k):\n"
         "    exec('raise KeyboardInterrupt')\n"
-        "trapctl.simulate.simulate = interrupted\n"
+        "trapctl.closedloop.simulate = interrupted\n"
         "trapctl.cli.main()\n"
     )
     (tmp_path / "spec.yaml").write_text("duration: 1\nrobot: {model: kinematic}\n")

@@ -130,7 +130,7 @@ def test_per_sample_values_equal_the_trace_through_the_mcap_reader(trace: Trace,
 
 
 def test_trace_from_simulate_round_trips(tmp_path: Path) -> None:
-    from trapctl.simulate import simulate
+    from trapctl.closedloop import simulate
 
     exp = parse_spec({"name": "sim", "duration": 3.0, "trajectory": {"type": "square"}})
     trace = simulate(exp)
@@ -389,7 +389,7 @@ def test_non_finite_value_names_sample_time_topic_and_field(
 def test_robot_path_stays_bounded_and_spans_the_whole_run(tmp_path: Path) -> None:
     """A long run: the trail is halved and sampled half as often at each overflow, so every
     /robot/path message is bounded, starts at the start, ends at the robot, evenly spaced."""
-    from trapctl.simulate import simulate
+    from trapctl.closedloop import simulate
 
     exp = parse_spec({"name": "long", "duration": 2000.0, "trajectory": {"type": "circle"},
                       "robot": {"model": "kinematic"}})

@@ -55,6 +55,26 @@ def _check_installed(env: Path, tmp_path: Path) -> None:
     _run([str(bindir / "trapctl"), "inspect", "r"], cwd=tmp_path)
 
 
+def _check_figures(env: Path, tmp_path: Path) -> None:
+    """The README's figure commands work after a plain install (issue 9: matplotlib was an
+    extra that the README never installed, so `plot` and `compare` exited 1)."""
+    bindir = env / ("Scripts" if sys.platform == "win32" else "bin")
+    _run([str(bindir / "trapctl"), "plot", "r"], cwd=tmp_path)
+    assert (tmp_path / "r" / "velocities.png").read_bytes()[:4] == b"\x89PNG"
+    _run([str(bindir / "trapctl"), "compare", "r", "--out", "cmp", "-q"], cwd=tmp_path)
+    assert (tmp_path / "cmp" / "ise.png").is_file()
+
+
+def test_wheel_requires_matplotlib_unconditionally(wheel: Path) -> None:
+    import zipfile
+
+    with zipfile.ZipFile(wheel) as z:
+        (meta,) = [n for n in z.namelist() if n.endswith(".dist-info/METADATA")]
+        lines = z.read(meta).decode("utf-8").splitlines()
+    requires = [ln for ln in lines if ln.startswith("Requires-Dist: matplotlib")]
+    assert requires and not any("extra ==" in ln for ln in requires), requires
+
+
 def test_wheel_installs_without_deps_and_runs(wheel: Path, tmp_path: Path) -> None:
     env = tmp_path / "env"
     venv.EnvBuilder(with_pip=False).create(env)
@@ -78,3 +98,4 @@ def test_wheel_installs_with_deps_in_a_clean_venv(wheel: Path, tmp_path: Path) -
     work = tmp_path / "work"
     work.mkdir()
     _check_installed(env, work)
+    _check_figures(env, work)

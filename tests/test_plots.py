@@ -18,7 +18,7 @@ from matplotlib.patches import Rectangle  # noqa: E402
 from trapctl import plots  # noqa: E402
 from trapctl.errors import OutputError  # noqa: E402
 from trapctl.metrics import ise  # noqa: E402
-from trapctl.simulate import simulate  # noqa: E402
+from trapctl.closedloop import simulate  # noqa: E402
 from trapctl.trace import Trace  # noqa: E402
 
 from conftest import paper_experiment  # noqa: E402
@@ -156,21 +156,31 @@ def test_velocities_figure_data(traces: dict[str, Trace]) -> None:
     # could tell the series apart)
     assert not np.array_equal(tr.w_cmd, tr.w) and not np.array_equal(tr.w, tr.w_robot)
     lim = tr.experiment.limits
-    for q, limit in (("V", lim.v_max), ("W", lim.w_max)):
-        for sign, s in ((1.0, "+"), (-1.0, "-")):
+    # A limit is drawn on each side the data reaches: V of the eight is >= 0 (only +V_max),
+    # W turns both ways (both).
+    assert np.min(tr.v) >= 0 and np.min(tr.w) < 0 < np.max(tr.w)
+    for q, limit, signs in (("V", lim.v_max, "+"), ("W", lim.w_max, "+-")):
+        for s in signs:
             ys = xy(lines[f"limit/{q}/{s}"])[:, 1]
-            assert np.all(ys == sign * limit)
+            assert np.all(ys == (1.0 if s == "+" else -1.0) * limit)
             assert lines[f"limit/{q}/{s}"].get_linestyle() == "--"
+    assert "limit/V/-" not in lines
     with pytest.raises(ValueError, match="one run"):
         plots.figure_velocities(traces)
 
 
 def test_velocity_comparison_figure_data(traces: dict[str, Trace]) -> None:
-    lines = lines_by_gid(plots.figure_velocity_comparison(traces))
+    fig = plots.figure_velocity_comparison(traces)
+    lines = lines_by_gid(fig)
     for label, tr in traces.items():
-        assert np.array_equal(xy(lines[f"v/{label}"]), np.column_stack([tr.t, tr.v]))
-        assert np.array_equal(xy(lines[f"w/{label}"]), np.column_stack([tr.t, tr.w]))
+        # commanded (before clipping), applied and achieved, per controller (issue 9)
+        for q in ("v", "w"):
+            for series in (f"{q}_cmd", q, f"{q}_robot"):
+                assert np.array_equal(xy(lines[f"{series}/{label}"]), np.column_stack([tr.t, getattr(tr, series)]))
     assert np.all(xy(lines["limit/W/-"])[:, 1] == -0.5)
+    # one row per controller, V and W side by side, one y scale per column
+    assert len(fig.axes) == 2 * len(traces)
+    assert len({ax.get_ylim() for ax in fig.axes[0::2]}) == 1 and len({ax.get_ylim() for ax in fig.axes[1::2]}) == 1
 
 
 def test_gains_figure_data(traces: dict[str, Trace]) -> None:
@@ -196,8 +206,18 @@ def test_ise_figure_bar_heights(traces: dict[str, Trace]) -> None:
         expected = tr.experiment.sample_time * float(np.sum(tr.e_x**2 + tr.e_y**2))  # eq. (28)
         assert bars[f"ise/{label}"].get_height() == ise(tr)
         assert bars[f"ise/{label}"].get_height() == pytest.approx(expected, rel=1e-12)
-    assert [t.get_text() for t in ax.get_xticklabels()] == list(traces)
     assert plots.prepare_ise(traces) == {k: ise(tr) for k, tr in traces.items()}
+
+
+def test_ise_bars_are_in_rank_order(traces: dict[str, Trace]) -> None:
+    # insertion order worst first: the bars must still go lowest ISE first
+    worst_first = dict(sorted(traces.items(), key=lambda kv: -ise(kv[1])))
+    ranked = sorted(traces, key=lambda k: ise(traces[k]))
+    assert ranked != list(worst_first)
+    (ax,) = plots.figure_ise(worst_first).axes
+    assert [t.get_text() for t in ax.get_xticklabels()] == ranked
+    bars = [p for p in ax.patches if isinstance(p, Rectangle) and p.get_gid()]
+    assert [b.get_gid() for b in sorted(bars, key=lambda b: b.get_x())] == [f"ise/{k}" for k in ranked]
 
 
 def test_prepare_functions_return_the_trace_arrays(traces: dict[str, Trace]) -> None:
@@ -226,6 +246,139 @@ def test_missing_matplotlib_names_the_install_command(
 ) -> None:
     for name in ("matplotlib", "matplotlib.figure", "matplotlib.backends.backend_agg"):
         monkeypatch.setitem(sys.modules, name, None)  # makes `import matplotlib` fail
-    with pytest.raises(plots.PlotDependencyError, match=r"pip install 'trapctl\[plot\]'"):
+    with pytest.raises(plots.PlotDependencyError, match=r"pip install matplotlib"):
         plots.plot_run(traces["C1"], tmp_path)
     assert issubclass(plots.PlotDependencyError, ImportError)
+
+
+# --- issue 9: e_θ, transient panels, axes scaled to the data, legends off the data, formats --
+
+
+@pytest.fixture(scope="module")
+def long_trace() -> Trace:
+    # 40 s: long enough for the transient column (runs longer than 2 × 15 s)
+    return simulate(paper_experiment("eight", controller={"variant": "c2"}, model="pioneer3at", duration=40.0))
+
+
+def test_errors_figure_has_an_e_theta_panel(traces: dict[str, Trace]) -> None:
+    tr = traces["C1"]
+    fig = plots.figure_errors(tr)
+    lines = lines_by_gid(fig)
+    # θ_ref − θ wrapped to (−π, π], computed here independently with atan2
+    d = tr.theta_ref - tr.theta
+    wrapped = np.arctan2(np.sin(d), np.cos(d))
+    got = xy(lines["e_theta/C1"])
+    assert np.array_equal(got[:, 0], tr.t)
+    assert np.allclose(got[:, 1], wrapped, atol=1e-12, rtol=0)
+    assert float(np.max(np.abs(wrapped))) > 0.5  # the fixture does turn: the panel is not flat
+    assert any("e_θ" in ax.get_ylabel() for ax in fig.axes)
+
+
+def test_transient_panels_zoom_on_the_first_15_s(long_trace: Trace, traces: dict[str, Trace]) -> None:
+    tr = long_trace
+    first = tr.t <= 15.0
+    for fig, gid, series in (
+        (plots.figure_errors(tr), "e_norm/C2", tr.e_norm),
+        (plots.figure_velocities(tr), "w/C2", tr.w),
+        (plots.figure_error_component({"C2": tr}, "x"), "abs_e_x/C2", np.abs(tr.e_x)),
+    ):
+        lines = lines_by_gid(fig)
+        zoom = lines[f"transient/{gid}"]
+        assert np.array_equal(xy(zoom), np.column_stack([tr.t, series]))  # the same data, zoomed
+        ax = zoom.axes
+        assert ax.get_xlim() == (0.0, 15.0)
+        lo, hi = ax.get_ylim()
+        shown = series[first]
+        assert lo <= float(np.min(shown)) and hi >= float(np.max(shown))
+        assert lines[gid].axes.get_xlim()[1] >= float(tr.t[-1])  # the whole run beside it
+    # a 20 s run has no transient column: it is all transient
+    assert not [g for g in lines_by_gid(plots.figure_errors(traces["C1"])) if g.startswith("transient/")]
+
+
+def test_velocity_axes_are_scaled_to_the_data_and_the_limits(long_trace: Trace) -> None:
+    tr = long_trace
+    fig = plots.figure_velocities(tr)
+    lines = lines_by_gid(fig)
+    v_ax, w_ax = lines["v/C2"].axes, lines["w/C2"].axes
+    lim = tr.experiment.limits
+    for ax, q, limit in ((v_ax, "v", lim.v_max), (w_ax, "w", lim.w_max)):
+        lo, hi = ax.get_ylim()
+        shown = np.concatenate([getattr(tr, q), getattr(tr, f"{q}_robot"), getattr(tr, f"{q}_ref")])
+        assert lo <= float(np.min(shown)) and hi >= float(np.max(shown))  # every series fits
+        assert hi >= limit  # and the limit it reaches
+        # not more than the data, the reachable limits and the capped command ask for, +10 %
+        cap = 1.6 * limit
+        cmd = np.clip(getattr(tr, f"{q}_cmd"), -cap, cap)
+        top = max(float(np.max(shown)), float(np.max(cmd)), limit)
+        assert hi <= top + 0.1 * (top - lo)
+    # V is never negative here: the axis is not symmetric, it stops just below 0
+    assert float(np.min(tr.v)) >= 0.0 and float(np.min(tr.v_robot)) >= 0.0
+    lo, hi = v_ax.get_ylim()
+    assert -0.1 * hi < lo <= 0.0 < hi
+    # the robot's achieved V overshoots V_max (the velocity loop), and the figure shows it
+    assert float(np.max(tr.v_robot)) > lim.v_max >= float(np.max(tr.v))
+
+
+def test_velocity_range_rule() -> None:
+    lo, hi, signs = plots.velocity_range(0.5, [np.array([0.0, 0.2, 0.4])])
+    assert signs == (1.0,) and lo < 0 < 0.5 < hi and lo > -0.1
+    lo, hi, signs = plots.velocity_range(0.5, [np.array([-0.3, 0.1])], [np.array([17.0])])
+    assert signs == (1.0, -1.0) and lo < -0.5 and 0.8 <= hi < 0.9  # the command capped at 1.6 × 0.5
+
+
+def test_gains_legend_is_off_the_data(traces: dict[str, Trace]) -> None:
+    fig = plots.figure_gains(traces)
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    legends = [ax.get_legend() for ax in fig.axes if ax.get_legend() is not None]
+    assert legends
+    for ax in fig.axes:
+        box = ax.get_window_extent(renderer)
+        for leg in legends:
+            assert not box.overlaps(leg.get_window_extent(renderer)), "legend drawn over the data"
+
+
+@pytest.mark.parametrize("fmt, magic", [("svg", b"<?xml"), ("pdf", b"%PDF")])
+def test_plot_run_formats_are_reproducible(traces: dict[str, Trace], tmp_path: Path, fmt: str,
+                                           magic: bytes) -> None:
+    a = plots.plot_run(traces["C1"], tmp_path / "a", fmt=fmt)
+    b = plots.plot_run(traces["C1"], tmp_path / "b", fmt=fmt)
+    assert [f.name for f in a] == [Path(n).with_suffix(f".{fmt}").name for n in plots.RUN_FIGURES]
+    for fa, fb in zip(a, b):
+        assert fa.read_bytes()[:5].startswith(magic)
+        assert fa.read_bytes() == fb.read_bytes()  # no date, no random ids
+    with pytest.raises(ValueError, match="format"):
+        plots.plot_run(traces["C1"], tmp_path / "c", fmt="bmp")
+
+
+def test_dpi_sets_the_png_resolution(traces: dict[str, Trace], tmp_path: Path) -> None:
+    fig = plots.figure_ise(traces)
+    wi, hi = fig.get_size_inches()
+    (path,) = [f for f in plots.plot_comparison(traces, tmp_path, dpi=50) if f.name == "ise.png"]
+    assert png_size(path) == (round(wi * 50), round(hi * 50))
+
+
+def test_plot_and_compare_take_format_and_dpi(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from trapctl.cli import app
+
+    root = Path(__file__).resolve().parents[1]
+    runner = CliRunner()
+    r = runner.invoke(app, ["run", str(root / "configs" / "circle.yaml"), "--set", "duration=3",
+                            "--out", str(tmp_path / "run"), "-q"])
+    assert r.exit_code == 0, r.stderr
+    r = runner.invoke(app, ["plot", str(tmp_path / "run"), "--format", "svg", "--out", str(tmp_path / "svg")])
+    assert r.exit_code == 0, r.stderr
+    assert sorted(p.suffix for p in (tmp_path / "svg").iterdir()) == [".svg"] * 4
+    r = runner.invoke(app, ["plot", str(tmp_path / "run"), "--dpi", "40", "--out", str(tmp_path / "png")])
+    assert r.exit_code == 0, r.stderr
+    assert png_size(tmp_path / "png" / "paths.png") == (9 * 40, 6 * 40)
+    r = runner.invoke(app, ["compare", str(tmp_path / "run"), "--format", "pdf", "--out", str(tmp_path / "cmp")])
+    assert r.exit_code == 0, r.stderr
+    assert sorted(p.name for p in (tmp_path / "cmp").glob("*.pdf")) == sorted(
+        Path(n).with_suffix(".pdf").name for n in plots.COMPARISON_FIGURES)
+    for bad in (["--format", "bmp"], ["--dpi", "0"]):
+        r = runner.invoke(app, ["plot", str(tmp_path / "run"), *bad, "--out", str(tmp_path / "bad")])
+        assert r.exit_code == 2 and r.stderr.count("\n") == 1 and bad[0] in r.stderr
+        assert not (tmp_path / "bad").exists()

@@ -684,12 +684,12 @@ def test_the_message_stays_short_for_many_problems(tmp_path: Path) -> None:
 
 def test_an_internal_error_is_one_line_not_a_traceback(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     # The safety net of the CLI's one handler: a bug is still one line and exit code 1.
-    import trapctl.simulate
+    import trapctl.closedloop
 
     def broken(*args: object, **kwargs: object) -> None:
         raise ZeroDivisionError("float division by zero\n  in a place that should not divide")
 
-    monkeypatch.setattr(trapctl.simulate, "simulate", broken)
+    monkeypatch.setattr(trapctl.closedloop, "simulate", broken)
     r = invoke(["run", str(ROOT / "configs" / "circle.yaml"), "--set", "duration=1"], tmp_path)
     assert_one_line(r, 1, ["internal error", "ZeroDivisionError", "float division by zero", "report"])
     nothing_written(tmp_path)
@@ -913,7 +913,7 @@ def run_batch(variant: str, start: int, stop: int, max_duration: float, max_samp
     """
     from trapctl.mcaplog import read_trace, write_trace
     from trapctl.runs import build_summary
-    from trapctl.simulate import simulate
+    from trapctl.closedloop import simulate
 
     index = VARIANTS.index(variant)
     failures: list[str] = []
@@ -1011,7 +1011,7 @@ def test_the_generator_covers_what_the_issue_lists() -> None:
 
 @pytest.mark.parametrize("k_bounds", [[0.32, 0.999999999], [0.3217020128753311, 0.999999999]])
 def test_c1_gains_stay_inside_the_box(k_bounds: list[float]) -> None:
-    from trapctl.simulate import simulate
+    from trapctl.closedloop import simulate
 
     # A reference 10x faster than v_max: every sample is infeasible and takes the fallback.
     exp = parse_spec({"duration": 1, "limits": {"v_max": 0.1}, "trajectory": {"type": "line", "speed": 1.0},
@@ -1022,7 +1022,7 @@ def test_c1_gains_stay_inside_the_box(k_bounds: list[float]) -> None:
 
 
 def test_c1_slsqp_with_equal_k_bounds() -> None:
-    from trapctl.simulate import simulate
+    from trapctl.closedloop import simulate
 
     exp = parse_spec({"duration": 1.0, "controller": {"variant": "c1", "solver": "slsqp", "k_bounds": [0.95, 0.95]},
                       "robot": {"model": "kinematic"}})

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from trapctl.errors import RunError, SpecError
-from trapctl.simulate import clip
+from trapctl.closedloop import clip
 from trapctl.spec import Experiment, apply_overrides, load_spec, parse_spec
 
 

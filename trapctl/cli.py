@@ -211,12 +211,14 @@ def run(
 
     Example: trapctl run configs/circle.yaml --controller c2 --set duration=30
     """
-    from trapctl.runs import DEFAULT_ROOT, run_experiment
+    from trapctl.runs import DEFAULT_ROOT, override_tag, run_experiment
     from trapctl.spec import load_spec
 
-    experiment = load_spec(spec, _overrides(controller, seed, set_))
+    overrides = _overrides(controller, seed, set_)
+    experiment = load_spec(spec, overrides)
+    tag = override_tag(overrides)  # the folder name says what --set/--seed changed
     if quiet:
-        result = run_experiment(experiment, out=out, root=DEFAULT_ROOT, force=force)
+        result = run_experiment(experiment, out=out, root=DEFAULT_ROOT, force=force, tag=tag)
         typer.echo(str(result.path))
         return
     from rich.table import Table
@@ -246,9 +248,10 @@ def run(
                 root=DEFAULT_ROOT,
                 force=force,
                 progress=lambda done, total: bar.update(task, completed=done, total=total),
+                tag=tag,
             )
     else:
-        result = run_experiment(experiment, out=out, root=DEFAULT_ROOT, force=force)
+        result = run_experiment(experiment, out=out, root=DEFAULT_ROOT, force=force, tag=tag)
     table = Table(title=f"{experiment.name} · {experiment.controller.variant}", title_justify="left")
     table.add_column("figure")
     table.add_column("value", justify="right")
@@ -459,6 +462,26 @@ def _print_inspect(
 # --- compare, plot ---------------------------------------------------------------------
 
 
+_FORMAT_OPTION = typer.Option(
+    "--format", help="Figure file format: png, svg or pdf.", show_default=True
+)
+_DPI_OPTION = typer.Option(
+    "--dpi", help="Resolution of the figures, dots per inch \\[default: 120].", show_default=False
+)
+
+
+def _figure_options(fig_format: str, dpi: float | None) -> tuple[str, float | None]:
+    """--format and --dpi, checked before any work starts."""
+    from trapctl.errors import SpecError
+
+    fmt = fig_format.strip().lower().lstrip(".")
+    if fmt not in ("png", "svg", "pdf"):
+        raise SpecError(f"--format {fig_format}: expected png, svg or pdf")
+    if dpi is not None and not (math.isfinite(dpi) and 10 <= dpi <= 2400):
+        raise SpecError(f"--dpi {dpi:g}: expected a resolution between 10 and 2400 dots per inch")
+    return fmt, dpi
+
+
 def _print_rows(rows: list[dict[str, Any]], title: str) -> None:
     from rich.table import Table
 
@@ -501,8 +524,10 @@ def compare(
     force: Annotated[
         bool, typer.Option("--force", "-f", help="Replace an existing --out; compare runs of different scenarios.")
     ] = False,
-    plots: Annotated[bool, typer.Option("--plots/--no-plots", help="Write the figures (PNG).")] = True,
+    plots: Annotated[bool, typer.Option("--plots/--no-plots", help="Write the figures.")] = True,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Print only the folder.")] = False,
+    fig_format: Annotated[str, _FORMAT_OPTION] = "png",
+    dpi: Annotated[float | None, _DPI_OPTION] = None,
 ) -> None:
     """Compare controllers on one scenario: ranked table (ISE eq. 28 and the rest) and figures.
 
@@ -517,13 +542,19 @@ def compare(
     from trapctl.compare import compare_runs, run_comparison
     from trapctl.errors import SpecError
 
+    fig_format, dpi = _figure_options(fig_format, dpi)
+
     specs = [t for t in targets if t.suffix in (".yaml", ".yml") or t.is_file() and t.suffix != ".mcap"]
     if specs and len(targets) > 1:
         raise SpecError("compare: give either one spec or run folders, not both")
     if specs:
         from trapctl.spec import load_spec
 
-        experiment = load_spec(specs[0], _overrides(None, seed, set_))
+        from trapctl.runs import override_tag
+
+        overrides = _overrides(None, seed, set_)
+        experiment = load_spec(specs[0], overrides)
+        tag = override_tag(overrides)
         variants = [v.strip() for v in controllers.split(",") if v.strip()]
         known = set(_variants())
         unknown = [v for v in variants if v not in known]
@@ -540,14 +571,16 @@ def compare(
                 result = run_comparison(
                     experiment, variants, out=out, force=force, figures=plots,
                     progress=lambda v, d, t: bar.update(tasks[v], completed=d, total=t),
+                    fig_format=fig_format, dpi=dpi, tag=tag,
                 )
         else:
-            result = run_comparison(experiment, variants, out=out, force=force, figures=plots)
+            result = run_comparison(experiment, variants, out=out, force=force, figures=plots,
+                                    fig_format=fig_format, dpi=dpi, tag=tag)
         title = f"{experiment.name}: {len(variants)} controllers, ranked by ISE"
     else:
         if set_ or seed is not None:
             raise SpecError("compare: --set and --seed apply to a spec, not to finished runs")
-        result = compare_runs(targets, out=out, force=force, figures=plots)
+        result = compare_runs(targets, out=out, force=force, figures=plots, fig_format=fig_format, dpi=dpi)
         title = f"{len(targets)} runs (from their logs), ranked by ISE"
     if quiet:
         typer.echo(str(result.path))
@@ -566,17 +599,20 @@ def _variants() -> list[str]:
 @_handled
 def plot(
     run_dir: Annotated[Path, typer.Argument(help="A finished run folder.", show_default=False)],
-    out: Annotated[Path | None, typer.Option("--out", "-o", help="Folder for the PNGs [default: the run folder].")] = None,
+    out: Annotated[Path | None, typer.Option("--out", "-o", help="Folder for the figures [default: the run folder].")] = None,
+    fig_format: Annotated[str, _FORMAT_OPTION] = "png",
+    dpi: Annotated[float | None, _DPI_OPTION] = None,
 ) -> None:
-    """Draw a run's figures (paths, errors, V and W, gains) from its log, as PNG files.
+    """Draw a run's figures (paths, errors, V and W, gains) from its log.
 
-    Example: trapctl plot runs/20250101-120000-circle-r1.5-c1
+    Example: trapctl plot runs/20250101-120000-circle-r1.5-c1 --format pdf
     """
     from trapctl.compare import load_runs
     from trapctl.plots import plot_run
 
+    fig_format, dpi = _figure_options(fig_format, dpi)
     trace = next(iter(load_runs([run_dir]).values()))
-    for path in plot_run(trace, out or run_dir):
+    for path in plot_run(trace, out or run_dir, fmt=fig_format, dpi=dpi):
         typer.echo(str(path))
 
 

@@ -154,10 +154,10 @@ def _write_tables(folder: Path, rows: list[dict[str, Any]], title: str, meta: di
     return out
 
 
-def _figures(folder: Path, traces: dict[str, Trace]) -> list[Path]:
+def _figures(folder: Path, traces: dict[str, Trace], fmt: str = "png", dpi: float | None = None) -> list[Path]:
     from trapctl.plots import plot_comparison
 
-    return list(plot_comparison(traces, folder))
+    return list(plot_comparison(traces, folder, fmt=fmt, dpi=dpi))
 
 
 def _write_log(folder: Path, traces: dict[str, Trace]) -> Path:
@@ -169,16 +169,19 @@ def _write_log(folder: Path, traces: dict[str, Trace]) -> Path:
     return path
 
 
-def _new_folder(out: str | Path | None, root: str | Path, name: str, force: bool) -> tuple[Path, Path]:
-    """(final, temporary sibling) for a compare folder written atomically."""
+def _new_folder(
+    out: str | Path | None, root: str | Path, name: str, force: bool, tag: str = ""
+) -> tuple[Path, Path]:
+    """(final, temporary sibling) for a compare folder written atomically; ``tag`` (from
+    :func:`trapctl.runs.override_tag`) ends an automatic name."""
     from trapctl.runs import PARTIAL_PREFIX
 
     if out is None:
         stamp = datetime.now(timezone.utc).strftime("%Y%m%d-%H%M%S")
-        final = Path(root) / f"{stamp}-{name}-compare"
+        final = Path(root) / f"{stamp}-{name}-compare{tag}"
         k = 2
         while final.exists():
-            final = Path(root) / f"{stamp}-{name}-compare-{k}"
+            final = Path(root) / f"{stamp}-{name}-compare{tag}-{k}"
             k += 1
     else:
         final = Path(out)
@@ -217,10 +220,14 @@ def run_comparison(
     force: bool = False,
     progress: Progress | None = None,
     figures: bool = True,
+    fig_format: str = "png",
+    dpi: float | None = None,
+    tag: str = "",
 ) -> Comparison:
     """Run every controller in ``variants`` on ``experiment``'s scenario and write the compare folder.
 
-    ``progress(variant, done, total)`` reports each controller's simulation.
+    ``progress(variant, done, total)`` reports each controller's simulation. ``fig_format``
+    (png, svg, pdf) and ``dpi`` are the figures'; ``tag`` ends an automatic folder name.
     """
     from trapctl.runs import lock_partial, run_experiment
 
@@ -229,7 +236,7 @@ def run_comparison(
     if len(set(variants)) != len(variants):
         raise SpecError(f"--controllers: each variant once, got {','.join(variants)}")
     exps = {v: with_controller(experiment, v) for v in variants}
-    final, tmp = _new_folder(out, root, experiment.name, force)
+    final, tmp = _new_folder(out, root, experiment.name, force, tag)
     try:
         with lock_partial(tmp):  # `trapctl clean` leaves a compare that is still running alone
             traces: dict[str, Trace] = {}
@@ -238,7 +245,8 @@ def run_comparison(
                 res = run_experiment(exp, out=tmp / v, progress=cb)
                 traces[v] = res.trace
             meta = {"scenario": experiment.name, "source": "spec", "controllers": list(variants)}
-            return _finish(tmp, final, force, traces, f"Comparison: {experiment.name}", meta, figures)
+            return _finish(tmp, final, force, traces, f"Comparison: {experiment.name}", meta, figures,
+                           fig_format, dpi)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
@@ -246,14 +254,14 @@ def run_comparison(
 
 def _finish(
     tmp: Path, final: Path, force: bool, traces: dict[str, Trace], title: str,
-    meta: dict[str, Any], figures: bool,
+    meta: dict[str, Any], figures: bool, fig_format: str = "png", dpi: float | None = None,
 ) -> Comparison:
     """Write the table, compare.mcap and figures into ``tmp``, then move it to ``final``."""
     rows = comparison_rows(traces)
     files = _write_tables(tmp, rows, title, meta)
     files.append(_write_log(tmp, traces))
     if figures:
-        files += _figures(tmp, traces)
+        files += _figures(tmp, traces, fig_format, dpi)
     _place(tmp, final, force)
     files = [final / f.relative_to(tmp) for f in files]
     return Comparison(rows=rows, traces=traces, path=final, files=files)
@@ -289,6 +297,8 @@ def compare_runs(
     root: str | Path = "runs",
     force: bool = False,
     figures: bool = True,
+    fig_format: str = "png",
+    dpi: float | None = None,
 ) -> Comparison:
     """The comparison of finished runs, from their logs; refuses different scenarios unless ``force``."""
     if len(run_dirs) < 1:
@@ -307,7 +317,8 @@ def compare_runs(
     final, tmp = _new_folder(out, root, name, force)
     try:
         meta = {"scenario": name, "source": "logs", "runs": [str(Path(d)) for d in run_dirs]}
-        return _finish(tmp, final, force, traces, f"Comparison: {name} (from logs)", meta, figures)
+        return _finish(tmp, final, force, traces, f"Comparison: {name} (from logs)", meta, figures,
+                       fig_format, dpi)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

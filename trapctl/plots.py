@@ -1,4 +1,4 @@
-"""The paper's figures from one or several Traces, as PNG files (headless, matplotlib).
+"""The paper's figures from one or several Traces, as PNG, SVG or PDF files (headless, matplotlib).
 
 Every figure comes in three layers, so that what is drawn can be checked against the Trace:
 
@@ -6,7 +6,8 @@ Every figure comes in three layers, so that what is drawn can be checked against
 - ``figure_<fig>(traces) -> matplotlib.figure.Figure``: the drawn figure; each plotted series
   carries a ``gid`` naming it (``"robot/C1"``, ``"v_cmd/C1"``, ``"ise/C1"`` …) so tests and
   tools can find it among the artists;
-- ``plot_<fig>(traces, path) -> Path``: draws and saves a PNG (:data:`DPI` dots per inch).
+- ``plot_<fig>(traces, path, dpi=None) -> Path``: draws and saves it; the format follows the
+  suffix of ``path`` (``.png``, ``.svg``, ``.pdf``), at :data:`DPI` dots per inch by default.
 
 ``traces`` is a mapping label → :class:`~trapctl.trace.Trace` (insertion order is the legend
 and colour order) or a single Trace (labelled by its controller variant).
@@ -17,18 +18,23 @@ Figures (paper numbering):
 function               content                                                     paper
 =====================  ==========================================================  ============
 ``paths``              reference and robot paths, equal axes, start points marked  Figs. 2, 7, 14
-``errors``             |e_x|, |e_y| (linear) and ‖e‖ (log) vs time                 Figs. 3, 8
+``errors``             |e_x|, |e_y| (linear), ‖e‖ (log), e_θ vs time               Figs. 3, 8
 ``error_component``    |e_x| or |e_y| vs time, one line per controller             Figs. 15, 16
 ``velocities``         V and W: commanded, applied, achieved, reference, limits    Figs. 4–5, 9–10
-``velocity_comparison`` applied V and W per controller, limits                      —
+``velocity_comparison`` per controller: V and W commanded, applied, achieved         —
 ``gains``              k_v and k_w vs time (with the NLP's box for C1)             Figs. 6, 11
-``ise``                ISE (eq. 28) per controller as bars                         Fig. 17
+``ise``                ISE (eq. 28) per controller as bars, in rank order          Fig. 17
 =====================  ==========================================================  ============
+
+The time figures of a run longer than 30 s get a second column, the transient: the first
+:data:`TRANSIENT_S` s, where the initial error is taken out. Velocity axes are scaled to the
+data and to the limits the data reaches (:func:`velocity_range`), not symmetric. Legends sit
+beside the axes, off the data.
 
 :func:`plot_run` writes a single run's figures, :func:`plot_comparison` a comparison's.
 
-matplotlib is optional (``pip install 'trapctl[plot]'``) and imported only inside the drawing
-functions, so importing this module is cheap. No pyplot: each figure is a
+matplotlib is a dependency of trapctl, imported only inside the drawing functions, so importing
+this module (and ``trapctl --help``) stays cheap. No pyplot: each figure is a
 ``matplotlib.figure.Figure`` rendered by the Agg canvas, so drawing is headless, leaves no
 global state (no backend switch, no open-figure registry) and is safe in worker threads.
 """
@@ -42,6 +48,7 @@ from typing import TYPE_CHECKING, Any, Union
 import numpy as np
 
 from trapctl.errors import OutputError, TrapctlError
+from trapctl.metrics import THRESHOLDS
 from trapctl.metrics import ise as ise_of
 
 if TYPE_CHECKING:
@@ -52,6 +59,10 @@ if TYPE_CHECKING:
 
 __all__ = [
     "DPI",
+    "FORMATS",
+    "TRANSIENT_S",
+    "transient_window",
+    "velocity_range",
     "PlotDependencyError",
     "Traces",
     "prepare_paths",
@@ -94,7 +105,11 @@ _VIEW_FACTOR = 1.6
 # Log-scale floor of the error-norm panel, m (exact zeros are masked by the log axis anyway).
 _LOG_FLOOR = 1e-6
 
-_INSTALL_HINT = "pip install 'trapctl[plot]'"
+_INSTALL_HINT = "pip install matplotlib"
+#: File formats of the saved figures.
+FORMATS = ("png", "svg", "pdf")
+#: Span of the transient panels, s (the first seconds hold all the action on a 90 s run).
+TRANSIENT_S = 15.0
 
 
 class PlotDependencyError(TrapctlError, ImportError):
@@ -157,9 +172,11 @@ def prepare_paths(traces: Traces) -> dict[str, Any]:
 
 
 def prepare_errors(traces: Traces) -> dict[str, dict[str, np.ndarray]]:
-    """Per label: ``t`` (s), ``abs_e_x``, ``abs_e_y``, ``e_norm`` (m) — Figs. 3, 8, 15, 16."""
+    """Per label: ``t`` (s), ``abs_e_x``, ``abs_e_y``, ``e_norm`` (m), ``e_theta`` (θ_ref − θ
+    wrapped to (−π, π], rad) — Figs. 3, 8, 15, 16."""
     return {
-        label: {"t": tr.t, "abs_e_x": np.abs(tr.e_x), "abs_e_y": np.abs(tr.e_y), "e_norm": tr.e_norm}
+        label: {"t": tr.t, "abs_e_x": np.abs(tr.e_x), "abs_e_y": np.abs(tr.e_y), "e_norm": tr.e_norm,
+                "e_theta": tr.e_theta}
         for label, tr in _as_mapping(traces).items()
     }
 
@@ -215,21 +232,34 @@ def _matplotlib() -> tuple[Any, Any]:
         from matplotlib.figure import Figure
     except ImportError:
         raise PlotDependencyError(
-            f"figures need matplotlib, which is not installed; install it with: {_INSTALL_HINT}"
+            f"figures need matplotlib, a dependency of trapctl that is missing from this "
+            f"environment; install it with: {_INSTALL_HINT}"
         ) from None
     return Figure, FigureCanvasAgg
+
+
+def _new_grid(
+    nrows: int, ncols: int = 1, *, height: float, width: float, sharex: Any = True,
+    width_ratios: list[float] | None = None,
+) -> tuple[Figure, list[list[Axes]]]:
+    """A figure on its own Agg canvas and its axes as rows × columns."""
+    Figure, FigureCanvasAgg = _matplotlib()
+    fig = Figure(figsize=(width, height), dpi=DPI, layout="constrained")
+    FigureCanvasAgg(fig)  # the headless Agg canvas, attached to this figure only
+    grid = fig.subplots(nrows, ncols, sharex=sharex, squeeze=False,
+                        gridspec_kw={"width_ratios": width_ratios} if width_ratios else None)
+    rows = [list(r) for r in grid]
+    for row in rows:
+        for ax in row:
+            ax.grid(True, alpha=0.3)
+    return fig, rows
 
 
 def _new_figure(
     nrows: int = 1, *, height: float = 4.2, width: float = 8.0, sharex: bool = True
 ) -> tuple[Figure, list[Axes]]:
-    Figure, FigureCanvasAgg = _matplotlib()
-    fig = Figure(figsize=(width, height), dpi=DPI, layout="constrained")
-    FigureCanvasAgg(fig)  # the headless Agg canvas, attached to this figure only
-    axes = fig.subplots(nrows, 1, sharex=sharex, squeeze=False)[:, 0].tolist()
-    for ax in axes:
-        ax.grid(True, alpha=0.3)
-    return fig, axes
+    fig, rows = _new_grid(nrows, 1, height=height, width=width, sharex=sharex)
+    return fig, [r[0] for r in rows]
 
 
 def _colors(labels: list[str]) -> dict[str, Any]:
@@ -244,6 +274,45 @@ def _scenario_title(ts: dict[str, Trace]) -> str:
     names = sorted({e.name for e in exps})
     models = sorted({e.robot.model for e in exps})
     return f"{', '.join(names)} — plant: {', '.join(models)}"
+
+
+def _legend_outside(ax: Axes, **kw: Any) -> None:
+    """The legend to the right of ``ax``, off the data (constrained layout makes room)."""
+    ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0,
+              fontsize=kw.pop("fontsize", "small"), **kw)
+
+
+def transient_window(t_end: float) -> float | None:
+    """The span of the transient panels, s: the first :data:`TRANSIENT_S` s of a run longer
+    than twice that (the first seconds of a 90 s run hold all the action), else None."""
+    return TRANSIENT_S if t_end > 2.0 * TRANSIENT_S else None
+
+
+def _t_end(ts: dict[str, Trace]) -> float:
+    return max(float(tr.t[-1]) for tr in ts.values())
+
+
+def _in_window(t: np.ndarray, y: np.ndarray, t_max: float | None) -> np.ndarray:
+    return y if t_max is None else y[t <= t_max + 1e-9]
+
+
+def _fit_linear(ax: Axes, values: list[np.ndarray], *, floor: float | None = None) -> None:
+    """y-range: the values with a 6 % margin (``floor``: never below it)."""
+    vals = np.concatenate([np.ravel(v) for v in values if np.size(v)]) if values else np.zeros(1)
+    lo, hi = float(np.min(vals)), float(np.max(vals))
+    pad = 0.06 * (hi - lo) if hi > lo else max(abs(hi), 1e-3) * 0.1
+    lo, hi = lo - pad, hi + pad
+    if floor is not None:
+        lo = max(lo, floor)
+    ax.set_ylim(lo, hi)
+
+
+def _fit_log(ax: Axes, values: list[np.ndarray]) -> None:
+    pos = [v[v > 0] for v in values]
+    lo = min((float(np.min(p)) for p in pos if p.size), default=np.inf)
+    hi = max((float(np.max(p)) for p in pos if p.size), default=0.0)
+    if np.isfinite(lo) and hi > 0:
+        ax.set_ylim(max(lo, _LOG_FLOOR) / 2, hi * 2)
 
 
 def figure_paths(traces: Traces) -> Figure:
@@ -273,75 +342,160 @@ def figure_paths(traces: Traces) -> Figure:
     return fig
 
 
+def _columns(ts: dict[str, Trace]) -> list[tuple[str, float | None]]:
+    """(gid prefix, t_max) of each time column: the whole run, then the transient if any."""
+    zoom = transient_window(_t_end(ts))
+    return [("", None)] + ([("transient/", zoom)] if zoom is not None else [])
+
+
 def figure_errors(traces: Traces) -> Figure:
-    """|e_x| and |e_y| vs time (linear), and ‖e‖ vs time on a log axis."""
+    """|e_x| and |e_y| (linear), ‖e‖ (log) and e_θ vs time; a second column zooms on the
+    transient (the first :data:`TRANSIENT_S` s) when the run is longer than twice that."""
     ts = _as_mapping(traces)
     data = prepare_errors(ts)
-    fig, (ax, axn) = _new_figure(2, height=6.0)
+    cols = _columns(ts)
+    fig, grid = _new_grid(3, len(cols), height=8.0, width=13.0 if len(cols) > 1 else 9.5,
+                          sharex="col", width_ratios=[2.2, 1.0] if len(cols) > 1 else None)
     col = _colors(list(ts))
     one = len(ts) == 1
-    for label, d in data.items():
-        # One run: x and y in two colours; several: a colour per controller, y dashed.
-        cx, cy = ("tab:blue", "tab:orange") if one else (col[label], col[label])
-        ax.plot(d["t"], d["abs_e_x"], color=cx, lw=1.2, label="|e_x|" if one else f"|e_x| {label}",
-                gid=f"abs_e_x/{label}")
-        ax.plot(d["t"], d["abs_e_y"], color=cy, lw=1.2, ls="-" if one else "--",
-                label="|e_y|" if one else f"|e_y| {label}", gid=f"abs_e_y/{label}")
-        axn.plot(d["t"], d["e_norm"], color=col[label] if not one else "tab:purple", lw=1.2,
-                 label=f"‖e‖ {label}", gid=f"e_norm/{label}")
-    for band in (0.05, 0.01):
-        axn.axhline(band, color="gray", ls=":", lw=1.0)
-        axn.annotate(f"{band * 100:g} cm", xy=(1.0, band), xycoords=("axes fraction", "data"),
-                     xytext=(-4, 2), textcoords="offset points", ha="right", fontsize="x-small", color="gray")
-    axn.set_yscale("log")
-    lo = min(float(np.min(d["e_norm"][d["e_norm"] > 0], initial=np.inf)) for d in data.values())
-    hi = max(float(np.max(d["e_norm"])) for d in data.values())
-    if np.isfinite(lo) and hi > 0:
-        axn.set_ylim(max(lo, _LOG_FLOOR) / 2, hi * 2)
-    ax.set_ylabel("|error| [m]")
-    axn.set_ylabel("‖e‖ [m] (log)")
-    axn.set_xlabel("t [s]")
-    ax.set_title(f"Tracking errors\n{_scenario_title(ts)}")
-    ax.legend(loc="upper right", fontsize="small", ncols=2 if not one else 1)
-    axn.legend(loc="upper right", fontsize="small")
+    for c, (prefix, t_max) in enumerate(cols):
+        ax, axn, axt = grid[0][c], grid[1][c], grid[2][c]
+        for label, d in data.items():
+            # One run: x and y in two colours; several: a colour per controller, y dashed.
+            cx, cy = ("tab:blue", "tab:orange") if one else (col[label], col[label])
+            ax.plot(d["t"], d["abs_e_x"], color=cx, lw=1.2, label="|e_x|" if one else f"|e_x| {label}",
+                    gid=f"{prefix}abs_e_x/{label}")
+            ax.plot(d["t"], d["abs_e_y"], color=cy, lw=1.2, ls="-" if one else "--",
+                    label="|e_y|" if one else f"|e_y| {label}", gid=f"{prefix}abs_e_y/{label}")
+            axn.plot(d["t"], d["e_norm"], color=col[label] if not one else "tab:purple", lw=1.2,
+                     label=f"‖e‖ {label}", gid=f"{prefix}e_norm/{label}")
+            axt.plot(d["t"], d["e_theta"], color=col[label] if not one else "tab:green", lw=1.2,
+                     label=f"e_θ {label}", gid=f"{prefix}e_theta/{label}")
+        for band in THRESHOLDS:
+            axn.axhline(band, color="gray", ls=":", lw=1.0)
+            axn.annotate(f"{band * 100:g} cm", xy=(1.0, band), xycoords=("axes fraction", "data"),
+                         xytext=(-4, 2), textcoords="offset points", ha="right", fontsize="x-small",
+                         color="gray")
+        axt.axhline(0.0, color="gray", lw=0.8)
+        axn.set_yscale("log")
+        win = {k: [_in_window(d["t"], d[k], t_max) for d in data.values()]
+               for k in ("abs_e_x", "abs_e_y", "e_norm", "e_theta")}
+        _fit_linear(ax, win["abs_e_x"] + win["abs_e_y"], floor=0.0 if t_max is None else None)
+        if t_max is not None:
+            ax.set_ylim(bottom=0.0)
+        _fit_log(axn, win["e_norm"])
+        _fit_linear(axt, win["e_theta"])
+        if t_max is not None:
+            ax.set_xlim(float(min(d["t"][0] for d in data.values())), t_max)
+            ax.set_title(f"transient: first {t_max:g} s", fontsize="medium")
+        axt.set_xlabel("t [s]")
+    grid[0][0].set_ylabel("|error| [m]")
+    grid[1][0].set_ylabel("‖e‖ [m] (log)")
+    grid[2][0].set_ylabel("e_θ = θ_ref − θ [rad]")
+    if len(cols) > 1:
+        grid[0][0].set_title("whole run", fontsize="medium")
+    fig.suptitle(f"Tracking errors\n{_scenario_title(ts)}")
+    for r in range(3):
+        _legend_outside(grid[r][-1], ncols=1)
     return fig
 
 
 def figure_error_component(traces: Traces, component: str = "x") -> Figure:
-    """|e_x| (``component="x"``, Fig. 15) or |e_y| (``"y"``, Fig. 16) vs time per controller."""
+    """|e_x| (``component="x"``, Fig. 15) or |e_y| (``"y"``, Fig. 16) vs time per controller,
+    with the transient zoomed in a second panel on long runs."""
     if component not in ("x", "y"):
         raise ValueError(f"component must be 'x' or 'y', got {component!r}")
     ts = _as_mapping(traces)
     data = prepare_errors(ts)
-    fig, (ax,) = _new_figure()
+    cols = _columns(ts)
+    fig, grid = _new_grid(1, len(cols), height=4.4, width=12.0 if len(cols) > 1 else 8.5,
+                          sharex=False, width_ratios=[2.2, 1.0] if len(cols) > 1 else None)
     col = _colors(list(ts))
     key = f"abs_e_{component}"
-    for label, d in data.items():
-        ax.plot(d["t"], d[key], color=col[label], lw=1.2, label=label, gid=f"{key}/{label}")
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel(f"|e_{component}| [m]")
-    ax.set_title(f"Absolute tracking error in {component}\n{_scenario_title(ts)}")
-    ax.legend(loc="upper right", fontsize="small")
+    for c, (prefix, t_max) in enumerate(cols):
+        ax = grid[0][c]
+        for label, d in data.items():
+            ax.plot(d["t"], d[key], color=col[label], lw=1.2, label=label, gid=f"{prefix}{key}/{label}")
+        _fit_linear(ax, [_in_window(d["t"], d[key], t_max) for d in data.values()], floor=None)
+        ax.set_ylim(bottom=0.0)
+        ax.set_xlabel("t [s]")
+        if t_max is not None:
+            ax.set_xlim(float(min(d["t"][0] for d in data.values())), t_max)
+            ax.set_title(f"transient: first {t_max:g} s", fontsize="medium")
+    grid[0][0].set_ylabel(f"|e_{component}| [m]")
+    if len(cols) > 1:
+        grid[0][0].set_title("whole run", fontsize="medium")
+    fig.suptitle(f"Absolute tracking error in {component}\n{_scenario_title(ts)}")
+    _legend_outside(grid[0][-1])
     return fig
 
 
-def _limit_lines(ax: Axes, limit: float, name: str) -> None:
-    for sign in (1.0, -1.0):
+def _limit_lines(ax: Axes, limit: float, name: str, signs: tuple[float, ...] = (1.0, -1.0)) -> None:
+    both = len(signs) == 2
+    for k, sign in enumerate(signs):
+        text = f"±{name}_max = {limit:g}" if both else f"{'+' if sign > 0 else '−'}{name}_max = {limit:g}"
         ax.axhline(sign * limit, color="red", ls="--", lw=1.0, gid=f"limit/{name}/{'+' if sign > 0 else '-'}",
-                   label=f"±{name}_max = {limit:g}" if sign > 0 else None)
+                   label=text if k == 0 else None)
 
 
-def _view(ax: Axes, limit: float, shown: list[np.ndarray]) -> None:
-    """y-range: the limits with margin, widened to every series in ``shown``."""
-    hi = max([_VIEW_FACTOR * limit] + [1.05 * float(np.max(np.abs(a))) for a in shown if a.size])
-    ax.set_ylim(-hi, hi)
+def velocity_range(limit: float, shown: list[np.ndarray], commanded: list[np.ndarray] = ()) -> tuple[
+        float, float, tuple[float, ...]]:
+    """The y-range of a velocity panel and the limit lines it draws: (lo, hi, signs).
+
+    Scaled to the data and the limits, not symmetric: the range covers every series in
+    ``shown`` (applied, achieved, reference), the commanded values up to
+    :data:`_VIEW_FACTOR` × the limit (a square corner commands W ≈ 17 rad/s: that stays off
+    scale, and the legend says so), and the limit on each side the data reaches (+limit when
+    some value is > 0, −limit when some value is < 0), with a 6 % margin.
+    """
+    cap = _VIEW_FACTOR * limit
+    vals = [np.ravel(a) for a in shown if np.size(a)]
+    vals += [np.clip(np.ravel(a), -cap, cap) for a in commanded if np.size(a)]
+    allv = np.concatenate(vals) if vals else np.zeros(1)
+    lo, hi = float(np.min(allv)), float(np.max(allv))
+    signs = tuple(s for s, reached in ((1.0, hi > 0), (-1.0, lo < 0)) if reached) or (1.0,)
+    for s in signs:
+        lo, hi = min(lo, s * limit), max(hi, s * limit)
+    pad = 0.06 * (hi - lo)
+    return lo - pad, hi + pad, signs
+
+
+def _velocity_panel(ax: Axes, d: dict[str, Any], q: str, label: str, t_max: float | None,
+                    prefix: str, *, full_labels: bool = True, reference: bool = True) -> float:
+    """Draw one V or W panel (commanded, applied, achieved, reference, limits); return the
+    commanded peak |value| off the axis range (0 when on scale)."""
+    Q = q.upper()
+    unit = "m/s" if q == "v" else "rad/s"
+    lim = d[f"{q}_max"]
+    t = d["t"]
+    cmd = d[f"{q}_cmd"]
+    if reference:
+        ax.plot(t, d[f"{q}_ref"], color="black", lw=1.0, ls=":",
+                label=f"{Q}_ref (reference)" if full_labels else "reference", gid=f"{prefix}{q}_ref/{label}")
+    ax.plot(t, cmd, color="tab:orange", lw=0.9, alpha=0.8,
+            label=f"{Q} commanded (before clipping)" if full_labels else "commanded",
+            gid=f"{prefix}{q}_cmd/{label}")
+    ax.plot(t, d[q], color="tab:blue", lw=1.3,
+            label=f"{Q} applied (after clipping, |{Q}| ≤ {Q}_max)" if full_labels else "applied",
+            gid=f"{prefix}{q}/{label}")
+    ax.plot(t, d[f"{q}_robot"], color="tab:green", lw=1.1, ls="-.",
+            label=f"{Q} achieved by the robot" if full_labels else "achieved by the robot",
+            gid=f"{prefix}{q}_robot/{label}")
+    shown = [_in_window(t, d[k], t_max) for k in (q, f"{q}_robot") + ((f"{q}_ref",) if reference else ())]
+    lo, hi, signs = velocity_range(lim, shown, [_in_window(t, cmd, t_max)])
+    _limit_lines(ax, lim, Q, signs)
+    ax.set_ylim(lo, hi)
+    peak = float(np.max(np.abs(_in_window(t, cmd, t_max))))
+    return peak if (peak > hi or -peak < lo) and peak > _VIEW_FACTOR * lim else 0.0
 
 
 def figure_velocities(traces: Traces) -> Figure:
     """A single run's V and W: commanded, applied, achieved by the robot, reference; limits dashed.
 
-    The commanded velocity may leave the axis range (it is drawn in full; the range is set by
-    the limits, the applied, achieved and reference velocities); the legend then gives its peak.
+    The applied command respects the limits; the robot's achieved velocity (its own velocity
+    loop) may overshoot them. The axes are scaled to the data and the limits; a commanded value
+    beyond :data:`_VIEW_FACTOR` × the limit is off scale, and the legend gives its peak. A
+    second column zooms on the transient on long runs.
     """
     ts = _as_mapping(traces)
     if len(ts) != 1:
@@ -349,64 +503,76 @@ def figure_velocities(traces: Traces) -> Figure:
             "figure_velocities draws one run; use figure_velocity_comparison for several"
         )
     (label, d), = prepare_velocities(ts).items()
-    fig, (axv, axw) = _new_figure(2, height=6.5, width=11.0)
-    for ax, q, unit, lim in ((axv, "v", "m/s", d["v_max"]), (axw, "w", "rad/s", d["w_max"])):
+    cols = _columns(ts)
+    fig, grid = _new_grid(2, len(cols), height=6.8, width=14.0 if len(cols) > 1 else 11.0,
+                          sharex="col", width_ratios=[2.2, 1.0] if len(cols) > 1 else None)
+    for r, (q, unit) in enumerate((("v", "m/s"), ("w", "rad/s"))):
+        peaks = []
+        for c, (prefix, t_max) in enumerate(cols):
+            ax = grid[r][c]
+            peaks.append(_velocity_panel(ax, d, q, label, t_max, prefix))
+            if t_max is not None:
+                ax.set_xlim(float(d["t"][0]), t_max)
+                if r == 0:
+                    ax.set_title(f"transient: first {t_max:g} s", fontsize="medium")
         Q = q.upper()
-        t, cmd = d["t"], d[f"{q}_cmd"]
-        others = (d[q], d[f"{q}_robot"], d[f"{q}_ref"])
-        view_hi = max([_VIEW_FACTOR * lim] + [1.05 * float(np.max(np.abs(a))) for a in others])
-        peak = float(np.max(np.abs(cmd)))
-        off = f"\npeak |{Q}| = {peak:.3g} {unit}, off scale" if peak > view_hi else ""
-        ax.plot(t, d[f"{q}_ref"], color="black", lw=1.0, ls=":",
-                label=f"{Q}_ref (reference)", gid=f"{q}_ref/{label}")
-        ax.plot(t, cmd, color="tab:orange", lw=0.9, alpha=0.8,
-                label=f"{Q} commanded (before clipping){off}", gid=f"{q}_cmd/{label}")
-        ax.plot(t, d[q], color="tab:blue", lw=1.3,
-                label=f"{Q} applied (after clipping)", gid=f"{q}/{label}")
-        ax.plot(t, d[f"{q}_robot"], color="tab:green", lw=1.1, ls="-.",
-                label=f"{Q} achieved by the robot", gid=f"{q}_robot/{label}")
-        _limit_lines(ax, lim, Q)
-        ax.set_ylim(-view_hi, view_hi)
-        ax.set_ylabel(f"{Q} [{unit}]")
-        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="x-small")
-    axw.set_xlabel("t [s]")
-    axv.set_title(f"Control actions of {label}\n{_scenario_title(ts)}")
+        grid[r][0].set_ylabel(f"{Q} [{unit}]")
+        _legend_outside(grid[r][-1], fontsize="x-small")
+        if max(peaks) > 0:
+            grid[r][0].annotate(f"commanded peak |{Q}| = {max(peaks):.3g} {unit}, off scale",
+                                xy=(0.01, 0.98), xycoords="axes fraction", va="top", fontsize="x-small",
+                                color="tab:orange")
+    for c in range(len(cols)):
+        grid[-1][c].set_xlabel("t [s]")
+    if len(cols) > 1:
+        grid[0][0].set_title("whole run", fontsize="medium")
+    fig.suptitle(f"Control actions of {label}\n{_scenario_title(ts)}")
     return fig
 
 
 def figure_velocity_comparison(traces: Traces) -> Figure:
-    """Applied V and W (after clipping) per controller, with the limits dashed."""
+    """V and W per controller, one row each: commanded (before clipping), applied (after
+    clipping: within the limits) and achieved by the robot; limits dashed. The rows share
+    their axes, so the controllers compare at a glance."""
     ts = _as_mapping(traces)
     data = prepare_velocities(ts)
-    fig, (axv, axw) = _new_figure(2, height=6.5, width=10.0)
-    col = _colors(list(ts))
-    for label, d in data.items():
-        axv.plot(d["t"], d["v"], color=col[label], lw=1.1, label=label, gid=f"v/{label}")
-        axw.plot(d["t"], d["w"], color=col[label], lw=1.1, label=label, gid=f"w/{label}")
-    lims_v = {d["v_max"] for d in data.values()}
-    lims_w = {d["w_max"] for d in data.values()}
-    for lim in sorted(lims_v):
-        _limit_lines(axv, lim, "V")
-    for lim in sorted(lims_w):
-        _limit_lines(axw, lim, "W")
-    _view(axv, max(lims_v), [d["v"] for d in data.values()])
-    _view(axw, max(lims_w), [d["w"] for d in data.values()])
-    axv.set_ylabel("V applied [m/s]")
-    axw.set_ylabel("W applied [rad/s]")
-    axw.set_xlabel("t [s]")
-    axv.set_title(f"Applied velocities\n{_scenario_title(ts)}")
-    axv.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
-    axw.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
+    n = len(data)
+    fig, grid = _new_grid(n, 2, height=1.9 * n + 1.6, width=12.0, sharex=True)
+    ranges: dict[str, list[float]] = {}
+    for r, (label, d) in enumerate(data.items()):
+        for c, q in enumerate(("v", "w")):
+            ax = grid[r][c]
+            _velocity_panel(ax, d, q, label, None, "", full_labels=False, reference=False)
+            lo, hi = ax.get_ylim()
+            rng = ranges.setdefault(q, [lo, hi])
+            rng[0], rng[1] = min(rng[0], lo), max(rng[1], hi)
+        grid[r][0].set_ylabel(f"{label}\nV [m/s]")
+        grid[r][1].set_ylabel("W [rad/s]")
+    for r in range(n):
+        for c, q in enumerate(("v", "w")):
+            grid[r][c].set_ylim(*ranges[q])  # one scale per column: the rows compare directly
+    for c in range(2):
+        grid[-1][c].set_xlabel("t [s]")
+    grid[0][0].set_title("V", fontsize="medium")
+    grid[0][1].set_title("W", fontsize="medium")
+    handles, labels = grid[0][1].get_legend_handles_labels()
+    keep = {}
+    for h, lab in zip(handles, labels):
+        keep.setdefault("limit" if "max" in lab else lab, (h, "limit" if "max" in lab else lab))
+    fig.legend([h for h, _ in keep.values()], [lab for _, lab in keep.values()], loc="outside lower center",
+               ncols=len(keep), fontsize="small")
+    fig.suptitle(f"Velocities: commanded, applied, achieved\n{_scenario_title(ts)}")
     return fig
 
 
 def figure_gains(traces: Traces) -> Figure:
-    """k_v and k_w vs time per controller with gains; C1's box [k_min, k_max] dashed."""
+    """k_v and k_w vs time per controller with gains; C1's box [k_min, k_max] dashed; the
+    legend beside the axes, off the data."""
     ts = _as_mapping(traces)
     data = prepare_gains(ts)
     if not data:
         raise ValueError("none of these controllers has gains (k_v = k_w = 0 throughout)")
-    fig, (axv, axw) = _new_figure(2, height=6.0)
+    fig, (axv, axw) = _new_figure(2, height=6.0, width=9.5)
     col = _colors(list(ts))
     boxes: set[tuple[float, float]] = set()
     for label, d in data.items():
@@ -423,7 +589,7 @@ def figure_gains(traces: Traces) -> Figure:
         lo, hi = float(np.min(vals)), float(np.max(vals))
         pad = max(0.05 * (hi - lo), 0.005)
         ax.set_ylim(lo - pad, hi + pad)
-        ax.legend(loc="lower right", fontsize="small")
+    _legend_outside(axv)
     axv.set_ylabel("k_v [-]")
     axw.set_ylabel("k_w [-]")
     axw.set_xlabel("t [s]")
@@ -432,18 +598,19 @@ def figure_gains(traces: Traces) -> Figure:
 
 
 def figure_ise(traces: Traces) -> Figure:
-    """ISE (eq. 28) per controller as bars, values written on the bars."""
+    """ISE (eq. 28) per controller as bars in rank order (lowest first, ties by label), values
+    written on the bars."""
     ts = _as_mapping(traces)
     data = prepare_ise(ts)
     fig, (ax,) = _new_figure(width=max(5.0, 1.2 * len(data) + 2.5), height=4.5)
     col = _colors(list(ts))
-    labels = list(data)
+    labels = sorted(data, key=lambda k: (data[k], k))  # the comparison table's ranking
     bars = ax.bar(labels, [data[k] for k in labels], color=[col[k] for k in labels])
     for label, bar in zip(labels, bars):
         bar.set_gid(f"ise/{label}")
     ax.bar_label(bars, labels=[f"{data[k]:.3g}" for k in labels], padding=2, fontsize="small")
     ax.set_ylabel("ISE [m²·s]")
-    ax.set_xlabel("controller")
+    ax.set_xlabel("controller (ranked by ISE)")
     ax.set_ylim(0, 1.15 * max(max(data.values()), 1e-12))
     ax.set_title(f"Tracking cost (ISE, eq. 28)\n{_scenario_title(ts)}")
     ax.grid(True, axis="y", alpha=0.3)
@@ -454,48 +621,68 @@ def figure_ise(traces: Traces) -> Figure:
 # --- saving --------------------------------------------------------------------------------
 
 
-def _save(fig: Figure, path: str | Path) -> Path:
+def _format_of(path: Path, fmt: str | None) -> str:
+    if fmt is None:
+        suffix = path.suffix.lower().lstrip(".")
+        fmt = suffix if suffix in FORMATS else "png"
+    if fmt not in FORMATS:
+        raise ValueError(f"figure format must be one of {', '.join(FORMATS)}, got {fmt!r}")
+    return fmt
+
+
+def _save(fig: Figure, path: str | Path, *, fmt: str | None = None, dpi: float | None = None) -> Path:
+    """Save ``fig``; the format is ``fmt`` or the suffix of ``path`` (png when neither says).
+
+    The files carry no date and SVG ids are salted by a constant, so the same figure gives the
+    same bytes (PNG, SVG and PDF).
+    """
+    import matplotlib
+
     path = Path(path)
+    fmt = _format_of(path, fmt)
+    metadata = {"png": None, "svg": {"Date": None}, "pdf": {"CreationDate": None, "ModDate": None}}[fmt]
     try:
-        fig.savefig(path, dpi=DPI, format="png")
+        with matplotlib.rc_context({"svg.hashsalt": "trapctl"}):
+            fig.savefig(path, dpi=DPI if dpi is None else dpi, format=fmt, metadata=metadata)
     except OSError as exc:
         raise OutputError(f"{path}: cannot write the figure ({exc.strerror or exc})") from None
     return path
 
 
-def plot_paths(traces: Traces, path: str | Path) -> Path:
-    """Save :func:`figure_paths` as a PNG at ``path``; returns the path."""
-    return _save(figure_paths(traces), path)
+def plot_paths(traces: Traces, path: str | Path, *, dpi: float | None = None) -> Path:
+    """Save :func:`figure_paths` at ``path`` (format from its suffix: png, svg or pdf)."""
+    return _save(figure_paths(traces), path, dpi=dpi)
 
 
-def plot_errors(traces: Traces, path: str | Path) -> Path:
-    """Save :func:`figure_errors` as a PNG at ``path``."""
-    return _save(figure_errors(traces), path)
+def plot_errors(traces: Traces, path: str | Path, *, dpi: float | None = None) -> Path:
+    """Save :func:`figure_errors` at ``path``."""
+    return _save(figure_errors(traces), path, dpi=dpi)
 
 
-def plot_error_component(traces: Traces, path: str | Path, component: str = "x") -> Path:
-    """Save :func:`figure_error_component` as a PNG at ``path``."""
-    return _save(figure_error_component(traces, component), path)
+def plot_error_component(traces: Traces, path: str | Path, component: str = "x", *,
+                         dpi: float | None = None) -> Path:
+    """Save :func:`figure_error_component` at ``path``."""
+    return _save(figure_error_component(traces, component), path, dpi=dpi)
 
 
-def plot_velocities(traces: Traces, path: str | Path) -> Path:
-    """Save :func:`figure_velocities` (one run) as a PNG at ``path``."""
-    return _save(figure_velocities(traces), path)
+def plot_velocities(traces: Traces, path: str | Path, *, dpi: float | None = None) -> Path:
+    """Save :func:`figure_velocities` (one run) at ``path``."""
+    return _save(figure_velocities(traces), path, dpi=dpi)
 
 
-def plot_velocity_comparison(traces: Traces, path: str | Path) -> Path:
-    """Save :func:`figure_velocity_comparison` as a PNG at ``path``."""
-    return _save(figure_velocity_comparison(traces), path)
+def plot_velocity_comparison(traces: Traces, path: str | Path, *, dpi: float | None = None) -> Path:
+    """Save :func:`figure_velocity_comparison` at ``path``."""
+    return _save(figure_velocity_comparison(traces), path, dpi=dpi)
 
 
-def plot_gains(traces: Traces, path: str | Path) -> Path:
-    """Save :func:`figure_gains` as a PNG at ``path``."""
-    return _save(figure_gains(traces), path)
+def plot_gains(traces: Traces, path: str | Path, *, dpi: float | None = None) -> Path:
+    """Save :func:`figure_gains` at ``path``."""
+    return _save(figure_gains(traces), path, dpi=dpi)
 
 
-def plot_ise(traces: Traces, path: str | Path) -> Path:
-    """Save :func:`figure_ise` as a PNG at ``path``."""
-    return _save(figure_ise(traces), path)
+def plot_ise(traces: Traces, path: str | Path, *, dpi: float | None = None) -> Path:
+    """Save :func:`figure_ise` at ``path``."""
+    return _save(figure_ise(traces), path, dpi=dpi)
 
 
 def _out_dir(out_dir: str | Path) -> Path:
@@ -507,33 +694,44 @@ def _out_dir(out_dir: str | Path) -> Path:
     return out
 
 
-def plot_run(trace: Trace, out_dir: str | Path) -> list[Path]:
+def _named(out: Path, name: str, fmt: str) -> Path:
+    return out / Path(name).with_suffix(f".{_format_of(Path(name), fmt)}").name
+
+
+def plot_run(trace: Trace, out_dir: str | Path, *, fmt: str = "png", dpi: float | None = None) -> list[Path]:
     """A single run's figures in ``out_dir`` (created if needed): paths, errors, velocities, and
-    gains when the controller has gains (C1, C2, euler). Returns the files written."""
+    gains when the controller has gains (C1, C2, euler), as ``fmt`` files (png, svg, pdf) at
+    ``dpi`` dots per inch (default :data:`DPI`). Returns the files written."""
     ts = _as_mapping(trace)
     if len(ts) != 1:
         raise ValueError("plot_run draws one run; use plot_comparison for several")
+    _format_of(Path("x"), fmt)
     out = _out_dir(out_dir)
+    names = [_named(out, n, fmt) for n in RUN_FIGURES]
     files = [
-        plot_paths(ts, out / RUN_FIGURES[0]),
-        plot_errors(ts, out / RUN_FIGURES[1]),
-        plot_velocities(ts, out / RUN_FIGURES[2]),
+        plot_paths(ts, names[0], dpi=dpi),
+        plot_errors(ts, names[1], dpi=dpi),
+        plot_velocities(ts, names[2], dpi=dpi),
     ]
     if prepare_gains(ts):
-        files.append(plot_gains(ts, out / RUN_FIGURES[3]))
+        files.append(plot_gains(ts, names[3], dpi=dpi))
     return files
 
 
-def plot_comparison(traces: Mapping[str, Trace], out_dir: str | Path) -> list[Path]:
+def plot_comparison(
+    traces: Mapping[str, Trace], out_dir: str | Path, *, fmt: str = "png", dpi: float | None = None
+) -> list[Path]:
     """A comparison's figures in ``out_dir`` (created if needed): paths overlay (Fig. 14), |e_x|
-    (Fig. 15), |e_y| (Fig. 16), ISE bars (Fig. 17), applied velocities. Returns the files."""
+    (Fig. 15), |e_y| (Fig. 16), ISE bars in rank order (Fig. 17), and the velocities of each
+    controller (commanded, applied, achieved), as ``fmt`` files. Returns the files."""
     ts = _as_mapping(traces)
+    _format_of(Path("x"), fmt)
     out = _out_dir(out_dir)
-    names = dict(zip(("paths", "x", "y", "ise", "vel"), COMPARISON_FIGURES))
+    names = dict(zip(("paths", "x", "y", "ise", "vel"), (_named(out, n, fmt) for n in COMPARISON_FIGURES)))
     return [
-        plot_paths(ts, out / names["paths"]),
-        plot_error_component(ts, out / names["x"], "x"),
-        plot_error_component(ts, out / names["y"], "y"),
-        plot_ise(ts, out / names["ise"]),
-        plot_velocity_comparison(ts, out / names["vel"]),
+        plot_paths(ts, names["paths"], dpi=dpi),
+        plot_error_component(ts, names["x"], "x", dpi=dpi),
+        plot_error_component(ts, names["y"], "y", dpi=dpi),
+        plot_ise(ts, names["ise"], dpi=dpi),
+        plot_velocity_comparison(ts, names["vel"], dpi=dpi),
     ]

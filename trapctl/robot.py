@@ -176,7 +176,8 @@ class Pioneer3ATPlant:
 
     Parameters
     ----------
-    spec : the robot spec (dynamics θ1..θ6, limits, substeps, delay, noise, initial pose)
+    spec : the robot spec (θ1..θ6 from its preset or custom dynamics, limits, substeps, delay,
+        noise, initial pose)
     sample_time : T0, s
     rng : the run's seeded generator (used only for odometry noise)
     """
@@ -186,7 +187,7 @@ class Pioneer3ATPlant:
             raise ValueError(f"sample_time must be > 0 s, got {sample_time}")
         self.sample_time = float(sample_time)
         self.spec = spec
-        th1, th2, th3, th4, th5, th6 = (float(c) for c in spec.dynamics)
+        th1, th2, th3, th4, th5, th6 = spec.theta  # the preset's set, or custom dynamics
         # Coefficients of the velocity loop, divided once (θ1, θ2 > 0 is checked by the spec).
         self._a_ww = th3 / th1
         self._a_u = th4 / th1

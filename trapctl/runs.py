@@ -29,7 +29,7 @@ import secrets
 import shutil
 import tempfile
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from datetime import datetime, timezone
@@ -53,6 +53,7 @@ __all__ = [
     "DEFAULT_ROOT",
     "RunResult",
     "run_folder_name",
+    "override_tag",
     "build_summary",
     "spec_yaml",
     "run_experiment",
@@ -95,11 +96,47 @@ class RunResult:
     trace: Trace
 
 
-def run_folder_name(experiment: Experiment, started: datetime) -> str:
-    """``<UTC YYYYmmdd-HHMMSS>-<name>-<controller>``; the name is already restricted to
-    ``[A-Za-z0-9._-]`` by the spec, so the result is one safe path component."""
+def run_folder_name(experiment: Experiment, started: datetime, tag: str = "") -> str:
+    """``<UTC YYYYmmdd-HHMMSS>-<name>-<controller>[<tag>]``; the name is already restricted to
+    ``[A-Za-z0-9._-]`` by the spec, and ``tag`` comes from :func:`override_tag`, so the result
+    is one safe path component."""
     stamp = started.astimezone(timezone.utc).strftime("%Y%m%d-%H%M%S")
-    return f"{stamp}-{experiment.name}-{experiment.controller.variant}"
+    return f"{stamp}-{experiment.name}-{experiment.controller.variant}{tag}"
+
+
+_TAG_MAX = 80  # characters of the override part of a folder name; longer: a digest instead
+# Overrides that the name already shows (name, controller variant) or that cannot change it.
+_UNTAGGED = {("name",), ("controller",), ("controller", "variant")}
+
+
+def override_tag(overrides: Sequence[str]) -> str:
+    """The folder-name suffix that says which fields the command line overrode.
+
+    The spec's ``name`` names the scenario of the file; once ``--set trajectory.radius=2.0``
+    changes it, a folder called ``…-circle-r1.5-c1`` would lie. So every override except of the
+    name and the controller variant (the folder already shows both) adds
+    ``-<last path component>=<value>``, in the order given: ``--set trajectory.radius=2.0
+    --seed 3`` gives ``-radius=2.0-seed=3``. Characters outside ``[A-Za-z0-9._-]`` in a value
+    become ``_``; a suffix longer than 80 characters becomes ``-set-<8 hex digits>`` (a digest
+    of the overrides). ``overrides`` are ``path=value`` strings, as ``--set`` takes them.
+    """
+    import hashlib
+    import re
+
+    parts: list[str] = []
+    for item in overrides:
+        path, sep, value = str(item).partition("=")
+        keys = tuple(k for k in path.strip().split(".") if k)
+        if not sep or not keys or keys in _UNTAGGED:
+            continue
+        text = re.sub(r"[^A-Za-z0-9._-]+", "_", value.strip()).strip("_") or "null"
+        key = re.sub(r"[^A-Za-z0-9._-]+", "_", keys[-1])
+        parts.append(f"-{key}={text}")
+    tag = "".join(parts)
+    if len(tag) > _TAG_MAX:
+        digest = hashlib.sha256("\n".join(map(str, overrides)).encode("utf-8")).hexdigest()[:8]
+        tag = f"-set-{digest}"
+    return tag
 
 
 def spec_yaml(experiment: Experiment) -> str:
@@ -338,6 +375,8 @@ def run_experiment(
     root: str | Path = DEFAULT_ROOT,
     force: bool = False,
     progress: Progress | None = None,
+    trace: Trace | None = None,
+    tag: str = "",
 ) -> RunResult:
     """Simulate ``experiment`` and write its run folder atomically.
 
@@ -347,7 +386,10 @@ def run_experiment(
     out : the run folder to create; default ``<root>/<UTC stamp>-<name>-<controller>``.
     root : parent of automatically named run folders.
     force : replace an existing ``out`` if it is a run folder (never another directory).
-    progress : ``progress(done, total)`` passed on to :func:`trapctl.simulate.simulate`.
+    progress : ``progress(done, total)`` passed on to :func:`trapctl.closedloop.simulate`.
+    trace : a trace of ``experiment`` already simulated: write its folder, simulate nothing
+        (timing.json then has no ``simulate_wall_time_s``).
+    tag : appended to the automatic folder name (:func:`override_tag`); ignored with ``out``.
 
     Raises
     ------
@@ -355,11 +397,11 @@ def run_experiment(
         The folder cannot be created or written, or ``out`` exists without ``force``.
     """
     from trapctl.metrics import timing_metrics
-    from trapctl.simulate import simulate
+    from trapctl.closedloop import simulate
 
     started = datetime.now(timezone.utc)
     if out is None:
-        final = Path(root) / run_folder_name(experiment, started)
+        final = Path(root) / run_folder_name(experiment, started, tag)
         numbered = True
     else:
         final = Path(out)
@@ -371,15 +413,16 @@ def run_experiment(
     lock = _lock(tmp)
     try:
         t_start = time.perf_counter()
-        trace = simulate(experiment, progress=progress)
+        simulated = trace is None
+        if trace is None:
+            trace = simulate(experiment, progress=progress)
         t_simulated = time.perf_counter()
         summary = write_run(tmp, trace)
-        timing: dict[str, Any] = {
-            "started_utc": started.strftime("%Y-%m-%dT%H:%M:%SZ"),
-            "simulate_wall_time_s": t_simulated - t_start,
-            "run_wall_time_s": time.perf_counter() - t_start,
-            **timing_metrics(trace),
-        }
+        timing: dict[str, Any] = {"started_utc": started.strftime("%Y-%m-%dT%H:%M:%SZ")}
+        if simulated:
+            timing["simulate_wall_time_s"] = t_simulated - t_start
+        timing["run_wall_time_s"] = time.perf_counter() - t_start
+        timing.update(timing_metrics(trace))
         _write_text(tmp / TIMING_FILE, _json_text(timing, TIMING_FILE))
         for entry in sorted(tmp.iterdir()):
             _fsync(entry)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Annotated, Any, Literal, Union
+from typing import Annotated, Any, Literal, NamedTuple, Union
 
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
 
@@ -33,6 +33,8 @@ __all__ = [
     "Controller",
     "KinematicRobot",
     "Pioneer3ATRobot",
+    "ROBOT_PRESETS",
+    "DynamicsPreset",
     "OdometryNoise",
     "Robot",
     "Experiment",
@@ -280,18 +282,60 @@ class OdometryNoise(_Model):
     )
 
 
-# Martins & Brandão (2018) identified set for the Pioneer 3-DX; no 3-AT set is published.
-P3DX_THETA = (0.5338, 0.2168, -0.0134, 0.9560, -0.0843, 1.0590)
+class DynamicsPreset(NamedTuple):
+    """A published parameter set θ1..θ6 of the velocity-input model of Martins et al. (2008)."""
+
+    theta: tuple[float, float, float, float, float, float]
+    robot: str
+    source: str
+
+
+#: Named parameter sets of the velocity loop, with their provenance. No set identified on a
+#: Pioneer 3-AT is published; both are Pioneer 3-DX sets.
+ROBOT_PRESETS: dict[str, DynamicsPreset] = {
+    "p3dx-aurora": DynamicsPreset(
+        (0.5338, 0.2168, -0.0134, 0.9560, -0.0843, 1.0590),
+        "Pioneer 3-DX",
+        "F. N. Martins, A. S. Brandão (2018), the set used by the AuRoRA group at UFES",
+    ),
+    "p3dx-laser": DynamicsPreset(
+        (0.2604, 0.2509, -0.0005, 0.9965, 0.0026, 1.0768),
+        "Pioneer 3-DX carrying a laser scanner",
+        "F. N. Martins, W. C. Celeste, R. Carelli, M. Sarcinelli-Filho, T. F. Bastos-Filho, "
+        "Control Engineering Practice 16 (2008) 1354-1363",
+    ),
+}
+DEFAULT_PRESET = "p3dx-aurora"
+# The default set, by its old name (tests and older code).
+P3DX_THETA = ROBOT_PRESETS[DEFAULT_PRESET].theta
+
+_PRESET_HELP = "; ".join(
+    f"{name}: {p.robot}, θ = [{', '.join(f'{v:g}' for v in p.theta)}] ({p.source})"
+    for name, p in ROBOT_PRESETS.items()
+)
+
+Theta6 = tuple[Float, Float, Float, Float, Float, Float]
 
 
 class Pioneer3ATRobot(_Model):
-    """Unicycle behind the velocity loop of Martins et al. (2008), robot speed limits, noise, delay."""
+    """Unicycle behind the velocity loop of Martins et al. (2008), robot speed limits, noise, delay.
+
+    The velocity loop's parameters θ1..θ6 come from a named ``preset`` (see
+    :data:`ROBOT_PRESETS`: both published sets are for a Pioneer 3-DX) or, with
+    ``preset: custom``, from ``dynamics``. :attr:`theta` is the set in use.
+    """
 
     model: Literal["pioneer3at"] = "pioneer3at"
     initial_pose: Pose = Field((0.0, 0.0, 0.0), description="(x m, y m, theta rad) at t = 0")
-    dynamics: tuple[Float, Float, Float, Float, Float, Float] = Field(
-        P3DX_THETA,
-        description="theta1..theta6 of the velocity-input model (default: published Pioneer 3-DX set)",
+    preset: Literal["p3dx-aurora", "p3dx-laser", "custom"] = Field(
+        DEFAULT_PRESET,
+        description="published parameter set θ1..θ6 of the velocity loop, or custom (then give "
+        f"dynamics). {_PRESET_HELP}",
+    )
+    dynamics: Theta6 | None = Field(
+        None,
+        description="θ1..θ6 of the velocity-input model (θ1, θ2 > 0), with preset: custom; "
+        "null: the preset's values",
     )
     v_limit: PosFloat = Field(0.7, description="robot's own maximum |u|, m/s (datasheet)")
     w_limit: PosFloat = Field(
@@ -305,11 +349,46 @@ class Pioneer3ATRobot(_Model):
     )
     noise: OdometryNoise = Field(default_factory=OdometryNoise)
 
+    @model_validator(mode="before")
+    @classmethod
+    def _preset_of_dynamics(cls, data: Any) -> Any:
+        # A spec written before presets existed gives `dynamics` alone: a published set means
+        # that preset, other values mean custom. A named preset with its own values repeated
+        # is that preset.
+        if not isinstance(data, dict) or data.get("dynamics") is None:
+            return data
+        try:
+            given = tuple(float(v) for v in data["dynamics"])
+        except (TypeError, ValueError):
+            return data  # the field validation says what is wrong
+        named = next((n for n, p in ROBOT_PRESETS.items() if p.theta == given), None)
+        preset = data.get("preset")
+        if preset is None:
+            return {**data, "preset": named or "custom", **({"dynamics": None} if named else {})}
+        if named is not None and preset == named:
+            return {**data, "dynamics": None}
+        return data
+
     @model_validator(mode="after")
     def _positive_inertias(self) -> Pioneer3ATRobot:
-        if self.dynamics[0] <= 0 or self.dynamics[1] <= 0:
+        if self.preset == "custom":
+            if self.dynamics is None:
+                raise ValueError("preset custom needs dynamics: [θ1, θ2, θ3, θ4, θ5, θ6]")
+        elif self.dynamics is not None:
+            raise ValueError(
+                f"dynamics is given with preset {self.preset}, which fixes θ1..θ6; remove "
+                f"dynamics, or set preset: custom to use these values"
+            )
+        if self.theta[0] <= 0 or self.theta[1] <= 0:
             raise ValueError("dynamics: theta1 and theta2 must be > 0 (they divide the model)")
         return self
+
+    @property
+    def theta(self) -> tuple[float, float, float, float, float, float]:
+        """θ1..θ6 in use: the preset's, or ``dynamics`` with preset custom."""
+        if self.dynamics is not None:
+            return tuple(float(v) for v in self.dynamics)  # type: ignore[return-value]
+        return ROBOT_PRESETS[self.preset].theta
 
 
 Robot = Annotated[Union[KinematicRobot, Pioneer3ATRobot], Field(discriminator="model")]

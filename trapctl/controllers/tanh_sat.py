@@ -44,12 +44,13 @@ larger a only raises |ḣ_d|, so a = 1.1 m maximises the admissible K1:
     a = 1.1 m,   K1 = 0.12 m/s,   K2 = 5 1/m   (linear gain K1 K2 = 0.6 1/s)
 
 With these the bound guarantees |V| ≤ 0.55 m/s and |W| ≤ 0.5 rad/s on the three paper circles
-and the square's sides (|ḣ_d| ≤ 0.372 m/s; the square has W_r = 0). The paper's eight is
-tighter at the tips of its lobes (V_r = 0.107 m/s, |W_r| = 0.42 rad/s, |ḣ_d| up to 0.476 m/s):
+and the square's sides (|ḣ_d| ≤ 0.372 m/s; the square has W_r = 0). The eight is trapctl's own
+default (``configs/eight.yaml``: A = 1.5 m, B = 1.0 m, period 60 s; the paper gives no numbers
+for its eight), and it is tighter at the tips of its lobes (V_r = 0.107 m/s, |W_r| = 0.42 rad/s, |ḣ_d| up to 0.476 m/s):
 there the worst-case bound allows 0.65 m/s and 0.59 rad/s, and only K1 ≤ 0.052 m/s would cover
 it, at more than twice the ISE on the circles and the square (the catch-up speed of the
 control point is K1 per axis). The defaults keep K1 = 0.12 m/s: near the reference the heading is aligned and
-W ≈ W_r, far from the worst case, and in the paper's eight the commands stay within the limits
+W ≈ W_r, far from the worst case, and on that default eight the commands stay within the limits
 (max |W| = 0.43 rad/s; ``tests/test_baselines.py`` checks that none of the five paper scenarios
 needs the saturator, with either plant) — by margin, not by the bound. K2 = 5 1/m makes the tanh
 linear for control-point errors below ~0.1 m; larger K2 changes the ISE by < 10 % (the catch-up

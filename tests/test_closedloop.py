@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from trapctl.simulate import simulate
+from trapctl.closedloop import simulate
 
 from conftest import PAPER_SCENARIOS, paper_experiment
 

@@ -1,0 +1,306 @@
+"""The public Python API of trapctl: a few functions over the library, re-exported by ``trapctl``.
+
+Everything the command line does is available from Python, with the same semantics::
+
+    import trapctl
+
+    exp = trapctl.load_spec("configs/circle.yaml", {"duration": 30, "controller.variant": "c2"})
+    trace = trapctl.simulate(exp)                  # numpy arrays per sample (a Trace)
+    figures = trapctl.compute_metrics(trace)       # ISE (eq. 28), IAE, settling times, ...
+    result = trapctl.write_run(trace, "runs/my-circle")   # the run folder `trapctl run` writes
+    again = trapctl.read_trace(result.path)        # the same Trace, from run.mcap alone
+
+=====================  ==========================================================================
+function               what
+=====================  ==========================================================================
+:func:`load_spec`      a spec from a YAML file or a mapping, with ``--set``-style overrides
+:func:`override`       a copy of an experiment with fields overridden (``--set`` semantics)
+:func:`simulate`       the closed loop → :class:`~trapctl.trace.Trace`
+:func:`compute_metrics` the reproducible figures of a trace (the metrics of summary.json)
+:func:`summarize`      summary.json's content: the figures plus what identifies the run
+:func:`run`            simulate and write a run folder (``trapctl run``)
+:func:`write_run`      write the run folder of a trace already simulated
+:func:`read_trace`     a Trace rebuilt from a run folder or an ``.mcap`` log
+:func:`plot_run`       a run's figures (``trapctl plot``)
+=====================  ==========================================================================
+
+Errors are :class:`~trapctl.errors.TrapctlError` subclasses that also subclass the matching
+builtin: a bad spec or override raises :class:`~trapctl.errors.SpecError` (a ``ValueError``),
+an unwritable folder :class:`~trapctl.errors.OutputError` (an ``OSError``), an unreadable log
+:class:`~trapctl.errors.LogError` (a ``ValueError``).
+
+No function here shares its name with a module of the package (the closed loop lives in
+:mod:`trapctl.closedloop`), so ``from trapctl import simulate`` is always the function.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Union
+
+if TYPE_CHECKING:
+    from trapctl.runs import RunResult
+    from trapctl.spec import Experiment
+    from trapctl.trace import Trace
+
+__all__ = [
+    "load_spec",
+    "override",
+    "simulate",
+    "compute_metrics",
+    "summarize",
+    "run",
+    "write_run",
+    "read_trace",
+    "plot_run",
+]
+
+#: Overrides: ``["path.to.field=value", ...]`` (value in YAML, exactly as ``--set``) or a
+#: mapping ``{"path.to.field": python_value}``.
+Overrides = Union[Sequence[str], Mapping[str, Any], None]
+Progress = Callable[[int, int], None]
+
+
+def _override_items(overrides: Overrides) -> list[str]:
+    from trapctl.errors import SpecError
+
+    if overrides is None:
+        return []
+    if isinstance(overrides, str):
+        return [overrides]
+    if isinstance(overrides, Mapping):
+        items = []
+        for key, value in overrides.items():
+            if not isinstance(key, str):
+                raise SpecError(f"overrides: keys are field paths such as 'trajectory.radius', got {key!r}")
+            try:
+                text = json.dumps(value, allow_nan=False)  # JSON is YAML: the value round-trips
+            except (TypeError, ValueError):
+                raise SpecError(f"overrides: {key}: {value!r} is not a plain number, string, "
+                                f"list or mapping") from None
+            items.append(f"{key}={text}")
+        return items
+    return [str(item) for item in overrides]
+
+
+def load_spec(source: str | os.PathLike[str] | Mapping[str, Any], overrides: Overrides = None) -> Experiment:
+    """Load and validate an experiment spec.
+
+    Parameters
+    ----------
+    source : str, path-like or mapping
+        A YAML spec file, or the spec itself as a mapping (what the YAML file would hold, e.g.
+        ``{"trajectory": {"type": "square"}, "duration": 30}``; missing fields take their
+        defaults).
+    overrides : list of str or mapping, optional
+        Fields to override, applied in order before validation, with the semantics of the
+        command line's ``--set``: ``["duration=30", "trajectory.radius=2.0"]`` (values parsed
+        as YAML), or ``{"duration": 30, "trajectory.radius": 2.0}`` (Python values).
+
+    Returns
+    -------
+    Experiment
+        The validated spec, every default filled in (frozen pydantic model).
+
+    Raises
+    ------
+    SpecError
+        The file cannot be read, is not valid YAML, or a field is invalid; the message names
+        the file (and line) or the override, and the field path.
+    """
+    from trapctl import spec as _spec
+
+    items = _override_items(overrides)
+    if isinstance(source, Mapping):
+        data = _spec.apply_overrides(dict(source), items) if items else dict(source)
+        return _spec.parse_spec(data, "<spec mapping>")
+    if not isinstance(source, (str, os.PathLike)):
+        from trapctl.errors import SpecError
+
+        raise SpecError(f"load_spec: expected a path or a mapping, got {type(source).__name__}")
+    return _spec.load_spec(Path(source), items or None)
+
+
+def override(experiment: Experiment, overrides: Overrides) -> Experiment:
+    """A copy of ``experiment`` with fields overridden (``--set`` semantics), validated again.
+
+    Parameters
+    ----------
+    experiment : Experiment
+        A validated spec (from :func:`load_spec`).
+    overrides : list of str or mapping
+        As for :func:`load_spec`: ``["controller.variant=c2"]`` or ``{"seed": 3}``.
+
+    Returns
+    -------
+    Experiment
+        A new experiment; ``experiment`` itself is unchanged (it is frozen).
+
+    Raises
+    ------
+    SpecError
+        An override is malformed or makes the spec invalid.
+    """
+    from trapctl import spec as _spec
+
+    data = experiment.model_dump(mode="json")
+    return _spec.parse_spec(_spec.apply_overrides(data, _override_items(overrides)), "<overrides>")
+
+
+def simulate(experiment: Experiment, *, progress: Progress | None = None) -> Trace:
+    """Run the closed loop of ``experiment`` (DESIGN §1).
+
+    Parameters
+    ----------
+    experiment : Experiment
+        The validated spec.
+    progress : callable, optional
+        ``progress(done, total)``, called every 100 samples and at the end.
+
+    Returns
+    -------
+    Trace
+        Per-sample numpy arrays n = 0 .. N (t = n·T0 s): true and measured pose (m, rad),
+        reference, commanded and applied V (m/s) and W (rad/s), the robot's achieved
+        velocities, gains k_v, k_w, feasibility and clipping flags.
+    """
+    from trapctl.closedloop import simulate as _simulate
+
+    return _simulate(experiment, progress=progress)
+
+
+def compute_metrics(trace: Trace) -> dict[str, Any]:
+    """The reproducible figures of a trace, as plain JSON numbers (see :mod:`trapctl.metrics`).
+
+    Parameters
+    ----------
+    trace : Trace
+
+    Returns
+    -------
+    dict
+        ``ise`` (eq. 28, m²·s), ``iae`` (m·s), ``rmse`` (m), settling times ``settle_50mm_s``,
+        ``settle_10mm_s`` (s, None if never), ``steady_state_max_error`` (m) over the last
+        ``steady_window_s`` s, max |V| (m/s) and |W| (rad/s) applied, commanded and achieved,
+        samples at a limit, clipped and infeasible samples, the reference's admissibility.
+    """
+    from trapctl.metrics import compute_metrics as _metrics
+
+    return _metrics(trace)
+
+
+def summarize(trace: Trace) -> dict[str, Any]:
+    """summary.json's content for ``trace``: :func:`compute_metrics` plus the scenario name,
+    controller, trajectory type, robot model, seed and trapctl version."""
+    from trapctl.runs import build_summary
+
+    return build_summary(trace)
+
+
+def run(
+    experiment: Experiment,
+    out: str | os.PathLike[str] | None = None,
+    *,
+    root: str | os.PathLike[str] = "runs",
+    force: bool = False,
+    progress: Progress | None = None,
+) -> RunResult:
+    """Simulate ``experiment`` and write its run folder atomically, as ``trapctl run`` does.
+
+    Parameters
+    ----------
+    experiment : Experiment
+    out : path, optional
+        The run folder to create; default ``<root>/<UTC YYYYmmdd-HHMMSS>-<name>-<controller>``.
+    root : path
+        Parent of automatically named run folders.
+    force : bool
+        Replace an existing ``out`` if it is a run folder (never another directory).
+    progress : callable, optional
+        ``progress(done, total)``, as for :func:`simulate`.
+
+    Returns
+    -------
+    RunResult
+        ``path`` (the folder), ``summary`` (summary.json), ``timing`` (timing.json), ``trace``.
+
+    Raises
+    ------
+    OutputError
+        The folder cannot be written, or ``out`` exists without ``force``.
+    """
+    from trapctl.runs import run_experiment
+
+    return run_experiment(experiment, out=out, root=root, force=force, progress=progress)
+
+
+def write_run(
+    trace: Trace,
+    out: str | os.PathLike[str] | None = None,
+    *,
+    root: str | os.PathLike[str] = "runs",
+    force: bool = False,
+) -> RunResult:
+    """Write the run folder of a trace already simulated (spec.yaml, summary.json, run.mcap,
+    timing.json), atomically, exactly as :func:`run` would for the same experiment.
+
+    Parameters and the result are those of :func:`run`; timing.json then has no simulation
+    wall time.
+    """
+    from trapctl.runs import run_experiment
+
+    return run_experiment(trace.experiment, out=out, root=root, force=force, trace=trace)
+
+
+def read_trace(path: str | os.PathLike[str], prefix: str = "") -> Trace:
+    """Rebuild a :class:`~trapctl.trace.Trace` from a run folder or an MCAP log alone.
+
+    Parameters
+    ----------
+    path : path
+        A run folder (its ``run.mcap`` is read) or an ``.mcap`` file.
+    prefix : str
+        Topic prefix of the trace in a comparison log, e.g. ``"/c1"``; ``""`` for a run's log.
+
+    Returns
+    -------
+    Trace
+        Every logged array exactly as simulated (``solve_time``, wall-clock, comes back as 0 s).
+
+    Raises
+    ------
+    LogError
+        No log there, or not a trapctl log.
+    """
+    from trapctl.mcaplog import read_trace as _read
+    from trapctl.runs import LOG_FILE
+
+    p = Path(path)
+    return _read(p / LOG_FILE if p.is_dir() else p, prefix)
+
+
+def plot_run(
+    trace: Trace, out_dir: str | os.PathLike[str], *, fmt: str = "png", dpi: float | None = None
+) -> list[Path]:
+    """Draw a run's figures into ``out_dir`` (created if needed), as ``trapctl plot`` does.
+
+    Parameters
+    ----------
+    trace : Trace
+    out_dir : path
+    fmt : {"png", "svg", "pdf"}
+        File format.
+    dpi : float, optional
+        Resolution of raster output, dots per inch (default :data:`trapctl.plots.DPI`).
+
+    Returns
+    -------
+    list of Path
+        The files written: paths, errors, velocities, and gains when the controller has gains.
+    """
+    from trapctl.plots import plot_run as _plot_run
+
+    return _plot_run(trace, out_dir, fmt=fmt, dpi=dpi)
