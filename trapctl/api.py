@@ -4,7 +4,7 @@ Everything the command line does is available from Python, with the same semanti
 
     import trapctl
 
-    exp = trapctl.load_spec("configs/circle.yaml", {"duration": 30, "controller.variant": "c2"})
+    exp = trapctl.load_spec("configs/circle.yaml", {"duration": 30, "controller": {"variant": "c2"}})
     trace = trapctl.simulate(exp)                  # numpy arrays per sample (a Trace)
     figures = trapctl.compute_metrics(trace)       # ISE (eq. 28), IAE, settling times, ...
     result = trapctl.write_run(trace, "runs/my-circle")   # the run folder `trapctl run` writes
@@ -132,7 +132,8 @@ def override(experiment: Experiment, overrides: Overrides) -> Experiment:
     experiment : Experiment
         A validated spec (from :func:`load_spec`).
     overrides : list of str or mapping
-        As for :func:`load_spec`: ``["controller.variant=c2"]`` or ``{"seed": 3}``.
+        As for :func:`load_spec`: ``["seed=3"]``, ``{"trajectory.radius": 2.0}``, or a whole
+        block, ``{"controller": {"variant": "c2"}}`` (what ``--controller c2`` does).
 
     Returns
     -------

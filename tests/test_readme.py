@@ -1,0 +1,63 @@
+"""The README's shell examples run as written (issue 9, item 2), in a temporary folder.
+
+Every ``trapctl …`` line of every ```sh block is run by bash, in order, exactly as written (with
+its comments, redirections and globs), from a folder holding a copy of ``configs/``, with the
+test environment's ``trapctl`` first on PATH. The install lines (``python3 -m venv …``) are the
+business of ``.ci/run`` and tests/test_package.py. The whole list simulates several 90 s runs
+and comparisons, so it is in the slow set; a fast subset runs by default.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+# The fast subset: cheap lines that still cover run and inspect as written.
+FAST = ("trapctl run configs/circle.yaml --out results/circle", "trapctl inspect results/circle")
+
+
+def readme_commands() -> list[str]:
+    text = README.read_text(encoding="utf-8")
+    lines = []
+    for block in re.findall(r"^```sh\n(.*?)^```", text, re.S | re.M):
+        lines += [ln.strip() for ln in block.splitlines() if ln.strip().startswith("trapctl ")]
+    return lines
+
+
+def run_as_written(lines: list[str], cwd: Path) -> None:
+    shutil.copytree(ROOT / "configs", cwd / "configs")
+    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}"}
+    for line in lines:
+        p = subprocess.run(["bash", "-c", line], cwd=cwd, capture_output=True, text=True, env=env,
+                           stdin=subprocess.DEVNULL, timeout=600)
+        assert p.returncode == 0, f"README example failed: {line}\n{p.stdout[-2000:]}\n{p.stderr[-2000:]}"
+        assert "Traceback" not in p.stderr, line
+
+
+def test_the_readme_has_shell_examples_and_no_placeholders() -> None:
+    lines = readme_commands()
+    assert len(lines) >= 8
+    assert any(ln.startswith("trapctl compare ") for ln in lines)
+    assert any(ln.startswith("trapctl plot ") for ln in lines)
+    for ln in lines:  # runnable as written: no RUN_DIR, <folder>, runs/2025… stand-ins
+        assert not re.search(r"RUN_DIR|SPEC\b|<[a-z]|runs/20\d{6}", ln.split("#")[0]), ln
+    assert all(any(ln.startswith(f) for ln in lines) for f in FAST)
+
+
+def test_readme_examples_fast_subset(tmp_path: Path) -> None:
+    run_as_written([ln for ln in readme_commands() if ln.startswith(FAST)], tmp_path)
+    assert (tmp_path / "results" / "circle" / "run.mcap").is_file()
+
+
+@pytest.mark.slow
+def test_every_readme_example_runs_as_written(tmp_path: Path) -> None:
+    run_as_written(readme_commands(), tmp_path)
+    assert (tmp_path / "results" / "circle" / "velocities.pdf").is_file()
