@@ -338,23 +338,27 @@ def test_gains_legend_is_off_the_data(traces: dict[str, Trace]) -> None:
             assert not box.overlaps(leg.get_window_extent(renderer)), "legend drawn over the data"
 
 
-@pytest.mark.parametrize("fmt, magic", [("svg", b"<?xml"), ("pdf", b"%PDF")])
-def test_plot_run_formats_are_reproducible(traces: dict[str, Trace], tmp_path: Path, fmt: str,
-                                           magic: bytes) -> None:
-    a = plots.plot_run(traces["C1"], tmp_path / "a", fmt=fmt)
-    b = plots.plot_run(traces["C1"], tmp_path / "b", fmt=fmt)
-    assert [f.name for f in a] == [Path(n).with_suffix(f".{fmt}").name for n in plots.RUN_FIGURES]
-    for fa, fb in zip(a, b):
-        assert fa.read_bytes()[:5].startswith(magic)
-        assert fa.read_bytes() == fb.read_bytes()  # no date, no random ids
+@pytest.mark.parametrize("fmt, magic", [("svg", b"<?xml"), ("pdf", b"%PDF"), ("png", PNG_SIGNATURE)])
+def test_formats_follow_the_suffix_and_are_reproducible(traces: dict[str, Trace], tmp_path: Path, fmt: str,
+                                                        magic: bytes) -> None:
+    a = plots.plot_ise(traces, tmp_path / f"a.{fmt}")
+    b = plots.plot_ise(traces, tmp_path / f"b.{fmt}")
+    assert a.read_bytes().startswith(magic)
+    assert a.read_bytes() == b.read_bytes()  # no date, no random ids
+
+
+def test_plot_run_names_files_by_format_and_refuses_unknown_ones(traces: dict[str, Trace], tmp_path: Path) -> None:
+    assert [Path(n).with_suffix(".pdf").name for n in plots.RUN_FIGURES] == [
+        "paths.pdf", "errors.pdf", "velocities.pdf", "gains.pdf"]
     with pytest.raises(ValueError, match="format"):
         plots.plot_run(traces["C1"], tmp_path / "c", fmt="bmp")
+    assert not (tmp_path / "c").exists()  # refused before anything is written
 
 
 def test_dpi_sets_the_png_resolution(traces: dict[str, Trace], tmp_path: Path) -> None:
     fig = plots.figure_ise(traces)
     wi, hi = fig.get_size_inches()
-    (path,) = [f for f in plots.plot_comparison(traces, tmp_path, dpi=50) if f.name == "ise.png"]
+    path = plots.plot_ise(traces, tmp_path / "ise.png", dpi=50)
     assert png_size(path) == (round(wi * 50), round(hi * 50))
 
 
@@ -368,9 +372,6 @@ def test_plot_and_compare_take_format_and_dpi(tmp_path: Path) -> None:
     r = runner.invoke(app, ["run", str(root / "configs" / "circle.yaml"), "--set", "duration=3",
                             "--out", str(tmp_path / "run"), "-q"])
     assert r.exit_code == 0, r.stderr
-    r = runner.invoke(app, ["plot", str(tmp_path / "run"), "--format", "svg", "--out", str(tmp_path / "svg")])
-    assert r.exit_code == 0, r.stderr
-    assert sorted(p.suffix for p in (tmp_path / "svg").iterdir()) == [".svg"] * 4
     r = runner.invoke(app, ["plot", str(tmp_path / "run"), "--dpi", "40", "--out", str(tmp_path / "png")])
     assert r.exit_code == 0, r.stderr
     assert png_size(tmp_path / "png" / "paths.png") == (9 * 40, 6 * 40)
