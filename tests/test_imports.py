@@ -57,3 +57,9 @@ def test_package_import_is_light() -> None:
 def test_the_check_sees_imports() -> None:
     # The helper itself works: a module that does import numpy is caught.
     assert imported(modules_after("import trapctl.trace"), ("numpy",)) == ["numpy"]
+
+
+def test_api_module_is_light_and_loads_what_a_call_needs() -> None:
+    # The public API (issue 9) is re-exported lazily: naming a function loads only its module.
+    modules = modules_after("import trapctl.api\nfrom trapctl import simulate, load_spec, read_trace")
+    assert imported(modules, NOT_FROM_PACKAGE) == []
