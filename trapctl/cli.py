@@ -599,7 +599,7 @@ def _variants() -> list[str]:
 @_handled
 def plot(
     run_dir: Annotated[Path, typer.Argument(help="A finished run folder.", show_default=False)],
-    out: Annotated[Path | None, typer.Option("--out", "-o", help="Folder for the figures [default: the run folder].")] = None,
+    out: Annotated[Path | None, typer.Option("--out", "-o", help="Folder for the figures \\[default: the run folder].")] = None,
     fig_format: Annotated[str, _FORMAT_OPTION] = "png",
     dpi: Annotated[float | None, _DPI_OPTION] = None,
 ) -> None:
