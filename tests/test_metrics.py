@@ -53,7 +53,7 @@ def test_steady_window_is_a_fraction_of_a_short_run(duration: float, window: flo
     tr = simulate(paper_experiment("circle-r1.5", duration=duration))
     m = compute_metrics(tr)
     # min(30 s, a third of the run), on the sample grid; the window is (start, end]
-    assert m["steady_window_s"] == window and m["steady_window_start_s"] == start
+    assert m["steady_window_s"] == window and m["duration_s"] == duration
     n_start = round(start / 0.1)
     inside = np.arange(len(tr)) > n_start
     assert m["steady_state_max_error"] == float(np.max(tr.e_norm[inside]))

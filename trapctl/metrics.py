@@ -120,8 +120,7 @@ def compute_metrics(trace: Trace) -> dict[str, Any]:
         out[f"enter_{_mm(band)}_s"] = None if enter is None else grid_time(enter, T0)
         out[f"settle_{_mm(band)}_s"] = None if stay is None else grid_time(stay, T0)
     m = steady_window_samples(n_last, T0)
-    out["steady_window_s"] = grid_time(m, T0)
-    out["steady_window_start_s"] = grid_time(n_last - m, T0)  # the window is (start, end]
+    out["steady_window_s"] = grid_time(m, T0)  # the window is (duration_s − this, duration_s]
     out["steady_state_max_error"] = float(np.max(e[n_last - m + 1:]))
     v_max, w_max = exp.limits.v_max, exp.limits.w_max
     out["max_abs_v"] = float(np.max(np.abs(trace.v)))
