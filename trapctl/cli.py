@@ -548,9 +548,8 @@ def compare(
     if specs and len(targets) > 1:
         raise SpecError("compare: give either one spec or run folders, not both")
     if specs:
-        from trapctl.spec import load_spec
-
         from trapctl.runs import override_tag
+        from trapctl.spec import load_spec
 
         overrides = _overrides(None, seed, set_)
         experiment = load_spec(specs[0], overrides)
