@@ -22,6 +22,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import types
 import typing
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
@@ -272,6 +273,12 @@ def bad_value(annotation: Any, metadata: tuple[Any, ...]) -> st.SearchStrategy[s
     """YAML text of a value the field must refuse, by its type."""
     annotation, metadata = unwrap(annotation, metadata)
     origin = typing.get_origin(annotation)
+    args = typing.get_args(annotation)
+    if origin in (typing.Union, types.UnionType) and type(None) in args:
+        # Optional (robot.dynamics: null means "the preset's"): the inner type's bad values
+        # but null, which is valid here.
+        (inner,) = [a for a in args if a is not type(None)]
+        return bad_value(inner, metadata).filter(lambda text: text.strip() not in ("null", "~"))
     if annotation in (int, float):
         return bad_number(annotation, metadata)
     if origin is Literal:

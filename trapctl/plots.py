@@ -41,7 +41,7 @@ global state (no backend switch, no open-figure registry) and is safe in worker 
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Union
 
@@ -380,9 +380,7 @@ def figure_errors(traces: Traces) -> Figure:
         axn.set_yscale("log")
         win = {k: [_in_window(d["t"], d[k], t_max) for d in data.values()]
                for k in ("abs_e_x", "abs_e_y", "e_norm", "e_theta")}
-        _fit_linear(ax, win["abs_e_x"] + win["abs_e_y"], floor=0.0 if t_max is None else None)
-        if t_max is not None:
-            ax.set_ylim(bottom=0.0)
+        _fit_linear(ax, win["abs_e_x"] + win["abs_e_y"], floor=0.0)
         _fit_log(axn, win["e_norm"])
         _fit_linear(axt, win["e_theta"])
         if t_max is not None:
@@ -416,8 +414,7 @@ def figure_error_component(traces: Traces, component: str = "x") -> Figure:
         ax = grid[0][c]
         for label, d in data.items():
             ax.plot(d["t"], d[key], color=col[label], lw=1.2, label=label, gid=f"{prefix}{key}/{label}")
-        _fit_linear(ax, [_in_window(d["t"], d[key], t_max) for d in data.values()], floor=None)
-        ax.set_ylim(bottom=0.0)
+        _fit_linear(ax, [_in_window(d["t"], d[key], t_max) for d in data.values()], floor=0.0)
         ax.set_xlabel("t [s]")
         if t_max is not None:
             ax.set_xlim(float(min(d["t"][0] for d in data.values())), t_max)
@@ -438,8 +435,9 @@ def _limit_lines(ax: Axes, limit: float, name: str, signs: tuple[float, ...] = (
                    label=text if k == 0 else None)
 
 
-def velocity_range(limit: float, shown: list[np.ndarray], commanded: list[np.ndarray] = ()) -> tuple[
-        float, float, tuple[float, ...]]:
+def velocity_range(
+    limit: float, shown: Sequence[np.ndarray], commanded: Sequence[np.ndarray] = ()
+) -> tuple[float, float, tuple[float, ...]]:
     """The y-range of a velocity panel and the limit lines it draws: (lo, hi, signs).
 
     Scaled to the data and the limits, not symmetric: the range covers every series in
