@@ -1,6 +1,7 @@
 """Run folders (DESIGN §5): one self-describing folder per run, written atomically.
 
-A run folder ``runs/<UTC YYYYmmdd-HHMMSS>-<name>-<controller>/`` holds
+A run folder ``runs/<UTC YYYYmmdd-HHMMSS>-<name>-<controller>[-<field>=<value>…]/`` (the
+overrides of the command line, :func:`override_tag`) holds
 
 - ``spec.yaml``: the resolved spec (every default filled in), enough to redo the run;
 - ``summary.json``: the reproducible figures (compute_metrics) with the trapctl version, seed,
