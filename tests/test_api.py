@@ -153,12 +153,6 @@ def test_simulate_write_run_read_trace_round_trip(tmp_path: Path) -> None:
         trapctl.read_trace(tmp_path / "nothing-here.mcap")
 
 
-def test_plot_run_from_the_api(tmp_path: Path) -> None:
-    trace = trapctl.simulate(trapctl.load_spec(CIRCLE, ["duration=3"]))
-    files = trapctl.plot_run(trace, tmp_path, fmt="svg")
-    assert [f.suffix for f in files] == [".svg"] * 4
-
-
 # --- the README example, as a user runs it ---------------------------------------------------
 
 
@@ -177,5 +171,7 @@ def test_readme_python_example_runs_in_a_fresh_interpreter(tmp_path: Path) -> No
     assert p.stderr == ""
     # what the example says it does: a run folder, its figures, and a trace read back
     (folder,) = [d for d in (tmp_path / "runs").iterdir()]
-    assert {"run.mcap", "summary.json", "spec.yaml", "timing.json"} <= {f.name for f in folder.iterdir()}
+    files = {f.name for f in folder.iterdir()}
+    assert {"run.mcap", "summary.json", "spec.yaml", "timing.json"} <= files
+    assert {"paths.png", "errors.png", "velocities.png", "gains.png"} <= files  # plot_run
     assert "ISE" in p.stdout
