@@ -383,3 +383,21 @@ def test_plot_and_compare_take_format_and_dpi(tmp_path: Path) -> None:
         r = runner.invoke(app, ["plot", str(tmp_path / "run"), *bad, "--out", str(tmp_path / "bad")])
         assert r.exit_code == 2 and r.stderr.count("\n") == 1 and bad[0] in r.stderr
         assert not (tmp_path / "bad").exists()
+
+
+def test_off_scale_commands_are_stated(traces: dict[str, Trace]) -> None:
+    fig = plots.figure_velocity_comparison(traces)
+    lines = lines_by_gid(fig)
+    found = 0
+    for label, tr in traces.items():
+        for q in ("v", "w"):
+            ax = lines[f"{q}/{label}"].axes
+            lo, hi = ax.get_ylim()
+            peak = float(np.max(np.abs(getattr(tr, f"{q}_cmd"))))
+            notes = [t.get_text() for t in ax.texts if t.get_gid() == "off_scale_note"]
+            if peak > max(hi, -lo):  # the command leaves the axis: the panel says how far
+                assert notes == [f"commanded peak |{q.upper()}| = {peak:.3g} {'m/s' if q == 'v' else 'rad/s'}, off scale"]
+                found += 1
+            else:
+                assert notes == []
+    assert found >= 1  # C3 commands far more than V_max at the start of the eight

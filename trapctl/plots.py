@@ -487,6 +487,13 @@ def _velocity_panel(ax: Axes, d: dict[str, Any], q: str, label: str, t_max: floa
     return peak if (peak > hi or -peak < lo) and peak > _VIEW_FACTOR * lim else 0.0
 
 
+def _off_scale_note(ax: Axes, Q: str, peak: float, unit: str) -> None:
+    ax.annotate(f"commanded peak |{Q}| = {peak:.3g} {unit}, off scale", xy=(0.99, 0.97),
+                xycoords="axes fraction", ha="right", va="top", fontsize="x-small", color="tab:orange",
+                bbox={"boxstyle": "round,pad=0.2", "facecolor": "white", "edgecolor": "none", "alpha": 0.85},
+                gid="off_scale_note")
+
+
 def figure_velocities(traces: Traces) -> Figure:
     """A single run's V and W: commanded, applied, achieved by the robot, reference; limits dashed.
 
@@ -517,9 +524,7 @@ def figure_velocities(traces: Traces) -> Figure:
         grid[r][0].set_ylabel(f"{Q} [{unit}]")
         _legend_outside(grid[r][-1], fontsize="x-small")
         if max(peaks) > 0:
-            grid[r][0].annotate(f"commanded peak |{Q}| = {max(peaks):.3g} {unit}, off scale",
-                                xy=(0.01, 0.98), xycoords="axes fraction", va="top", fontsize="x-small",
-                                color="tab:orange")
+            _off_scale_note(grid[r][0], Q, max(peaks), unit)
     for c in range(len(cols)):
         grid[-1][c].set_xlabel("t [s]")
     if len(cols) > 1:
@@ -546,9 +551,13 @@ def figure_velocity_comparison(traces: Traces) -> Figure:
             rng[0], rng[1] = min(rng[0], lo), max(rng[1], hi)
         grid[r][0].set_ylabel(f"{label}\nV [m/s]")
         grid[r][1].set_ylabel("W [rad/s]")
-    for r in range(n):
+    for r, d in enumerate(data.values()):
         for c, q in enumerate(("v", "w")):
             grid[r][c].set_ylim(*ranges[q])  # one scale per column: the rows compare directly
+            lo, hi = ranges[q]
+            peak = float(np.max(np.abs(d[f"{q}_cmd"])))
+            if peak > max(hi, -lo):
+                _off_scale_note(grid[r][c], q.upper(), peak, "m/s" if q == "v" else "rad/s")
     for c in range(2):
         grid[-1][c].set_xlabel("t [s]")
     grid[0][0].set_title("V", fontsize="medium")
