@@ -1,0 +1,209 @@
+"""The Foxglove layout (issue 13, part 1): every name it uses resolves in a real log.
+
+A typo in a layout is silent in Foxglove (the plot stays empty), so each message path is
+resolved here against the topics, schemas and messages of a log written by trapctl itself,
+with a small reader of Foxglove's message-path syntax (``/topic.field``, ``/topic.field.sub``)
+written for this test, not taken from the layout module.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+from mcap.reader import make_reader
+
+from trapctl import mcaplog
+from trapctl.runs import run_experiment
+from trapctl.simulate import simulate
+from trapctl.spec import parse_spec
+from trapctl.viewers import layout as lay
+
+from conftest import paper_experiment
+
+ROOT = Path(__file__).resolve().parents[1]
+PANEL_TYPES = {"3D", "Plot", "RosOut", "Tab"}  # the app's panel type names used here
+# The topics each panel kind may show, by schema (the 3D panel renders these Foxglove types).
+RENDERABLE = {"foxglove.SceneUpdate", "foxglove.PosesInFrame", "foxglove.PoseInFrame", "foxglove.FrameTransform"}
+
+
+def read_log(path: Path) -> dict[str, Any]:
+    """{topic: {"schema": name, "schema_doc": JSON Schema, "messages": [decoded JSON]}} and the
+    frames on /tf, read with the mcap reader alone."""
+    topics: dict[str, Any] = {}
+    frames: set[str] = set()
+    with open(path, "rb") as f:
+        for schema, channel, message in make_reader(f).iter_messages():
+            entry = topics.setdefault(channel.topic, {
+                "schema": schema.name, "schema_doc": json.loads(schema.data), "messages": [],
+            })
+            body = json.loads(message.data)
+            entry["messages"].append(body)
+            if schema.name == "foxglove.FrameTransform":
+                frames.update((body["parent_frame_id"], body["child_frame_id"]))
+    return {"topics": topics, "frames": frames}
+
+
+_PATH_RE = re.compile(r"^(?P<topic>/[A-Za-z0-9_/-]+)(?P<fields>(\.[A-Za-z_][A-Za-z0-9_]*)+)$")
+
+
+def resolve(path: str, log: dict[str, Any]) -> list[str]:
+    """The problems with one message path in ``log`` (empty when it resolves to a number on
+    every message of its topic and to a property of the topic's schema)."""
+    m = _PATH_RE.match(path)
+    if m is None:
+        return [f"{path}: not of the form /topic.field[.sub…]"]
+    topic, fields = m["topic"], m["fields"].split(".")[1:]
+    if topic not in log["topics"]:
+        return [f"{path}: no topic {topic} in the log"]
+    entry = log["topics"][topic]
+    node = entry["schema_doc"]
+    for name in fields:
+        props = node.get("properties", {})
+        if name not in props:
+            return [f"{path}: {name!r} is not a field of {entry['schema']} (fields: {sorted(props)})"]
+        node = props[name]
+    if node.get("type") not in ("number", "integer"):
+        return [f"{path}: {fields[-1]} is {node.get('type')}, not a number a plot can draw"]
+    problems = []
+    for i, body in enumerate(entry["messages"]):
+        value: Any = body
+        for name in fields:
+            value = value[name] if isinstance(value, dict) and name in value else None
+        if not isinstance(value, (int, float)) or isinstance(value, bool):
+            problems.append(f"{path}: message {i} holds {value!r}")
+            break
+    return problems
+
+
+def check_layout(doc: dict[str, Any], log: dict[str, Any], v_max: float, w_max: float) -> list[str]:
+    problems: list[str] = []
+    ids = set(doc["configById"])
+    for pid in ids:
+        kind, _, suffix = pid.partition("!")
+        if kind not in PANEL_TYPES or not suffix:
+            problems.append(f"panel id {pid!r}: expected <type>!<suffix> with a known type")
+    placed = lay.panel_ids_in_tree(doc)
+    if sorted(placed) != sorted(ids):
+        problems.append(f"the mosaic places {sorted(placed)}, configById holds {sorted(ids)}")
+    for key in ("globalVariables", "userNodes", "playbackConfig", "layout"):
+        if key not in doc:
+            problems.append(f"no {key!r}")
+    paths = lay.message_paths(doc)
+    if not paths:
+        problems.append("no message paths at all")
+    for path in paths:
+        problems += resolve(path, log)
+    for topic in lay.layout_topics(doc):
+        if topic not in log["topics"]:
+            problems.append(f"panel topic {topic}: not in the log")
+    for pid, cfg in doc["configById"].items():
+        if pid.startswith("3D!"):
+            for topic in cfg["topics"]:
+                schema = log["topics"].get(topic, {}).get("schema")
+                if schema not in RENDERABLE:
+                    problems.append(f"3D topic {topic}: schema {schema} is not one the 3D panel draws")
+        if pid.startswith("RosOut!"):
+            schema = log["topics"].get(cfg["topicToRender"], {}).get("schema")
+            if schema != "foxglove.Log":
+                problems.append(f"Log panel topic {cfg['topicToRender']}: schema {schema}, not foxglove.Log")
+    for frame in lay.follow_frames(doc):
+        if frame not in log["frames"]:
+            problems.append(f"3D display frame {frame!r} is not on /tf (frames: {sorted(log['frames'])})")
+    lines = sorted(lay.reference_lines(doc))
+    if lines != sorted([v_max, -v_max, w_max, -w_max]):
+        problems.append(f"reference lines {lines}, expected ±{v_max} and ±{w_max}")
+    return problems
+
+
+@pytest.fixture(scope="module")
+def run_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    spec = paper_experiment("square", duration=6.0).model_dump(mode="json")
+    exp = parse_spec({**spec, "limits": {"v_max": 0.5, "w_max": 0.45}})  # not the layout's defaults
+    result = run_experiment(exp, out=tmp_path_factory.mktemp("layout") / "run")
+    return result.path
+
+
+@pytest.fixture(scope="module")
+def compare_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("layout") / "compare.mcap"
+    traces = [(simulate(paper_experiment("eight", controller={"variant": v}, duration=3.0)), f"/{v}")
+              for v in ("c1", "c2")]
+    with mcaplog.TraceLogWriter(path) as log:
+        log.add_many(traces)
+    return path
+
+
+def test_topic_names_match_the_writer() -> None:
+    for name in ("TF", "ROBOT_POSE", "REFERENCE_POSE", "REFERENCE_PATH", "ROBOT_BODY", "ROBOT_PATH",
+                 "ROBOT_STATE", "REFERENCE_STATE", "CONTROL", "TRACKING_ERROR", "LOG", "WORLD_FRAME"):
+        assert getattr(lay, name) == getattr(mcaplog, name), name
+
+
+def test_run_layout_resolves_in_a_real_run_log(run_log: Path) -> None:
+    log = read_log(run_log / "run.mcap")
+    doc = lay.build_layout(v_max=0.5, w_max=0.45)
+    assert check_layout(doc, log, 0.5, 0.45) == []
+    # The view the issue asks for: V commanded, applied, achieved; W; gains; |e|; e_theta; log.
+    paths = set(lay.message_paths(doc))
+    assert {"/control.v_cmd", "/control.v", "/robot/state.v", "/control.w_cmd", "/control.w",
+            "/robot/state.w", "/control.k_v", "/control.k_w", "/tracking/error.e_norm",
+            "/tracking/error.e_theta"} <= paths
+    assert {"/reference/path", "/robot/body", "/robot/path", "/log"} <= set(lay.layout_topics(doc))
+
+
+def test_the_checker_fails_on_a_typo(run_log: Path) -> None:
+    log = read_log(run_log / "run.mcap")
+    doc = lay.build_layout(v_max=0.5, w_max=0.45)
+    doc["configById"]["Plot!trapctl-v"]["paths"][0]["value"] = "/control.v_comanded"
+    doc["configById"]["RosOut!trapctl-log"]["topicToRender"] = "/logs"
+    doc["configById"]["3D!trapctl-scene"]["followTf"] = "map"
+    problems = check_layout(doc, log, 0.5, 0.45)
+    assert any("v_comanded" in p for p in problems)
+    assert any("/logs" in p for p in problems)
+    assert any("'map'" in p for p in problems)
+    assert resolve("/control.feasible", log)  # a boolean is no plot series
+    assert resolve("/tf.translation.x", log) == []  # nested fields resolve
+
+
+def test_compare_layout_resolves_one_series_per_prefix(compare_log: Path) -> None:
+    log = read_log(compare_log)
+    prefixes, v_limits, w_limits = lay.log_layout_inputs(compare_log)
+    assert prefixes == ["/c1", "/c2"] and v_limits == [0.55, 0.55] and w_limits == [0.5, 0.5]
+    doc = lay.build_layout(prefixes, v_max=v_limits, w_max=w_limits)
+    assert check_layout(doc, log, 0.55, 0.5) == []
+    paths = lay.message_paths(doc)
+    for prefix in prefixes:
+        assert f"{prefix}/control.v" in paths and f"{prefix}/control.k_v" in paths
+        assert f"{prefix}/tracking/error.e_norm" in paths
+    # A run layout on a compare log names topics it does not have: the checker says so.
+    assert check_layout(lay.build_layout(), log, 0.55, 0.5)
+
+
+def test_shipped_layout_is_the_default_layout() -> None:
+    shipped = lay.shipped_layout_text()
+    assert shipped == lay.layout_text(lay.build_layout())
+    assert json.loads(shipped)["configById"]["RosOut!trapctl-log"]["topicToRender"] == "/log"
+
+
+def test_cli_layout_from_a_log_and_bad_input(run_log: Path, compare_log: Path, tmp_path: Path) -> None:
+    exe = [sys.executable, "-m", "trapctl", "layout"]
+    out = tmp_path / "view.json"
+    p = subprocess.run([*exe, "--from", str(run_log), "--out", str(out)], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    assert check_layout(json.loads(out.read_text()), read_log(run_log / "run.mcap"), 0.5, 0.45) == []
+    p = subprocess.run([*exe, "--from", str(compare_log)], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    assert check_layout(json.loads(p.stdout), read_log(compare_log), 0.55, 0.5) == []
+    p = subprocess.run([*exe, "--prefixes", "c1,c 2"], capture_output=True, text=True)
+    assert p.returncode == 2 and p.stderr.count("\n") == 1 and "--prefixes" in p.stderr
+    p = subprocess.run([*exe, "--from", str(tmp_path / "missing.mcap")], capture_output=True, text=True)
+    assert p.returncode == 2 and p.stderr.count("\n") == 1 and "missing.mcap" in p.stderr
+    p = subprocess.run([*exe, "--out", str(tmp_path / "no" / "dir.json")], capture_output=True, text=True)
+    assert p.returncode == 1 and p.stderr.count("\n") == 1
+    assert sorted(f.name for f in tmp_path.iterdir()) == ["view.json"]  # nothing half-written
