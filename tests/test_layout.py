@@ -191,19 +191,32 @@ def test_shipped_layout_is_the_default_layout() -> None:
     assert json.loads(shipped)["configById"]["RosOut!trapctl-log"]["topicToRender"] == "/log"
 
 
+def cli(*args: str) -> Any:
+    from typer.testing import CliRunner
+
+    from trapctl.cli import app
+
+    return CliRunner().invoke(app, ["layout", *args])
+
+
 def test_cli_layout_from_a_log_and_bad_input(run_log: Path, compare_log: Path, tmp_path: Path) -> None:
-    exe = [sys.executable, "-m", "trapctl", "layout"]
     out = tmp_path / "view.json"
-    p = subprocess.run([*exe, "--from", str(run_log), "--out", str(out)], capture_output=True, text=True)
-    assert p.returncode == 0, p.stderr
+    r = cli("--from", str(run_log), "--out", str(out))
+    assert r.exit_code == 0, r.stderr
     assert check_layout(json.loads(out.read_text()), read_log(run_log / "run.mcap"), 0.5, 0.45) == []
-    p = subprocess.run([*exe, "--from", str(compare_log)], capture_output=True, text=True)
-    assert p.returncode == 0, p.stderr
-    assert check_layout(json.loads(p.stdout), read_log(compare_log), 0.55, 0.5) == []
-    p = subprocess.run([*exe, "--prefixes", "c1,c 2"], capture_output=True, text=True)
-    assert p.returncode == 2 and p.stderr.count("\n") == 1 and "--prefixes" in p.stderr
-    p = subprocess.run([*exe, "--from", str(tmp_path / "missing.mcap")], capture_output=True, text=True)
-    assert p.returncode == 2 and p.stderr.count("\n") == 1 and "missing.mcap" in p.stderr
-    p = subprocess.run([*exe, "--out", str(tmp_path / "no" / "dir.json")], capture_output=True, text=True)
-    assert p.returncode == 1 and p.stderr.count("\n") == 1
+    r = cli("--from", str(compare_log))
+    assert r.exit_code == 0, r.stderr
+    assert check_layout(json.loads(r.stdout), read_log(compare_log), 0.55, 0.5) == []
+    r = cli()
+    assert r.exit_code == 0 and r.stdout == lay.shipped_layout_text()
+    for args, code, word in ((["--prefixes", "c1,c 2"], 2, "--prefixes"), (["--from", str(tmp_path / "missing.mcap")], 2, "missing.mcap"),
+                             (["--v-max", "-1"], 2, "--v-max"), (["--out", str(tmp_path / "no" / "dir.json")], 1, "dir.json")):
+        r = cli(*args)
+        assert r.exit_code == code and r.stderr.count("\n") == 1 and word in r.stderr, (args, r.stderr)
     assert sorted(f.name for f in tmp_path.iterdir()) == ["view.json"]  # nothing half-written
+
+
+def test_python_m_trapctl_layout_prints_the_shipped_layout(tmp_path: Path) -> None:
+    p = subprocess.run([sys.executable, "-m", "trapctl", "layout"], cwd=tmp_path, capture_output=True, text=True,
+                       stdin=subprocess.DEVNULL, timeout=120)
+    assert p.returncode == 0 and p.stdout == lay.shipped_layout_text(), p.stderr

@@ -53,6 +53,10 @@ def _check_installed(env: Path, tmp_path: Path) -> None:
     _run([str(bindir / "trapctl"), "run", str(spec), "--set", "duration=2", "--out", "r", "-q"], cwd=tmp_path)
     assert sorted(f.name for f in (tmp_path / "r").iterdir()) == ["run.mcap", "spec.yaml", "summary.json", "timing.json"]
     _run([str(bindir / "trapctl"), "inspect", "r"], cwd=tmp_path)
+    # The Foxglove layout ships as package data and equals what `trapctl layout` builds.
+    shipped = _run([str(bindir / "python"), "-c", "from trapctl.viewers.layout import shipped_layout_text as s; "
+                    "print(s(), end='')"], cwd=tmp_path).stdout
+    assert shipped == _run([str(bindir / "trapctl"), "layout"], cwd=tmp_path).stdout and '"3D!' in shipped
 
 
 def test_wheel_installs_without_deps_and_runs(wheel: Path, tmp_path: Path) -> None:

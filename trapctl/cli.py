@@ -206,8 +206,16 @@ def run(
     seed: Annotated[int | None, typer.Option("--seed", help="Override the spec's seed.")] = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar or table; print only the folder.")] = False,
     force: Annotated[bool, typer.Option("--force", "-f", help="Replace an existing --out run folder.")] = False,
+    live: Annotated[bool, typer.Option("--live", help="Serve the run to Foxglove over its WebSocket protocol while it runs (needs trapctl[live]).")] = False,
+    port: Annotated[int, typer.Option("--port", help="--live: TCP port (0 picks a free one).")] = 8765,
+    rate: Annotated[float, typer.Option("--rate", help="--live: simulated seconds per real second (0 = as fast as possible).")] = 1.0,
+    host: Annotated[str, typer.Option("--host", help="--live: address to bind; anything but loopback exposes the run to the network.")] = "127.0.0.1",
+    wait: Annotated[bool, typer.Option("--wait/--no-wait", help="--live: wait for a Foxglove client before streaming.")] = True,
 ) -> None:
     """Simulate a spec and write its run folder (spec.yaml, summary.json, run.mcap, timing.json).
+
+    With --live, Foxglove can watch the run as it happens: Open connection → Foxglove
+    WebSocket → ws://127.0.0.1:8765, then import the layout of `trapctl layout`.
 
     Example: trapctl run configs/circle.yaml --controller c2 --set duration=30
     """
@@ -215,14 +223,19 @@ def run(
     from trapctl.spec import load_spec
 
     experiment = load_spec(spec, _overrides(controller, seed, set_))
-    if quiet:
+    if quiet and not live:
         result = run_experiment(experiment, out=out, root=DEFAULT_ROOT, force=force)
         typer.echo(str(result.path))
         return
     from rich.table import Table
 
     errors = _console(stderr=True)
-    if errors.is_terminal:  # a bar is noise in a log file or a pipe
+    if live:
+        result = _run_live(experiment, out=out, force=force, host=host, port=port, rate=rate, wait=wait)
+        if quiet:
+            typer.echo(str(result.path))
+            return
+    elif errors.is_terminal:  # a bar is noise in a log file or a pipe
         from rich.progress import (
             BarColumn,
             MofNCompleteColumn,
@@ -578,6 +591,52 @@ def plot(
     trace = next(iter(load_runs([run_dir]).values()))
     for path in plot_run(trace, out or run_dir):
         typer.echo(str(path))
+
+
+# --- live view and layout (issue 13) ------------------------------------------------------
+
+
+def _run_live(experiment: Any, *, out: Path | None, force: bool, host: str, port: int, rate: float, wait: bool) -> Any:
+    """``run --live``: serve the run over the Foxglove WebSocket protocol, then place its folder."""
+    from trapctl.runs import DEFAULT_ROOT, LOG_FILE, run_experiment
+    from trapctl.viewers.live import LiveView, check_live_options, is_loopback
+
+    check_live_options(host, port, rate)
+    if not is_loopback(host):
+        _err(f"warning: --host {host} serves the live view beyond this machine, without "
+             f"authentication: anyone who can reach the port can watch the run")
+    errors = _console(stderr=True)
+    bar: Any = None
+    task: Any = None
+
+    def on_event(kind: str, info: dict[str, Any]) -> None:
+        nonlocal bar, task
+        if kind == "serving":
+            _err(f"live: serving {info['url']}")
+        elif kind == "waiting":
+            _err(f"live: waiting for a Foxglove client at {info['url']} (Open connection → "
+                 f"Foxglove WebSocket; --no-wait streams at once)")
+        elif kind == "streaming":
+            pace = "as fast as possible" if rate == 0 else f"at {rate:g}× real time"
+            _err(f"live: streaming {info['messages']} messages {pace}")
+            if errors.is_terminal:
+                from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+                bar = Progress(TextColumn("live"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                               console=errors, transient=True)
+                bar.start()
+                task = bar.add_task("live", total=info["messages"])
+        elif kind == "progress" and bar is not None:
+            bar.update(task, completed=info["done"], total=info["total"])
+
+    try:
+        with LiveView(host=host, port=port, rate=rate, wait=wait, on_event=on_event) as view:
+            view.check_port()
+            return run_experiment(experiment, out=out, root=DEFAULT_ROOT, force=force,
+                                  before_place=lambda folder: view.serve_log(folder / LOG_FILE))
+    finally:
+        if bar is not None:
+            bar.stop()
 
 
 # --- layout (issue 13) ----------------------------------------------------------------------

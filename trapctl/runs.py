@@ -338,6 +338,7 @@ def run_experiment(
     root: str | Path = DEFAULT_ROOT,
     force: bool = False,
     progress: Progress | None = None,
+    before_place: Callable[[Path], None] | None = None,
 ) -> RunResult:
     """Simulate ``experiment`` and write its run folder atomically.
 
@@ -348,6 +349,9 @@ def run_experiment(
     root : parent of automatically named run folders.
     force : replace an existing ``out`` if it is a run folder (never another directory).
     progress : ``progress(done, total)`` passed on to :func:`trapctl.simulate.simulate`.
+    before_place : ``before_place(folder)`` is called with the temporary folder once every file
+        is written, before it is renamed into place (the live view streams ``run.mcap`` from
+        there); if it raises (Ctrl-C included), the run is discarded like any failed run.
 
     Raises
     ------
@@ -381,6 +385,8 @@ def run_experiment(
             **timing_metrics(trace),
         }
         _write_text(tmp / TIMING_FILE, _json_text(timing, TIMING_FILE))
+        if before_place is not None:
+            before_place(tmp)
         for entry in sorted(tmp.iterdir()):
             _fsync(entry)
         _fsync(tmp)
