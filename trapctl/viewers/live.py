@@ -3,7 +3,7 @@
 ``trapctl run SPEC --live`` serves the run with a Foxglove WebSocket server (the maintained
 implementation, the ``foxglove-sdk`` package: ``pip install 'trapctl[live]'``); Foxglove
 connects with **Open connection → Foxglove WebSocket**, ``ws://127.0.0.1:8765``. The closed
-loop runs far faster than real time (a 90 s run simulates in about a second), so the run is
+loop runs far faster than real time (the 90 s circle runs in 0.3 s), so the run is
 simulated and its ``run.mcap`` written first (still in its temporary folder); then the server
 starts, and the log's messages are released to the clients at ``rate`` × real time of the
 simulated clock (``rate = 0``: as fast as possible). The run folder is put in place after the
