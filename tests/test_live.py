@@ -82,9 +82,14 @@ def mcap_channels_and_messages(path: Path) -> tuple[dict[str, dict[str, Any]], l
     return channels, messages
 
 
-async def receive_all(url: str, n_channels: int, until_end: bool = True) -> tuple[dict[int, Any], list[tuple[str, int, bytes]]]:
+def run_ended(topic: str, data: bytes, received: list[tuple[str, int, bytes]]) -> bool:
+    return topic.endswith("/log") and b'"end: ' in data
+
+
+async def receive_all(url: str, n_channels: int, stop: Any = run_ended) -> tuple[dict[int, Any], list[tuple[str, int, bytes]]]:
     """Connect, wait for ``n_channels`` advertised channels, subscribe to all, collect the
-    messageData frames until the run's final /log message (or the server closes)."""
+    messageData frames until ``stop(topic, data, received)`` (default: the run's final /log
+    message) or the server closes."""
     async with websockets.connect(url, subprotocols=SUBPROTOCOLS, max_size=None, open_timeout=60) as ws:
         assert ws.subprotocol in SUBPROTOCOLS
         channels: dict[int, Any] = {}
@@ -109,7 +114,7 @@ async def receive_all(url: str, n_channels: int, until_end: bool = True) -> tupl
                 sub_id, log_time = struct.unpack_from("<IQ", msg, 1)
                 topic = topic_of[sub_id]
                 received.append((topic, log_time, msg[13:]))
-                if until_end and topic.endswith("/log") and b'"end: ' in msg[13:]:
+                if stop(topic, msg[13:], received):
                     break
         return channels, received
 
@@ -147,14 +152,19 @@ def test_live_run_serves_what_the_log_holds(tmp_path: Path) -> None:
     assert any(b"infeasible" in data for topic, _t, data in received if topic == "/log")
 
 
-def test_ctrl_c_during_a_live_run_exits_130_leaves_nothing_and_frees_the_port(tmp_path: Path) -> None:
+def test_a_late_viewer_still_gets_the_path_and_ctrl_c_exits_130_and_frees_the_port(tmp_path: Path) -> None:
     out = tmp_path / "runs" / "live"
-    p, lines = start(tmp_path, "run", str(SPEC), "--set", "duration=60", "--set", "robot.model=kinematic", "--live", "--port", "0",
-                     "--rate", "1", "--no-wait", "--out", str(out))
+    p, lines = start(tmp_path, "run", str(SPEC), "--set", "duration=60", "--set", "robot.model=kinematic", "--live",
+                     "--port", "0", "--rate", "5", "--no-wait", "--out", str(out))
     seen: list[str] = []
     try:
-        port = int(wait_line(lines, r"serving ws://127\.0\.0\.1:(\d+)", seen)[1])
+        url = wait_line(lines, r"serving (ws://127\.0\.0\.1:\d+)", seen)[1]
+        port = int(url.rsplit(":", 1)[1])
         wait_line(lines, r"live: streaming \d+ messages", seen)
+        # Join late: follow /tf until t >= 1 s has gone out (so the t = 0 messages have too),
+        # then subscribe to the path and the body, sent once at t = 0: they come again.
+        once_t = asyncio.run(join_late(url, once=("/reference/path", "/robot/body"), after_ns=1_000_000_000))
+        assert once_t == {"/reference/path": 0, "/robot/body": 0}  # as the log holds them
         p.send_signal(signal.SIGINT)
         p.wait(timeout=60)
         while (line := lines.get(timeout=60)):  # the rest of stderr, to its end
@@ -165,11 +175,58 @@ def test_ctrl_c_during_a_live_run_exits_130_leaves_nothing_and_frees_the_port(tm
     assert "interrupted" in "".join(seen)
     assert not out.exists()
     assert not (tmp_path / "runs").exists() or not any((tmp_path / "runs").iterdir())
-    with socket.socket() as s:  # the port is free again: nothing listens, and it can be bound
+    assert_port_free(port)
+
+
+async def join_late(url: str, once: tuple[str, ...], after_ns: int) -> dict[str, int]:
+    """Subscribe to /tf, wait for a message at or after ``after_ns``, then subscribe to the
+    ``once`` topics; return the log time of the first message received on each."""
+    async with websockets.connect(url, subprotocols=SUBPROTOCOLS, max_size=None, open_timeout=60) as ws:
+        ids: dict[str, int] = {}
+        while not {"/tf", *once} <= set(ids):
+            msg = await asyncio.wait_for(ws.recv(), 60)
+            if isinstance(msg, str) and json.loads(msg)["op"] == "advertise":
+                ids.update({c["topic"]: c["id"] for c in json.loads(msg)["channels"]})
+        await ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": ids["/tf"]}]}))
+        topic_of = {1: "/tf"}
+        first: dict[str, int] = {}
+        while set(first) != set(once):
+            msg = await asyncio.wait_for(ws.recv(), 60)
+            if not (isinstance(msg, bytes) and msg[0] == OP_MESSAGE_DATA):
+                continue
+            sub_id, log_time = struct.unpack_from("<IQ", msg, 1)
+            topic = topic_of[sub_id]
+            if topic == "/tf" and log_time >= after_ns and len(topic_of) == 1:
+                subs = [{"id": 2 + i, "channelId": ids[t]} for i, t in enumerate(once)]
+                topic_of.update({2 + i: t for i, t in enumerate(once)})
+                await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+            elif topic in once:
+                first.setdefault(topic, log_time)
+        return first
+
+
+def assert_port_free(port: int) -> None:
+    with socket.socket() as s:  # nothing listens any more, and the port can be bound again
         assert s.connect_ex(("127.0.0.1", port)) != 0
     with socket.socket() as s:
         s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         s.bind(("127.0.0.1", port))
+
+
+def test_ctrl_c_while_waiting_for_a_viewer_exits_130(tmp_path: Path) -> None:
+    out = tmp_path / "live"
+    p, lines = start(tmp_path, "run", str(SPEC), "--set", "duration=2", "--live", "--port", "0", "--out", str(out))
+    seen: list[str] = []
+    try:
+        port = int(wait_line(lines, r"serving ws://127\.0\.0\.1:(\d+)", seen)[1])
+        wait_line(lines, r"waiting for a Foxglove client", seen)
+        p.send_signal(signal.SIGINT)
+        p.wait(timeout=60)
+    finally:
+        p.kill() if p.poll() is None else None
+    assert p.returncode == 130, "".join(seen)
+    assert sorted(x.name for x in tmp_path.iterdir()) == []
+    assert_port_free(port)
 
 
 def test_bad_live_options_are_one_line_and_exit_2(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
