@@ -1,0 +1,133 @@
+"""The figures of ``trapctl reproduce`` that :mod:`trapctl.plots` does not draw.
+
+- :func:`figure_velocity_panels`: V (Figs. 4, 9) or W (Figs. 5, 10) vs time, one panel per run,
+  with the command before clipping, the applied command, the robot's achieved velocity, the
+  reference and the limits ±V_max / ±W_max;
+- :func:`figure_appendix`: the appendix's error decay, measured |e_n| against (2k − 1)^n |e_0|
+  on a log axis, one line per gain (kinematic plant, ZOH).
+
+Same conventions as :mod:`trapctl.plots`: matplotlib is imported inside the functions, each
+figure is a headless ``Figure`` on its own Agg canvas, and every plotted series carries a
+``gid`` (``"v_cmd/r = 1.5 m"``, ``"heading/0.94"`` …) so tests can read it back.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from trapctl.errors import OutputError
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+    from trapctl.trace import Trace
+
+__all__ = ["figure_velocity_panels", "figure_appendix", "save_png", "DPI"]
+
+DPI = 120
+# The command at an infeasible sample can be far outside the limits (a square corner asks
+# W ≈ 17 rad/s): the axis shows ±this factor times the limit, widened to every series but the
+# command, and the legend gives the command's peak when it leaves the axis.
+_VIEW_FACTOR = 1.6
+
+
+def _new(nrows: int, height: float, width: float = 10.0) -> tuple[Figure, list[Any]]:
+    try:
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+    except ImportError:
+        from trapctl.plots import PlotDependencyError
+
+        raise PlotDependencyError(
+            "figures need matplotlib, which is not installed; install it with: pip install 'trapctl[plot]'"
+        ) from None
+    fig = Figure(figsize=(width, height), dpi=DPI, layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(nrows, 1, sharex=True, squeeze=False)[:, 0].tolist()
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    return fig, axes
+
+
+def figure_velocity_panels(runs: Mapping[str, Trace], quantity: str, title: str) -> Figure:
+    """``quantity`` "v" (m/s) or "w" (rad/s) vs time, one panel per labelled run.
+
+    Each panel: the reference, the command before clipping, the applied command, the robot's
+    achieved velocity, and the limits of the run's spec dashed in red.
+    """
+    if quantity not in ("v", "w"):
+        raise ValueError(f"quantity must be 'v' or 'w', got {quantity!r}")
+    if not runs:
+        raise ValueError("no runs to draw")
+    q, Q = quantity, quantity.upper()
+    unit = "m/s" if q == "v" else "rad/s"
+    fig, axes = _new(len(runs), height=2.4 * len(runs) + 1.0)
+    for ax, (label, tr) in zip(axes, runs.items()):
+        lim = tr.experiment.limits.v_max if q == "v" else tr.experiment.limits.w_max
+        t = tr.t
+        cmd, applied = getattr(tr, f"{q}_cmd"), getattr(tr, q)
+        robot, ref = getattr(tr, f"{q}_robot"), getattr(tr, f"{q}_ref")
+        hi = max([_VIEW_FACTOR * lim] + [1.05 * float(np.max(np.abs(a))) for a in (applied, robot, ref)])
+        peak = float(np.max(np.abs(cmd)))
+        off = f" (peak {peak:.3g} {unit}, off scale)" if peak > hi else ""
+        ax.plot(t, ref, color="black", lw=1.0, ls=":", label=f"{Q}_ref", gid=f"{q}_ref/{label}")
+        ax.plot(t, cmd, color="tab:orange", lw=0.9, alpha=0.85, label=f"{Q} commanded{off}",
+                gid=f"{q}_cmd/{label}")
+        ax.plot(t, applied, color="tab:blue", lw=1.3, label=f"{Q} applied", gid=f"{q}/{label}")
+        ax.plot(t, robot, color="tab:green", lw=1.1, ls="-.", label=f"{Q} achieved by the robot",
+                gid=f"{q}_robot/{label}")
+        for sign in (1.0, -1.0):
+            ax.axhline(sign * lim, color="red", ls="--", lw=1.0,
+                       label=f"±{Q}_max = {lim:g} {unit}" if sign > 0 else None,
+                       gid=f"limit/{label}/{'+' if sign > 0 else '-'}")
+        ax.set_ylim(-hi, hi)
+        ax.set_ylabel(f"{Q} [{unit}]")
+        ax.set_title(label, fontsize="small", loc="left")
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="x-small")
+    axes[-1].set_xlabel("t [s]")
+    fig.suptitle(title)
+    return fig
+
+
+def figure_appendix(series: Mapping[str, Mapping[str, Any]], title: str) -> Figure:
+    """The appendix's decay: two panels (heading, position), |e_n| measured (solid, dots) and
+    (2k − 1)^n |e_0| (dashed) on a log axis.
+
+    ``series``: panel name ("heading", "position") → {label: {"n": samples, "e": |e_n|,
+    "k": gain}}.
+    """
+    import matplotlib
+
+    fig, axes = _new(len(series), height=3.2 * len(series) + 0.8)
+    colours = matplotlib.colormaps["tab10"].colors
+    for ax, (panel, lines) in zip(axes, series.items()):
+        for i, (label, d) in enumerate(lines.items()):
+            n = np.asarray(d["n"], dtype=float)
+            e = np.abs(np.asarray(d["e"], dtype=float))
+            k = float(d["k"])
+            c = colours[i % len(colours)]
+            ax.plot(n, e, color=c, lw=1.2, marker=".", ms=4, label=f"measured, {label}",
+                    gid=f"{panel}/{label}")
+            ax.plot(n, e[0] * np.abs(2 * k - 1) ** (n - n[0]), color=c, lw=1.0, ls="--",
+                    label=f"|2k−1|ⁿ |e₀| = {abs(2 * k - 1):.3g}ⁿ", gid=f"{panel}/{label}/theory")
+        ax.set_yscale("log")
+        ax.set_ylabel(f"|e_{'θ' if panel == 'heading' else 'x'}| [{'rad' if panel == 'heading' else 'm'}]")
+        ax.set_title(f"{panel} error", fontsize="small", loc="left")
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="x-small")
+    axes[-1].set_xlabel("sample n")
+    fig.suptitle(title)
+    return fig
+
+
+def save_png(fig: Figure, path: str | Path) -> Path:
+    """Save ``fig`` as a PNG at ``path``."""
+    path = Path(path)
+    try:
+        fig.savefig(path, dpi=DPI, format="png")
+    except OSError as exc:
+        raise OutputError(f"{path}: cannot write the figure ({exc.strerror or exc})") from None
+    return path
