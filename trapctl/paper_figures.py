@@ -35,7 +35,7 @@ DPI = 120
 _VIEW_FACTOR = 1.6
 
 
-def _new(nrows: int, height: float, width: float = 10.0) -> tuple[Figure, list[Any]]:
+def _new(nrows: int, height: float, width: float = 10.0, sharex: bool = True) -> tuple[Figure, list[Any]]:
     try:
         from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
@@ -47,7 +47,7 @@ def _new(nrows: int, height: float, width: float = 10.0) -> tuple[Figure, list[A
         ) from None
     fig = Figure(figsize=(width, height), dpi=DPI, layout="constrained")
     FigureCanvasAgg(fig)
-    axes = fig.subplots(nrows, 1, sharex=True, squeeze=False)[:, 0].tolist()
+    axes = fig.subplots(nrows, 1, sharex=sharex, squeeze=False)[:, 0].tolist()
     for ax in axes:
         ax.grid(True, alpha=0.3)
     return fig, axes
@@ -93,16 +93,19 @@ def figure_velocity_panels(runs: Mapping[str, Trace], quantity: str, title: str)
     return fig
 
 
-def figure_appendix(series: Mapping[str, Mapping[str, Any]], title: str) -> Figure:
-    """The appendix's decay: two panels (heading, position), |e_n| measured (solid, dots) and
-    (2k − 1)^n |e_0| (dashed) on a log axis.
+def figure_appendix(series: Mapping[str, Mapping[str, Any]], title: str,
+                    signed: Mapping[str, Mapping[str, Any]] | None = None) -> Figure:
+    """The appendix's decay: one log panel per entry of ``series`` ("heading", "position"),
+    |e_n| measured (dots) over (2k − 1)^n |e_0| (wide pale line); with ``signed``, a last
+    linear panel of e_n / e_0 (for k ≈ 0, where the sign flips and |e| does not decay).
 
-    ``series``: panel name ("heading", "position") → {label: {"n": samples, "e": |e_n|,
-    "k": gain}}.
+    ``series``: panel → {label: {"n": samples, "e": e_n, "k": gain}}; ``signed``: {label:
+    {"n", "e"}}.
     """
     import matplotlib
 
-    fig, axes = _new(len(series), height=3.2 * len(series) + 0.8)
+    panels = len(series) + (1 if signed else 0)
+    fig, axes = _new(panels, height=3.0 * panels + 0.8, sharex=False)
     colours = matplotlib.colormaps["tab10"].colors
     for ax, (panel, lines) in zip(axes, series.items()):
         for i, (label, d) in enumerate(lines.items()):
@@ -110,15 +113,27 @@ def figure_appendix(series: Mapping[str, Mapping[str, Any]], title: str) -> Figu
             e = np.abs(np.asarray(d["e"], dtype=float))
             k = float(d["k"])
             c = colours[i % len(colours)]
-            ax.plot(n, e, color=c, lw=1.2, marker=".", ms=4, label=f"measured, {label}",
-                    gid=f"{panel}/{label}")
-            ax.plot(n, e[0] * np.abs(2 * k - 1) ** (n - n[0]), color=c, lw=1.0, ls="--",
-                    label=f"|2k−1|ⁿ |e₀| = {abs(2 * k - 1):.3g}ⁿ", gid=f"{panel}/{label}/theory")
+            ax.plot(n, e[0] * np.abs(2 * k - 1) ** (n - n[0]), color=c, lw=4.0, alpha=0.3,
+                    label=f"|2k−1|ⁿ |e₀|, {label}", gid=f"{panel}/{label}/theory", zorder=1)
+            ax.plot(n, e, color=c, lw=0, marker=".", ms=5, label=f"measured, {label}",
+                    gid=f"{panel}/{label}", zorder=2)
         ax.set_yscale("log")
         ax.set_ylabel(f"|e_{'θ' if panel == 'heading' else 'x'}| [{'rad' if panel == 'heading' else 'm'}]")
         ax.set_title(f"{panel} error", fontsize="small", loc="left")
         ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="x-small")
-    axes[-1].set_xlabel("sample n")
+    if signed:
+        ax = axes[-1]
+        for i, (label, d) in enumerate(signed.items()):
+            ax.plot(d["n"], d["e"], color=colours[(i + 4) % len(colours)], lw=1.0, marker="o", ms=5,
+                    label=label, gid=f"signed/{label}")
+        ax.axhline(0.0, color="black", lw=0.8)
+        ax.set_ylim(-1.3, 1.3)
+        ax.set_ylabel("e_n / e_0")
+        ax.set_title("k ≈ 0: the error flips sign every sample instead of vanishing after one",
+                     fontsize="small", loc="left")
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="x-small")
+    for ax in axes:
+        ax.set_xlabel("sample n")
     fig.suptitle(title)
     return fig
 

@@ -278,7 +278,13 @@ def plan_runs(plants: Sequence[str] = PLANTS, overrides: Sequence[str] = ()) -> 
     for plant in plants:
         for scenario, variants in SCENARIO_VARIANTS.items():
             for v in variants:
-                exp = paper_experiment(scenario, v, plant, general, per.get(v, ()))
+                try:
+                    exp = paper_experiment(scenario, v, plant, general, per.get(v, ()))
+                except SpecError as exc:
+                    if plant == "kinematic" and any(o.startswith("robot.") for o in general):
+                        raise SpecError(f"{exc}; the kinematic plant has fewer robot fields than "
+                                        f"pioneer3at: add --plant pioneer3at") from None
+                    raise
                 plan.append(RunSpec(f"{plant}/{scenario}/{v}", exp, f"{RUNS_DIR}/{plant}/{scenario}-{v}",
                                     plant, scenario, v))
     for name, data in APPENDIX_SPECS.items():
@@ -529,7 +535,7 @@ def rule_square(m: Mapping[str, Any]) -> Verdict:
         return Verdict("reproduced", f"After reaching the square at {m['enter_10mm_s']:.3g} s, ‖e‖ stays "
                        f"below 1 cm (max {mx:.2g} m).")
     tail = (f"after first reaching 1 cm at {m['enter_10mm_s']:.3g} s, ‖e‖ is below 1 cm only "
-            f"{frac:.0%} of the time and peaks at {mx:.2g} m at the corners")
+            f"{frac:.1%} of the time and peaks at {mx:.2g} m at the corners")
     if frac >= SQUARE_PARTLY_FRACTION:
         return Verdict("partly", tail[0].upper() + tail[1:] + ".")
     return Verdict("not reproduced", tail[0].upper() + tail[1:] + " (a 90° turn at W_max = 0.5 rad/s "
@@ -653,6 +659,10 @@ def measure_one_step(runs: Mapping[str, Trace]) -> dict[str, Any]:
         "heading_ratio_first10_max_dev_from_minus1": float(np.max(np.abs(rh + 1.0))),
         "position_e0": float(trp.e_x[0]), "position_e1": float(trp.e_x[1]),
         "position_ratio_first": float(trp.e_x[1] / trp.e_x[0]),
+        # After the flip the robot is ahead: b points backwards, V = |b| >= 0 with θez = atan2(b)
+        # turns the robot round instead of backing up.
+        "position_max_abs_w_first10": float(np.max(np.abs(trp.w[:10]))),
+        "position_max_error_first20_m": float(np.max(trp.e_norm[:20])),
     }
 
 
@@ -665,8 +675,13 @@ def rule_one_step(m: Mapping[str, Any]) -> Verdict:
     flips = abs(rh + 1) <= ONE_STEP_REL and abs(rp + 1) <= ONE_STEP_REL
     what = ("the error only flips sign and keeps its size: 2k − 1 = −1 at k = 0, so it neither "
             "reaches the reference nor decays" if flips else "the error does not vanish after one step")
-    return Verdict("not reproduced", f"Under ZOH with k = {m['k']:g}, e_1/e_0 = {rh:.6g} (heading) and "
-                   f"{rp:.6g} (position): {what}.")
+    turn = ""
+    if flips and m.get("position_max_error_first20_m", 0.0) > abs(m["position_e0"]) * (1 + ONE_STEP_REL):
+        turn = (f" On the line, the robot is then ahead of the reference and V = |b| ≥ 0 cannot back up: "
+                f"the law turns it round (|W| up to {m['position_max_abs_w_first10']:.3g} rad/s) and ‖e‖ grows "
+                f"to {m['position_max_error_first20_m']:.2g} m within 2 s.")
+    return Verdict("not reproduced", f"Under ZOH with k = {m['k']:g}, e_1/e_0 = {rh:.10g} (heading) and "
+                   f"{rp:.10g} (position): {what}.{turn}")
 
 
 # --- the claims as data --------------------------------------------------------------------
@@ -734,6 +749,14 @@ def _label(v: str) -> str:
     return v.upper() if v[0] == "c" and v[1:].isdigit() else v
 
 
+_FIG_SLUGS = {
+    "fig02": "circles-paths", "fig03": "circles-errors", "fig04": "circles-v", "fig05": "circles-w",
+    "fig06": "circles-gains", "fig07": "square-path", "fig08": "square-errors", "fig09": "square-v",
+    "fig10": "square-w", "fig11": "square-gains", "fig14": "eight-paths", "fig15": "eight-abs-ex",
+    "fig16": "eight-abs-ey", "fig17": "eight-ise", "figA": "appendix-decay",
+}
+
+
 def _figures(plants: Sequence[str], traces: Mapping[str, Trace], folder: Path,
              tick: Callable[[str], None]) -> list[dict[str, Any]]:
     """Draw the figures into ``folder``; return [{file, paper, caption, plant}] (file relative
@@ -745,7 +768,8 @@ def _figures(plants: Sequence[str], traces: Mapping[str, Trace], folder: Path,
     out: list[dict[str, Any]] = []
 
     def add(fig_id: str, paper: str, caption: str, plant: str | None, draw: Callable[[Path], Any]) -> None:
-        name = f"{fig_id}-{plant}.png" if plant else f"{fig_id}.png"
+        slug = f"{fig_id}-{_FIG_SLUGS[fig_id]}"
+        name = f"{slug}-{plant}.png" if plant else f"{slug}.png"
         tick(f"figure {name}")
         draw(folder / name)
         out.append({"id": fig_id, "file": f"{FIGURES_DIR}/{name}", "paper": paper, "caption": caption,
@@ -781,23 +805,26 @@ def _figures(plants: Sequence[str], traces: Mapping[str, Trace], folder: Path,
             lambda f: plots.plot_ise(eight, f))
 
     def appendix(f: Path) -> Any:
-        series: dict[str, dict[str, Any]] = {"heading": {}, "position": {}}
         import numpy as np
 
-        for k in (*APPENDIX_KS, K_ZERO):
-            trh = traces[f"appendix/heading-zoh-k{k:g}"]
-            eh = _heading_errors(trh)
-            keep = np.abs(eh) > 1e-12
-            n = np.arange(1, eh.size + 1)
-            last = int(np.flatnonzero(keep)[-1]) + 1 if keep.any() else 1
-            series["heading"][f"k_w = {k:g}"] = {"n": n[:min(last, 60)], "e": eh[:min(last, 60)], "k": k}
-            trp = traces[f"appendix/position-zoh-k{k:g}"]
-            ep = trp.e_x
-            keep = np.abs(ep) > 1e-12
-            last = int(np.flatnonzero(keep)[-1]) + 1 if keep.any() else 1
-            m = 2 if k == K_ZERO else min(last, 60)  # k ≈ 0: only the first step (see the claim)
-            series["position"][f"k_v = {k:g}"] = {"n": np.arange(m), "e": ep[:m], "k": k}
-        return save_png(figure_appendix(series, "Appendix: error decay under ZOH (kinematic plant, C2, no limits)"), f)
+        series: dict[str, dict[str, Any]] = {"heading": {}, "position": {}}
+        for k in APPENDIX_KS:
+            eh = _heading_errors(traces[f"appendix/heading-zoh-k{k:g}"])
+            ep = traces[f"appendix/position-zoh-k{k:g}"].e_x
+            # down to 1e-12: below it float rounding, not the law, sets the ratio
+            mh = min(60, int(np.count_nonzero(np.abs(eh) > 1e-12)))
+            mp = min(60, int(np.count_nonzero(np.abs(ep) > 1e-12)))
+            series["heading"][f"k_w = {k:g}"] = {"n": np.arange(1, mh + 1), "e": eh[:mh], "k": k}
+            series["position"][f"k_v = {k:g}"] = {"n": np.arange(mp), "e": ep[:mp], "k": k}
+        trh = traces[f"appendix/heading-zoh-k{K_ZERO:g}"]
+        e0 = float(trh.theta_ez[0] - trh.theta[0])
+        eh = np.concatenate([[e0], _heading_errors(trh)[:10]])
+        ep = traces[f"appendix/position-zoh-k{K_ZERO:g}"].e_x[:2]
+        signed = {f"heading, k_w = {K_ZERO:g}": {"n": np.arange(eh.size), "e": eh / e0},
+                  f"position, k_v = {K_ZERO:g} (first step)": {"n": np.arange(ep.size), "e": ep / ep[0]}}
+        return save_png(figure_appendix(
+            series, "Appendix: error decay under ZOH (kinematic plant, C2 fixed gains, limits lifted)",
+            signed), f)
 
     add("figA", "Appendix", "Appendix: measured |e_n| against (2k − 1)ⁿ |e_0| under ZOH, heading and "
         "position, for k = " + ", ".join(f"{k:g}" for k in (*APPENDIX_KS, K_ZERO)) + ".", None, appendix)
@@ -1005,11 +1032,14 @@ def render_markdown(results: Mapping[str, Any]) -> str:
     return "\n".join(L).rstrip("\n") + "\n"
 
 
+def _slug(heading: str) -> str:
+    """GitHub's anchor of a heading: lower case, spaces to '-', other punctuation dropped."""
+    return "".join(ch if ch.isalnum() or ch in "-_" else "-" if ch == " " else "" for ch in heading.lower())
+
+
 def _anchor(f: Mapping[str, Any]) -> str:
-    """The anchor markdown-it-py-like renderers give the figure's heading; we set it explicitly
-    in HTML, and GitHub derives the same slug from the heading text."""
-    text = f"{f['paper']} ({f['plant'] or 'kinematic, ZOH'})".lower()
-    return "".join(ch if ch.isalnum() else "-" if ch in " -" else "" for ch in text)
+    """The anchor of a figure's heading in report.md (GitHub) and report.html (set by us)."""
+    return _slug(f"{f['paper']} ({f['plant'] or 'kinematic, ZOH'})")
 
 
 _CSS = """
@@ -1030,11 +1060,14 @@ def render_html(markdown: str, folder: Path) -> str:
 
     md = MarkdownIt("commonmark", {"html": False}).enable("table")
     tokens = md.parse(markdown)
-    for tok in tokens:
+    seen: dict[str, int] = {}
+    for i, tok in enumerate(tokens):
         if tok.type == "heading_open":
-            idx = tokens.index(tok)
-            text = tokens[idx + 1].content.lower()
-            tok.attrSet("id", "".join(ch if ch.isalnum() else "-" if ch in " -" else "" for ch in text))
+            # GitHub's heading slugs, made unique with -1, -2 … as GitHub does
+            slug = _slug(tokens[i + 1].content)
+            n = seen.get(slug, 0)
+            seen[slug] = n + 1
+            tok.attrSet("id", slug if n == 0 else f"{slug}-{n}")
         for child in tok.children or ():
             if child.type == "image":
                 src = str(child.attrGet("src") or "")
