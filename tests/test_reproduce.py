@@ -1,0 +1,416 @@
+"""`trapctl reproduce`: the paper's claims, each verdict computed by its rule (issue 12).
+
+Fast tests judge synthetic and short-run numbers; one short reproduction (kinematic plant,
+8 s runs) is shared by the file tests; the full reproduction is in the slow set.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import math
+from html.parser import HTMLParser
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import yaml
+from markdown_it import MarkdownIt
+from typer.testing import CliRunner
+
+from trapctl import reproduce as R
+from trapctl.cli import app
+from trapctl.errors import OutputError, SpecError
+from trapctl.simulate import simulate
+from trapctl.spec import load_spec, parse_spec
+
+ROOT = Path(__file__).resolve().parents[1]
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+SHORT = 8.0  # s: the short reproduction's §V runs
+
+
+# --- the experiments equal the shipped configs ---------------------------------------------
+
+
+@pytest.mark.parametrize("scenario", list(R.PAPER_SPECS))
+def test_paper_specs_equal_the_shipped_configs(scenario: str) -> None:
+    path = ROOT / R.CONFIG_FILES[scenario]
+    assert yaml.safe_load(path.read_text(encoding="utf-8")) == R.PAPER_SPECS[scenario]
+    assert parse_spec(R.PAPER_SPECS[scenario]) == load_spec(path)
+
+
+def test_every_shipped_config_is_an_experiment_of_the_paper() -> None:
+    shipped = {f"configs/{p.name}" for p in (ROOT / "configs").glob("*.yaml")}
+    assert shipped == set(R.CONFIG_FILES.values())
+
+
+def test_plan_validates_overrides_before_running() -> None:
+    plan = R.plan_runs(("kinematic",), ["duration=5", "c1.fallback=k_max", "c3.k_x=2.0"])
+    by = {r.key: r.experiment for r in plan}
+    assert by["kinematic/square/c1"].controller.fallback == "k_max"
+    assert by["kinematic/eight/c3"].controller.k_x == 2.0
+    assert by["kinematic/eight/c4"].controller == parse_spec({"controller": {"variant": "c4"}}).controller
+    assert all(e.duration == 5 for k, e in by.items() if not k.startswith("appendix/"))
+    assert all(e.duration != 5 for k, e in by.items() if k.startswith("appendix/"))
+    for bad in (["controller.k_v=0.9"], ["robot.model=kinematic"], ["c1.k_bounds=[0.5]"], ["nope=1"],
+                ["c9.k=1"], ["duration"]):
+        with pytest.raises(SpecError):
+            R.plan_runs(("kinematic",), bad)
+    with pytest.raises(SpecError, match="--plant"):
+        R.plan_runs(("kinematic",), ["robot.dynamics=[1,1,0,1,0,1]"])
+
+
+# --- rules on synthetic numbers: each verdict follows the numbers --------------------------
+
+
+def circles(steady: float, settle: float | None = 5.0) -> dict[str, Any]:
+    return {sc: {"settle_50mm_s": settle, "max_error_after_settle_m": 0.04,
+                 "steady_state_max_error_m": steady, "steady_window_s": 30.0} for sc in R.CIRCLES}
+
+
+def test_rule_circles() -> None:
+    assert R.rule_circles(circles(0.005)).verdict == "reproduced"
+    assert R.rule_circles(circles(0.0101)).verdict == "partly"
+    m = circles(0.005)
+    m["circle-r2"]["settle_50mm_s"] = None
+    v = R.rule_circles(m)
+    assert v.verdict == "not reproduced" and "circle-r2" in v.reason
+
+
+def limits(cmd: int, applied: int, achieved: int) -> dict[str, Any]:
+    def src(n: int) -> dict[str, Any]:
+        return {"runs": {}, "max_abs_v": 0.55 + 0.01 * bool(n), "max_abs_w": 0.5, "samples_over": n}
+    return {"v_max": 0.55, "w_max": 0.5, "commanded": src(cmd), "applied": src(applied), "achieved": src(achieved)}
+
+
+def test_rule_limits() -> None:
+    assert R.rule_limits(limits(0, 0, 0)).verdict == "reproduced"
+    assert R.rule_limits(limits(3, 0, 0)).verdict == "partly"
+    v = R.rule_limits(limits(0, 0, 7))
+    assert v.verdict == "partly" and "overshoots" in v.reason
+    assert R.rule_limits(limits(0, 1, 0)).verdict == "not reproduced"
+
+
+def gains(**kw: Any) -> dict[str, Any]:
+    m = {"paper_k_bounds": [0.94, 1.0], "runs": {}, "k_min": 0.94, "k_max": 0.99, "raised_samples": 100,
+         "raised_without_active_limit": 0, "feasible_command_over_limit": 0, "infeasible_samples": 0}
+    return {**m, **kw}
+
+
+def test_rule_gains() -> None:
+    assert R.rule_gains(gains()).verdict == "reproduced"
+    assert R.rule_gains(gains(infeasible_samples=18)).verdict == "partly"
+    assert R.rule_gains(gains(raised_samples=0)).verdict == "partly"
+    assert R.rule_gains(gains(raised_without_active_limit=2)).verdict == "partly"
+    assert R.rule_gains(gains(k_min=0.9)).verdict == "not reproduced"
+    assert R.rule_gains(gains(k_max=1.0)).verdict == "not reproduced"  # the paper's k < 1 is strict
+
+
+def test_rule_square() -> None:
+    base = {"enter_10mm_s": 6.5, "steady_state_max_error_m": 0.6, "infeasible_samples": 18, "ise_c1": 17.0,
+            "ise_c2": 26.0}
+    assert R.rule_square({**base, "max_error_after_enter_m": 0.009,
+                          "fraction_below_10mm_after_enter": 1.0}).verdict == "reproduced"
+    assert R.rule_square({**base, "max_error_after_enter_m": 0.3,
+                          "fraction_below_10mm_after_enter": 0.7}).verdict == "partly"
+    assert R.rule_square({**base, "max_error_after_enter_m": 0.6,
+                          "fraction_below_10mm_after_enter": 0.01}).verdict == "not reproduced"
+    assert R.rule_square({**base, "enter_10mm_s": None, "max_error_after_enter_m": None,
+                          "fraction_below_10mm_after_enter": None}).verdict == "not reproduced"
+
+
+def comparison(ise: dict[str, float]) -> dict[str, Any]:
+    """measure_comparison's derived numbers, computed here independently from the ISEs."""
+    paper = sorted(("c1", "c2", "c3", "c4"), key=lambda v: ise[v])
+    return {"controllers": {v: {"ise": x} for v, x in ise.items()}, "ranking_c1_c4": paper,
+            "ranking_all": sorted(ise, key=ise.get), "c1_rank_c1_c4": paper.index("c1") + 1,
+            "c4_over_c1": ise["c4"] / ise["c1"], "c1_over_lowest": ise["c1"] / ise[paper[0]]}
+
+
+def test_rule_comparison() -> None:
+    assert R.rule_comparison(comparison({"c1": 1.0, "c2": 1.5, "c3": 2.0, "c4": 1.05})).verdict == "reproduced"
+    assert R.rule_comparison(comparison({"c1": 1.0, "c2": 1.5, "c3": 2.0, "c4": 1.5})).verdict == "partly"
+    v = R.rule_comparison(comparison({"c1": 2.05, "c2": 2.0, "c3": 2.7, "c4": 3.1}))
+    assert v.verdict == "not reproduced" and "2nd" in v.reason and "C2 < C1" in v.reason
+
+
+def test_rule_appendix_and_one_step() -> None:
+    part = {"heading": {"0.9": {}}, "position": {"0.9": {}}, "min_samples": 20,
+            "foh": {"k": 0.94, "expected_zoh": 0.88, "dominant_root": 0.8711, "measured_rate": 0.8711}}
+    assert R.rule_appendix({**part, "max_abs_deviation": 1e-10}).verdict == "reproduced"
+    assert R.rule_appendix({**part, "max_abs_deviation": 0.01}).verdict == "partly"
+    assert R.rule_appendix({**part, "max_abs_deviation": 0.2}).verdict == "not reproduced"
+    step = {"k": 1e-9, "heading_e0": 0.1, "heading_e1": -0.1, "position_e0": 0.02, "position_e1": -0.02}
+    v = R.rule_one_step({**step, "heading_ratio_first": -1.0, "position_ratio_first": -1.0})
+    assert v.verdict == "not reproduced" and "flips sign" in v.reason
+    assert R.rule_one_step({**step, "heading_ratio_first": 1e-5, "position_ratio_first": 0.0}).verdict == "reproduced"
+
+
+def test_overall_and_verdict_values() -> None:
+    assert R.overall(["reproduced", "reproduced"]) == "reproduced"
+    assert R.overall(["not reproduced"]) == "not reproduced"
+    assert R.overall(["reproduced", "not reproduced"]) == "partly"
+    with pytest.raises(ValueError):
+        R.Verdict("maybe", "")
+
+
+# --- rules on real runs: perturb the runs, the verdict changes ----------------------------
+
+
+def c1_runs(*overrides: str, duration: float = 15.0) -> dict[str, Any]:
+    """C1 on the circles and the square (kinematic), short, keyed like reproduce's runs."""
+    out = {}
+    for sc in (*R.CIRCLES, "square"):
+        exp = R.paper_experiment(sc, "c1", "kinematic", [f"duration={duration}"], list(overrides))
+        out[f"{sc}/c1"] = simulate(exp)
+    return out
+
+
+@pytest.fixture(scope="module")
+def paper_c1() -> dict[str, Any]:
+    return c1_runs()
+
+
+def test_a_looser_limit_breaks_the_limit_claim(paper_c1: dict[str, Any]) -> None:
+    paper = R.rule_limits(R.measure_limits(paper_c1))
+    assert paper.verdict == "partly"  # the square's corners: the command leaves the limits, clipped
+    loose = {}
+    for sc in (*R.CIRCLES, "square"):
+        exp = R.paper_experiment(sc, "c1", "kinematic", ["duration=15", "limits.v_max=0.7"])
+        loose[f"{sc}/c1"] = simulate(exp)
+    m = R.measure_limits(loose)
+    # independent truth: with V_max = 0.7 the robot starting 1.1 m behind runs faster than 0.55
+    assert 0.55 < m["applied"]["max_abs_v"] <= 0.7
+    assert R.rule_limits(m).verdict == "not reproduced"
+
+
+def test_another_k_box_breaks_the_gain_claim(paper_c1: dict[str, Any]) -> None:
+    paper = R.measure_gains(paper_c1)
+    assert paper["k_min"] == 0.94 and paper["k_max"] <= 0.999
+    assert paper["raised_without_active_limit"] == 0  # the NLP raises a gain only to keep a limit
+    assert R.rule_gains(paper).verdict in ("reproduced", "partly")
+    wide = R.measure_gains(c1_runs("controller.k_bounds=[0.5,0.999]"))
+    assert wide["k_min"] == pytest.approx(0.5)
+    assert R.rule_gains(wide).verdict == "not reproduced"
+
+
+def test_appendix_measure_against_2k_minus_1_and_a_foh_plant() -> None:
+    zoh = {name: simulate(parse_spec(d)) for name, d in R.APPENDIX_SPECS.items()}
+    m = R.measure_appendix(zoh)
+    for part in ("heading", "position"):
+        for d in m[part].values():
+            assert d["expected"] == 2 * d["k"] - 1 and d["samples"] >= 4
+    assert m["max_abs_deviation"] < 1e-9
+    roots = np.roots([1.0, -0.94, 0.06])
+    assert m["foh"]["dominant_root"] == pytest.approx(float(max(abs(roots))), abs=1e-12)
+    assert m["foh"]["measured_rate"] == pytest.approx(0.8711, abs=1e-3)
+    assert R.rule_appendix(m).verdict == "reproduced"
+    one = R.measure_one_step(zoh)
+    assert one["heading_ratio_first"] == pytest.approx(2 * R.K_ZERO - 1, abs=1e-9)
+    assert one["position_ratio_first"] == pytest.approx(2 * R.K_ZERO - 1, abs=1e-9)
+    assert R.rule_one_step(one).verdict == "not reproduced"
+    # the same runs with the velocities ramping (FOH): the ratio is no longer 2k − 1
+    foh = {}
+    for name, d in R.APPENDIX_SPECS.items():
+        d = json.loads(json.dumps(d))
+        d["robot"]["hold"] = "foh"
+        foh[name] = simulate(parse_spec(d))
+    assert R.rule_appendix(R.measure_appendix(foh)).verdict != "reproduced"
+
+
+# --- one short reproduction: files, numbers, report ---------------------------------------
+
+
+@pytest.fixture(scope="module")
+def short(tmp_path_factory: pytest.TempPathFactory) -> R.ReproduceResult:
+    out = tmp_path_factory.mktemp("reproduce") / "out"
+    steps: list[tuple[str, int, int]] = []
+    res = R.reproduce(out, plants=("kinematic",), fmt="html", overrides=[f"duration={SHORT}"],
+                      progress=lambda what, d, t: steps.append((what, d, t)))
+    assert steps and steps[-1][1] == steps[-1][2]  # progress reaches its total
+    return res
+
+
+def test_folder_layout_and_no_partial_left(short: R.ReproduceResult) -> None:
+    p = short.path
+    for f in (R.RESULTS_FILE, R.REPORT_MD, R.REPORT_HTML, R.TIMING_FILE):
+        assert (p / f).is_file()
+    assert not [e for e in p.parent.iterdir() if e.name.startswith(".partial-")]
+    for key, run in short.results["runs"].items():
+        assert (p / run["folder"] / "run.mcap").is_file(), key
+    timing = (p / R.TIMING_FILE).read_text()
+    assert "wall" not in (p / R.RESULTS_FILE).read_text() and "wall" in timing
+
+
+def test_results_ise_equal_trapctl_run(short: R.ReproduceResult, tmp_path: Path) -> None:
+    runs = json.loads((short.path / R.RESULTS_FILE).read_text())["runs"]
+    cli = CliRunner()
+    for scenario, variant in (("circle-r1.5", "c1"), ("circle-r2.5", "c2"), ("square", "c1"),
+                              ("eight", "c3"), ("eight", "c4"), ("eight", "tanh")):
+        out = tmp_path / f"{scenario}-{variant}"
+        r = cli.invoke(app, ["run", str(ROOT / R.CONFIG_FILES[scenario]), "--controller", variant,
+                             "--set", "robot.model=kinematic", "--set", f"duration={SHORT}", "--out", str(out), "-q"])
+        assert r.exit_code == 0, r.output
+        ise = json.loads((out / "summary.json").read_text())["ise"]
+        assert runs[f"kinematic/{scenario}/{variant}"]["summary"]["ise"] == ise
+    # and each ISE is eq. (28) of the logged trace (read back by the MCAP reader)
+    from trapctl.mcaplog import read_trace
+
+    tr = read_trace(short.path / runs["kinematic/square/c2"]["folder"] / "run.mcap")
+    assert runs["kinematic/square/c2"]["summary"]["ise"] == pytest.approx(
+        0.1 * float(np.sum((tr.x_ref - tr.x) ** 2 + (tr.y_ref - tr.y) ** 2)), rel=1e-12)
+
+
+def test_report_is_rendered_from_results_json_alone(short: R.ReproduceResult) -> None:
+    results = json.loads((short.path / R.RESULTS_FILE).read_text())
+    assert R.render_markdown(results) == (short.path / R.REPORT_MD).read_text(encoding="utf-8")
+    # every verdict in results.json is one of the three, per claim and scope
+    assert {c["id"] for c in results["claims"]} == {c.id for c in R.CLAIMS}
+    for c in results["claims"]:
+        for r in c["results"].values():
+            assert r["verdict"] in R.VERDICTS and r["reason"]
+
+
+def test_report_md_is_valid_markdown_and_its_figures_exist(short: R.ReproduceResult) -> None:
+    text = (short.path / R.REPORT_MD).read_text(encoding="utf-8")
+    md = MarkdownIt("commonmark").enable("table")
+    tokens = md.parse(text)
+    # every pipe block is a table (a broken row would fall back to a paragraph)
+    blocks = sum(1 for i, line in enumerate(text.splitlines())
+                 if line.startswith("|---") and text.splitlines()[i - 1].startswith("|"))
+    assert sum(t.type == "table_open" for t in tokens) == blocks >= 8
+    rows = [line for line in text.splitlines() if line.startswith("| ")]
+    html = md.render(text)
+    assert html.count("<tr>") == len(rows)
+    images = [c.attrGet("src") for t in tokens for c in (t.children or ()) if c.type == "image"]
+    assert len(images) == len(short.results["figures"]) == 15
+    for src in images:
+        data = (short.path / str(src)).read_bytes()
+        assert data[:8] == PNG_MAGIC, src
+    names = {Path(str(s)).name for s in images}
+    for fig in ("fig02", "fig03", "fig04", "fig05", "fig06", "fig07", "fig08", "fig09", "fig10", "fig11",
+                "fig14", "fig15", "fig16", "fig17", "figA"):
+        assert any(n.startswith(fig + "-") for n in names), fig
+    ids = {t.attrGet("id") for t in tokens if t.type == "heading_open"}  # (markdown ids: HTML test)
+    assert ids == {None}
+    # no raw HTML (it would pass into report.html unescaped) and no link leaving the report
+    kinds = {t.type for t in tokens} | {c.type for t in tokens for c in (t.children or ())}
+    assert not {"html_block", "html_inline"} & kinds
+    links = [c.attrGet("href") for t in tokens for c in (t.children or ()) if c.type == "link_open"]
+    assert links and all(str(h).startswith("#") for h in links)
+
+
+class _Refs(HTMLParser):
+    def __init__(self) -> None:
+        super().__init__()
+        self.refs: list[tuple[str, str, str]] = []
+        self.tags: list[str] = []
+        self.ids: list[str] = []
+        self.styles: list[str] = []
+        self._in_style = False
+
+    def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
+        self.tags.append(tag)
+        self._in_style = tag == "style"
+        for name, value in attrs:
+            if name in ("src", "href", "srcset", "data", "action", "poster", "background"):
+                self.refs.append((tag, name, value or ""))
+            if name == "id":
+                self.ids.append(value or "")
+            if name == "style":
+                self.styles.append(value or "")
+
+    def handle_data(self, data: str) -> None:
+        if self._in_style:
+            self.styles.append(data)
+
+    def handle_endtag(self, tag: str) -> None:
+        self._in_style = False
+
+
+def test_html_is_one_self_contained_file(short: R.ReproduceResult) -> None:
+    text = (short.path / R.REPORT_HTML).read_text(encoding="utf-8")
+    p = _Refs()
+    p.feed(text)
+    assert not {"link", "script", "iframe", "object", "embed", "base"} & set(p.tags)
+    assert all("url(" not in s and "@import" not in s for s in p.styles)
+    imgs = [(t, v) for t, n, v in p.refs if t == "img"]
+    assert len(imgs) == len(short.results["figures"])
+    for tag, name, value in p.refs:
+        assert value.startswith("data:image/png;base64,") or value.startswith("#"), (tag, name, value[:60])
+        if value.startswith("#"):
+            assert value[1:] in p.ids, value
+    assert len(p.ids) == len(set(p.ids))
+    # each embedded image is the PNG file itself
+    files = {(short.path / f["file"]).read_bytes() for f in short.results["figures"]}
+    for _, v in imgs:
+        assert base64.b64decode(v.split(",", 1)[1]) in files
+
+
+def test_numbers_in_results_json_are_plain_and_finite(short: R.ReproduceResult) -> None:
+    def walk(x: Any) -> None:
+        if isinstance(x, float):
+            assert math.isfinite(x)
+        elif isinstance(x, dict):
+            for v in x.values():
+                walk(v)
+        elif isinstance(x, list):
+            for v in x:
+                walk(v)
+    walk(json.loads((short.path / R.RESULTS_FILE).read_text()))
+
+
+def test_existing_out_and_bad_input_write_nothing(short: R.ReproduceResult, tmp_path: Path) -> None:
+    before = sorted(p.name for p in short.path.iterdir())
+    with pytest.raises(OutputError, match="already exists"):
+        R.reproduce(short.path, plants=("kinematic",), overrides=["duration=1"])
+    assert sorted(p.name for p in short.path.iterdir()) == before
+    with pytest.raises(SpecError):
+        R.reproduce(tmp_path / "x" / "y", plants=("kinematic",), overrides=["limits.v_max=-1"])
+    with pytest.raises(SpecError):
+        R.reproduce(tmp_path / "x" / "y", fmt="pdf")
+    assert not (tmp_path / "x").exists()
+
+
+def test_cli_bad_input_is_one_line_exit_2(tmp_path: Path) -> None:
+    cli = CliRunner()
+    for args in (["--plant", "wheelchair"], ["--format", "pdf"], ["--set", "controller.k_v=0.9"]):
+        r = cli.invoke(app, ["reproduce", "--out", str(tmp_path / "r"), *args])
+        assert r.exit_code == 2, (args, r.output)
+        assert len(r.output.strip().splitlines()) == 1 and "Traceback" not in r.output
+    assert not (tmp_path / "r").exists()
+    (tmp_path / "r").mkdir()
+    r = cli.invoke(app, ["reproduce", "--out", str(tmp_path / "r")])
+    assert r.exit_code == 1 and "already exists" in r.output
+
+
+# --- the whole thing -----------------------------------------------------------------------
+
+
+@pytest.mark.slow
+def test_full_reproduction_both_plants(tmp_path: Path) -> None:
+    r = CliRunner().invoke(app, ["reproduce", "--out", str(tmp_path / "full"), "--format", "html"])
+    assert r.exit_code == 0, r.output
+    results = json.loads((tmp_path / "full" / R.RESULTS_FILE).read_text())
+    assert len(results["figures"]) == 29
+    assert len(results["runs"]) == 2 * 14 + len(R.APPENDIX_SPECS)
+    for f in results["figures"]:
+        assert (tmp_path / "full" / f["file"]).read_bytes()[:8] == PNG_MAGIC
+    # the same configs through `trapctl run`: the paper's Fig. 17 setting (eight, pioneer3at)
+    out = tmp_path / "run"
+    rr = CliRunner().invoke(app, ["run", str(ROOT / "configs/eight.yaml"), "--out", str(out), "-q"])
+    assert rr.exit_code == 0
+    assert results["runs"]["pioneer3at/eight/c1"]["summary"]["ise"] == json.loads(
+        (out / "summary.json").read_text())["ise"]
+    # independent facts: the applied command never exceeds the limits; the kinematic plant
+    # achieves exactly the applied command
+    lim = {c["id"]: c for c in results["claims"]}["limits"]["results"]
+    for plant in ("kinematic", "pioneer3at"):
+        assert lim[plant]["measured"]["applied"]["samples_over"] == 0
+    assert lim["kinematic"]["measured"]["achieved"]["samples_over"] == 0
+    # same inputs, same bytes
+    r2 = CliRunner().invoke(app, ["reproduce", "--out", str(tmp_path / "again"), "--plant", "both"])
+    assert r2.exit_code == 0
+    assert (tmp_path / "again" / R.RESULTS_FILE).read_text().replace("--format md", "--format html") == \
+        (tmp_path / "full" / R.RESULTS_FILE).read_text()
