@@ -25,6 +25,7 @@ from __future__ import annotations
 import base64
 import copy
 import json
+import math
 import os
 import secrets
 import shutil
@@ -520,6 +521,11 @@ def measure_square(runs: Runs) -> dict[str, Any]:
         out["fraction_below_10mm_after_enter"] = float(np.count_nonzero(below & after) / np.count_nonzero(after))
     out["steady_state_max_error_m"] = compute_metrics(tr)["steady_state_max_error"]
     out["infeasible_samples"] = int(np.count_nonzero(~tr.feasible))
+    # Why the corners cost: a 90° turn at W_max takes (π/2)/W_max while the reference moves on.
+    w_max = tr.experiment.limits.w_max
+    out["w_max"] = float(w_max)
+    out["corner_turn_time_s"] = float(math.pi / 2 / w_max)
+    out["reference_travel_during_turn_m"] = float(tr.experiment.trajectory.speed * math.pi / 2 / w_max)
     out["ise_c1"] = ise(tr)
     out["ise_c2"] = ise(runs["square/c2"])
     return out
@@ -538,8 +544,11 @@ def rule_square(m: Mapping[str, Any]) -> Verdict:
             f"{frac:.1%} of the time and peaks at {mx:.2g} m at the corners")
     if frac >= SQUARE_PARTLY_FRACTION:
         return Verdict("partly", tail[0].upper() + tail[1:] + ".")
-    return Verdict("not reproduced", tail[0].upper() + tail[1:] + " (a 90° turn at W_max = 0.5 rad/s "
-                   "takes π s while the reference moves on).")
+    why = ""
+    if "corner_turn_time_s" in m:
+        why = (f" (a 90° turn at W_max = {m['w_max']:g} rad/s takes {m['corner_turn_time_s']:.3g} s, while the "
+               f"reference moves {m['reference_travel_during_turn_m']:.2g} m along the next side)")
+    return Verdict("not reproduced", tail[0].upper() + tail[1:] + why + ".")
 
 
 # Claim 5: comparison ----------------------------------------------------------------------
