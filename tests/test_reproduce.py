@@ -409,8 +409,12 @@ def test_full_reproduction_both_plants(tmp_path: Path) -> None:
     for plant in ("kinematic", "pioneer3at"):
         assert lim[plant]["measured"]["applied"]["samples_over"] == 0
     assert lim["kinematic"]["measured"]["achieved"]["samples_over"] == 0
-    # same inputs, same bytes
-    r2 = CliRunner().invoke(app, ["reproduce", "--out", str(tmp_path / "again"), "--plant", "both"])
-    assert r2.exit_code == 0
-    assert (tmp_path / "again" / R.RESULTS_FILE).read_text().replace("--format md", "--format html") == \
-        (tmp_path / "full" / R.RESULTS_FILE).read_text()
+
+
+@pytest.mark.slow
+def test_same_inputs_same_bytes(short: R.ReproduceResult, tmp_path: Path) -> None:
+    again = R.reproduce(tmp_path / "again", plants=("kinematic",), fmt="html", overrides=[f"duration={SHORT}"])
+    for name in (R.RESULTS_FILE, R.REPORT_MD, R.REPORT_HTML):
+        assert (again.path / name).read_bytes() == (short.path / name).read_bytes(), name
+    for f in short.results["figures"]:
+        assert (again.path / f["file"]).read_bytes() == (short.path / f["file"]).read_bytes(), f["file"]

@@ -1172,6 +1172,8 @@ def reproduce(
         if progress is not None:
             progress(what, done, total)
 
+    if progress is not None:
+        progress("starting", 0, total)
     try:
         with lock_partial(tmp):
             t0 = time.perf_counter()
