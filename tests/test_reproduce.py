@@ -371,6 +371,10 @@ def test_existing_out_and_bad_input_write_nothing(short: R.ReproduceResult, tmp_
     with pytest.raises(SpecError):
         R.reproduce(tmp_path / "x" / "y", fmt="pdf")
     assert not (tmp_path / "x").exists()
+    (tmp_path / "afile").write_text("")
+    with pytest.raises(OutputError, match="afile"):
+        R.reproduce(tmp_path / "afile" / "out", plants=("kinematic",), overrides=["duration=1"])
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile"]
 
 
 def test_cli_bad_input_is_one_line_exit_2(tmp_path: Path) -> None:
@@ -418,3 +422,13 @@ def test_same_inputs_same_bytes(short: R.ReproduceResult, tmp_path: Path) -> Non
         assert (again.path / name).read_bytes() == (short.path / name).read_bytes(), name
     for f in short.results["figures"]:
         assert (again.path / f["file"]).read_bytes() == (short.path / f["file"]).read_bytes(), f["file"]
+
+
+def test_an_interrupted_reproduction_leaves_nothing(tmp_path: Path) -> None:
+    def stop(what: str, done: int, total: int) -> None:
+        if done == 3:  # after the third run folder was written inside the temporary folder
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        R.reproduce(tmp_path / "new" / "out", plants=("kinematic",), overrides=["duration=1"], progress=stop)
+    assert not (tmp_path / "new").exists()

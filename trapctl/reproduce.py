@@ -1154,6 +1154,13 @@ def reproduce(
     if not plants:
         raise SpecError("--plant: give kinematic, pioneer3at or both")
     plan = plan_runs(plants, overrides)  # validates everything before anything is written
+    import importlib.util
+
+    if importlib.util.find_spec("matplotlib") is None:  # the figures need it: say so before running
+        from trapctl.plots import PlotDependencyError
+
+        raise PlotDependencyError("reproduce draws the paper's figures with matplotlib, which is not "
+                                  "installed; install it with: pip install 'trapctl[plot]'")
     final, numbered = _final_folder(out, root)
     created = [p for p in (final.parent, *final.parent.parents) if not p.exists()]
     try:
@@ -1237,8 +1244,13 @@ def reproduce(
                 p.rmdir()
             except OSError:
                 break
-        if isinstance(exc, OSError) and not isinstance(exc, OutputError):
-            raise OutputError(f"{final}: cannot write ({exc.strerror or exc}); nothing was kept") from None
+        if isinstance(exc, OutputError):
+            # name the folder the user asked for, not the temporary one that is gone now
+            text = str(exc).replace(str(tmp), str(final))
+            raise OutputError(text if text.endswith("nothing was kept") else f"{text}; nothing was kept") from None
+        if isinstance(exc, OSError):
+            where = f"{exc.filename}: ".replace(str(tmp), str(final)) if exc.filename else ""
+            raise OutputError(f"{final}: cannot write: {where}{exc.strerror or exc}; nothing was kept") from None
         raise
     return ReproduceResult(path=path, results=results, files=[path / f.relative_to(tmp) for f in files])
 
