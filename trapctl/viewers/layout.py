@@ -124,12 +124,19 @@ def _limits(values: Iterable[float], symbol: str, unit: str) -> list[dict[str, A
     return lines
 
 
+# One colour per controller in a comparison (body and trail), so the robots tell apart.
+_COLORS = ("#e6550d", "#31a354", "#756bb1", "#de2d26", "#3182bd", "#636363", "#e7ba52", "#ce6dbd")
+
+
 def _three_d(prefixes: Sequence[str]) -> dict[str, Any]:
     topics: dict[str, Any] = {}
-    for prefix in prefixes:
+    multi = len(prefixes) > 1
+    for i, prefix in enumerate(prefixes):
+        color = _COLORS[i % len(_COLORS)]
         topics[prefix + REFERENCE_PATH] = {"visible": True}
-        topics[prefix + ROBOT_BODY] = {"visible": True}
-        topics[prefix + ROBOT_PATH] = {"visible": True, "type": "line", "lineWidth": 0.03}
+        topics[prefix + ROBOT_BODY] = {"visible": True, **({"color": color + "cc"} if multi else {})}
+        topics[prefix + ROBOT_PATH] = {"visible": True, "type": "line", "lineWidth": 0.03,
+                                       **({"gradient": [color + "ff", color + "ff"]} if multi else {})}
         topics[prefix + ROBOT_POSE] = {"visible": True, "type": "arrow"}
         topics[prefix + REFERENCE_POSE] = {"visible": True, "type": "axis", "axisScale": 0.3}
     return {
