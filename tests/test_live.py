@@ -247,6 +247,8 @@ def test_bad_live_options_are_one_line_and_exit_2(tmp_path: Path, monkeypatch: p
             assert r.exit_code == 2, (args, r.stderr)
             assert r.stderr.count("\n") == 1 and word in r.stderr, (args, r.stderr)
             assert not out.exists()
+    r = CliRunner().invoke(app, ["run", str(SPEC), "--rate", "2", "--out", str(tmp_path / "r")])
+    assert r.exit_code == 2 and r.stderr.count("\n") == 1 and "--live" in r.stderr, r.stderr
     assert sorted(x.name for x in tmp_path.iterdir()) == []
 
 

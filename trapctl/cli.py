@@ -222,6 +222,10 @@ def run(
     from trapctl.runs import DEFAULT_ROOT, run_experiment
     from trapctl.spec import load_spec
 
+    if not live and (port, rate, host, wait) != (8765, 1.0, "127.0.0.1", True):
+        from trapctl.errors import SpecError
+
+        raise SpecError("--port, --rate, --host and --no-wait set up the live view; add --live")
     experiment = load_spec(spec, _overrides(controller, seed, set_))
     if quiet and not live:
         result = run_experiment(experiment, out=out, root=DEFAULT_ROOT, force=force)
