@@ -3,7 +3,8 @@
 Every ``trapctl …`` line of every ```sh block is run by bash, in order, exactly as written (with
 its comments, redirections and globs), from a folder holding a copy of ``configs/``, with the
 test environment's ``trapctl`` first on PATH. The install lines (``python3 -m venv …``) are the
-business of ``.ci/run`` and tests/test_package.py. The whole list simulates several 90 s runs
+business of ``.ci/run`` and tests/test_package.py. The one exception is ``run --live``, which waits for a viewer
+(tests/test_live.py serves it to a real WebSocket client). The whole list simulates several 90 s runs
 and comparisons, so it is in the slow set; a fast subset runs by default.
 """
 
@@ -21,15 +22,18 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
 # The fast subset: cheap lines that still cover run and inspect as written.
+# `run --live` waits for a Foxglove client to connect: tests/test_live.py runs it with a real
+# WebSocket client instead.
+NEEDS_A_VIEWER = ("trapctl run configs/square.yaml --live",)
 FAST = ("trapctl run configs/circle.yaml --out results/circle", "trapctl inspect results/circle")
 
 
 def readme_commands() -> list[str]:
     text = README.read_text(encoding="utf-8")
     lines = []
-    for block in re.findall(r"^```sh\n(.*?)^```", text, re.S | re.M):
+    for block in re.findall(r"^[ \t]*```sh\n(.*?)^[ \t]*```", text, re.S | re.M):
         lines += [ln.strip() for ln in block.splitlines() if ln.strip().startswith("trapctl ")]
-    return lines
+    return [ln for ln in lines if not ln.startswith(NEEDS_A_VIEWER)]
 
 
 def run_as_written(lines: list[str], cwd: Path) -> None:
@@ -50,6 +54,8 @@ def test_the_readme_has_shell_examples_and_no_placeholders() -> None:
     for ln in lines:  # runnable as written: no RUN_DIR, <folder>, runs/2025… stand-ins
         assert not re.search(r"RUN_DIR|SPEC\b|<[a-z]|runs/20\d{6}", ln.split("#")[0]), ln
     assert all(any(ln.startswith(f) for ln in lines) for f in FAST)
+    text = README.read_text(encoding="utf-8")
+    assert all(v in text for v in NEEDS_A_VIEWER)  # the exception still exists
 
 
 def test_readme_examples_fast_subset(tmp_path: Path) -> None:

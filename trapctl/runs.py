@@ -378,6 +378,7 @@ def run_experiment(
     progress: Progress | None = None,
     trace: Trace | None = None,
     tag: str = "",
+    before_place: Callable[[Path], None] | None = None,
 ) -> RunResult:
     """Simulate ``experiment`` and write its run folder atomically.
 
@@ -391,6 +392,9 @@ def run_experiment(
     trace : a trace of ``experiment`` already simulated: write its folder, simulate nothing
         (timing.json then has no ``simulate_wall_time_s``).
     tag : appended to the automatic folder name (:func:`override_tag`); ignored with ``out``.
+    before_place : ``before_place(folder)`` is called with the temporary folder once every file
+        is written, before it is renamed into place (the live view streams ``run.mcap`` from
+        there); if it raises (Ctrl-C included), the run is discarded like any failed run.
 
     Raises
     ------
@@ -425,6 +429,8 @@ def run_experiment(
         timing["run_wall_time_s"] = time.perf_counter() - t_start
         timing.update(timing_metrics(trace))
         _write_text(tmp / TIMING_FILE, _json_text(timing, TIMING_FILE))
+        if before_place is not None:
+            before_place(tmp)
         for entry in sorted(tmp.iterdir()):
             _fsync(entry)
         _fsync(tmp)
