@@ -254,8 +254,10 @@ BAD_SPECS = {
     "python tag": ("name: !!python/object/apply:os.system ['echo hacked > pwned']\n", [],
                    ["spec.yaml:1", "python tags are refused"]),
     "unknown variant in file": ("name: x\ncontroller:\n  variant: c9\n", [], ["spec.yaml:2", "controller", "c9"]),
-    "unknown variant option": ("name: x\n", ["--controller", "c9"], ["spec.yaml", "controller", "c9"]),
-    "bad --set value": ("trajectory: {type: circle}\n", ["--set", "trajectory.radius=-2"], ["spec.yaml", "trajectory.radius"]),
+    # An error caused by an option names the option, not the file (issue 9).
+    "unknown variant option": ("name: x\n", ["--controller", "c9"], ["--controller c9: controller", "c9"]),
+    "bad --set value": ("trajectory: {type: circle}\n", ["--set", "trajectory.radius=-2"],
+                        ["--set trajectory.radius=-2: trajectory.radius"]),
     "bad --set syntax": ("name: x\n", ["--set", "radius"], ["--set", "radius", "path.to.field=value"]),
     "k_bounds reversed": ("controller: {variant: c1, k_bounds: [0.99, 0.95]}\n", [], ["spec.yaml", "controller", "k_min"]),
 }

@@ -176,15 +176,16 @@ def _fmt(value: Any) -> str:
     return str(value)
 
 
-def _overrides(controller: str | None, seed: int | None, sets: list[str] | None) -> list[str]:
-    """--controller and --seed as --set overrides, so they are validated exactly like the file.
-    --controller comes first: ``--controller c2 --set controller.k_v=0.9`` works."""
-    out: list[str] = []
-    if controller is not None:
-        out.append("controller=" + json.dumps({"variant": controller}))  # JSON is YAML, safely quoted
+def _overrides(controller: str | None, seed: int | None, sets: list[str] | None) -> list[Any]:
+    """--controller and --seed as --set overrides, so they are validated exactly like the file,
+    each labelled with its option so that an error names it. --controller comes first:
+    ``--controller c2 --set controller.k_v=0.9`` works."""
+    out: list[Any] = []
+    if controller is not None:  # JSON is YAML, safely quoted
+        out.append((f"--controller {controller}", "controller.variant=" + json.dumps(controller)))
     if seed is not None:
-        out.append(f"seed={seed}")
-    return out + list(sets or [])
+        out.append((f"--seed {seed}", f"seed={seed}"))
+    return out + [(f"--set {s}", s) for s in sets or []]
 
 
 @app.command()
@@ -251,12 +252,12 @@ def run(
         result = run_experiment(experiment, out=out, root=DEFAULT_ROOT, force=force)
     table = Table(title=f"{experiment.name} · {experiment.controller.variant}", title_justify="left")
     table.add_column("figure")
-    table.add_column("value", justify="right")
-    table.add_column("unit")
+    table.add_column("value", justify="right", no_wrap=True)
+    table.add_column("unit", no_wrap=True)
     for key, value in result.summary.items():
         table.add_row(key, _fmt(value), _unit(key))
     console = _console()
-    console.print(table)
+    _print_table(console, table)
     console.print(f"run folder: {result.path}", soft_wrap=True)
 
 
@@ -283,7 +284,8 @@ def validate(
         try:
             experiment = load_spec(path)
         except SpecError as exc:
-            _err(f"error: {exc}")
+            for problem in getattr(exc, "problems", None) or [str(exc)]:  # every problem, one line each
+                _err(f"error: {problem}")
             failed += 1
             continue
         typer.echo(f"# {path}: valid")
@@ -336,8 +338,8 @@ def inspect(
     Example: trapctl inspect runs/20250101-120000-circle-r1.5-c1
     """
     from trapctl.errors import LogError
-    from trapctl.mcaplog import SUMMARY_METADATA, log_info, read_metadata, read_trace
-    from trapctl.runs import LOG_FILE, PARTIAL_PREFIX, SUMMARY_FILE, build_summary
+    from trapctl.mcaplog import log_info, log_prefixes
+    from trapctl.runs import LOG_FILE, PARTIAL_PREFIX, SUMMARY_FILE
 
     log_path = target / LOG_FILE if target.is_dir() else target
     summary_path = target / SUMMARY_FILE if target.is_dir() else target.with_name(SUMMARY_FILE)
@@ -348,6 +350,46 @@ def inspect(
         _list_runs(target, as_json)
         return
     info = log_info(log_path)
+    held = log_prefixes(log_path)
+    if prefix:
+        prefix = "/" + prefix.strip("/")  # --prefix c2, /c2 and /c2/ all mean /c2
+        if prefix not in held:
+            listed = ", ".join(p or "'' (a run's log)" for p in held) or "none"
+            raise LogError(f"--prefix {prefix}: {log_path} holds no trace under it; its prefixes: {listed}")
+        prefixes = [prefix]
+    else:
+        # A compare.mcap holds one trace per controller, each under its prefix: inspect each.
+        prefixes = [""] if "" in held or not held else held
+    reports = {p: _inspect_trace(log_path, summary_path, p) for p in prefixes}
+    mismatches = [f"{p} {k}".strip() for p, r in reports.items() for k in r["mismatches"]]
+    if as_json:
+        if len(reports) == 1:
+            doc = {"log": info, **next(iter(reports.values()))}
+        else:
+            doc = {"log": info, "prefixes": reports, "mismatches": mismatches}
+        typer.echo(json.dumps(doc, indent=2, sort_keys=True))
+    else:
+        console = _console()
+        _print_log(console, info)
+        if len(reports) > 1:
+            console.print(f"{len(reports)} traces, one per topic prefix: {', '.join(reports)} "
+                          f"(--prefix {prefixes[0].strip('/')} shows one)", soft_wrap=True)
+        for p, r in reports.items():
+            _print_figures(console, p, r)
+    if mismatches:
+        sources = sorted({r["stored_source"] for r in reports.values() if r["mismatches"]})
+        _err(f"error: {len(mismatches)} figure(s) differ between the log and {', '.join(sources)}: "
+             f"{', '.join(mismatches)}")
+        raise typer.Exit(EXIT_MISMATCH)
+
+
+def _inspect_trace(log_path: Path, summary_path: Path, prefix: str) -> dict[str, Any]:
+    """The summary of one trace of a log recomputed from the log alone, beside the stored one
+    (a run's summary.json, else the log's summary metadata for ``prefix``)."""
+    from trapctl.errors import LogError
+    from trapctl.mcaplog import SUMMARY_METADATA, read_metadata, read_trace
+    from trapctl.runs import build_summary
+
     recomputed = build_summary(read_trace(log_path, prefix))
     stored: dict[str, Any] | None
     if summary_path.is_file() and not prefix:
@@ -359,24 +401,15 @@ def inspect(
         if not isinstance(stored, dict):
             raise LogError(f"{summary_path}: not a JSON object")
     else:
-        source = f"{log_path} ({SUMMARY_METADATA} metadata)"
+        where = f"{SUMMARY_METADATA} metadata of {prefix}" if prefix else f"{SUMMARY_METADATA} metadata"
+        source = f"{log_path} ({where})"
         stored = read_metadata(log_path, SUMMARY_METADATA, prefix)
     keys = list(recomputed) + [k for k in (stored or {}) if k not in recomputed]
     mismatches = [
         k for k in keys
         if k not in _NOT_COMPARED and stored is not None and not _same(recomputed.get(k), stored.get(k))
     ]
-    if as_json:
-        typer.echo(json.dumps(
-            {"log": info, "recomputed": recomputed, "stored": stored, "stored_source": source,
-             "mismatches": mismatches},
-            indent=2, sort_keys=True,
-        ))
-    else:
-        _print_inspect(info, keys, recomputed, stored, source, mismatches)
-    if mismatches:
-        _err(f"error: {len(mismatches)} figure(s) differ between the log and {source}: {', '.join(mismatches)}")
-        raise typer.Exit(EXIT_MISMATCH)
+    return {"recomputed": recomputed, "stored": stored, "stored_source": source, "mismatches": mismatches}
 
 
 def _list_runs(folder: Path, as_json: bool) -> None:
@@ -426,13 +459,9 @@ def clean(
         typer.echo(f"nothing to clean in {runs_dir}")
 
 
-def _print_inspect(
-    info: dict[str, Any], keys: list[str], recomputed: dict[str, Any],
-    stored: dict[str, Any] | None, source: str, mismatches: list[str],
-) -> None:
+def _print_log(console: Console, info: dict[str, Any]) -> None:
     from rich.table import Table
 
-    console = _console()
     console.print(f"log: {info['path']}  ({info['library']})", soft_wrap=True)
     console.print(
         f"time: {info['start_ns'] / 1e9:g} s … {info['end_ns'] / 1e9:g} s "
@@ -441,41 +470,116 @@ def _print_inspect(
     topics = Table(title="topics", title_justify="left")
     topics.add_column("topic")
     topics.add_column("schema")
-    topics.add_column("messages", justify="right")
+    topics.add_column("messages", justify="right", no_wrap=True)
     for topic, entry in info["topics"].items():
         topics.add_row(topic, entry["schema"], str(entry["messages"]))
-    console.print(topics)
-    figures = Table(title=f"summary: recomputed from the log vs {source}", title_justify="left")
+    _print_table(console, topics)
+
+
+def _print_figures(console: Console, prefix: str, report: dict[str, Any]) -> None:
+    from rich.table import Table
+
+    recomputed, stored = report["recomputed"], report["stored"]
+    keys = list(recomputed) + [k for k in (stored or {}) if k not in recomputed]
+    head = f"{prefix}: summary" if prefix else "summary"
+    figures = Table(title=f"{head}: recomputed from the log vs {report['stored_source']}", title_justify="left")
     figures.add_column("figure")
-    figures.add_column("from log", justify="right")
-    figures.add_column("stored", justify="right")
-    figures.add_column("")
+    figures.add_column("from log", justify="right", no_wrap=True)
+    figures.add_column("stored", justify="right", no_wrap=True)
+    figures.add_column("", no_wrap=True)
     for key in keys:
-        mark = "—" if stored is None or key in _NOT_COMPARED else ("DIFFERS" if key in mismatches else "ok")
+        mark = "—" if stored is None or key in _NOT_COMPARED else ("DIFFERS" if key in report["mismatches"] else "ok")
         figures.add_row(key, _fmt(recomputed.get(key)), _fmt((stored or {}).get(key)), mark)
-    console.print(figures)
+    _print_table(console, figures)
 
 
 # --- compare, plot ---------------------------------------------------------------------
 
 
-def _print_rows(rows: list[dict[str, Any]], title: str) -> None:
+def _whole_width(table: Any) -> None:
+    """Make every no-wrap column of ``table`` at least as wide as its widest line (header
+    included), so rich can only wrap or fold the text columns, never cut a number to ``2.7…``."""
+    from rich.cells import cell_len
+
+    for column in table.columns:
+        if column.no_wrap:
+            texts = [str(column.header), *(str(c) for c in column.cells)]
+            column.min_width = max(cell_len(line) for t in texts for line in (t.splitlines() or [""]))
+        else:
+            column.overflow = "fold"
+
+
+def _needed_width(table: Any, console: Console) -> int:
+    """The narrowest width at which ``table`` prints with every cell whole (after
+    :func:`_whole_width`): the no-wrap columns at full width, text at its longest word."""
+    from rich.measure import Measurement
+
+    return Measurement.get(console, console.options.update_width(100_000), table).minimum
+
+
+def _print_table(console: Console, table: Any) -> None:
+    """Print ``table`` with no cell ever cut: where the console is too narrow for even its
+    narrowest layout, print it at the width it needs (the terminal wraps the long lines)
+    rather than with ``…`` in place of digits."""
+    _whole_width(table)
+    need = _needed_width(table, console)
+    if need > console.width:
+        width = console.width
+        console.width = need
+        try:
+            console.print(table)
+        finally:
+            console.width = width
+    else:
+        console.print(table)
+
+
+def _two_line_header(head: str, unit: str) -> str:
+    # "steady max ‖e‖" over "m" is 14 columns wide; "steady" / "max ‖e‖" / "m" is 7.
+    words = head.split()
+    if len(words) > 1:
+        cut = min(range(1, len(words)), key=lambda i: max(len(" ".join(words[:i])), len(" ".join(words[i:]))))
+        head = " ".join(words[:cut]) + "\n" + " ".join(words[cut:])
+    return f"{head}\n{unit}" if unit else head
+
+
+def _rows_table(rows: list[dict[str, Any]], title: str, columns: list[tuple[str, str, str]]) -> Any:
+    from rich import box
     from rich.table import Table
 
-    from trapctl.compare import COLUMNS
-
-    table = Table(title=title, title_justify="left")
-    table.add_column("rank", justify="right")
-    table.add_column("controller")
-    for _key, head, unit in COLUMNS:
-        table.add_column(f"{head}\n{unit}", justify="right")
+    # No vertical rules: three spaces between columns leave room for every number at 80.
+    table = Table(title=title, title_justify="left", box=box.SIMPLE_HEAD, show_edge=False,
+                  pad_edge=False)
+    table.add_column("rank", justify="right", no_wrap=True)
+    table.add_column("controller", no_wrap=True)
+    for key, head, unit in columns:
+        table.add_column(_two_line_header(head, unit or _unit(key)), justify="right", no_wrap=True)
     for r in rows:
-        table.add_row(str(r["rank"]), r["controller"],
-                      *(f"{r[k]:.4g}" if isinstance(r[k], float) else _fmt(r[k]) for k, _, _ in COLUMNS))
+        table.add_row(str(r["rank"]), str(r["controller"]),
+                      *(f"{r.get(k):.4g}" if isinstance(r.get(k), float) else _fmt(r.get(k)) for k, _, _ in columns))
+    return table
+
+
+def _print_rows(rows: list[dict[str, Any]], title: str, columns: str | None = None, wide: bool = False) -> None:
+    """The ranked comparison table. By default the columns of DEFAULT_COLUMNS, dropping the
+    last ones (and saying so) where the terminal is too narrow for them whole; ``--wide`` and
+    ``--columns`` show what was asked, at the width it needs."""
+    from trapctl.compare import select_columns
+
+    chosen = select_columns(rows, columns, wide)
     console = _console()
-    if not console.is_terminal:  # a pipe or a file: don't squeeze the table into 80 columns
-        console.width = 200
-    console.print(table)
+    table = _rows_table(rows, title, chosen)
+    hidden: list[str] = []
+    if columns is None and not wide:
+        _whole_width(table)
+        while len(chosen) > 1 and _needed_width(table, console) > console.width:
+            hidden.insert(0, chosen.pop()[1])
+            table = _rows_table(rows, title, chosen)
+            _whole_width(table)
+    _print_table(console, table)
+    if hidden:
+        console.print(f"not shown at {console.width} columns: {', '.join(hidden)} "
+                      f"(--wide or --columns shows them; comparison.md has every column)", soft_wrap=True)
 
 
 @app.command()
@@ -503,6 +607,13 @@ def compare(
     ] = False,
     plots: Annotated[bool, typer.Option("--plots/--no-plots", help="Write the figures (PNG).")] = True,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Print only the folder.")] = False,
+    wide: Annotated[bool, typer.Option("--wide", help="Show every column of the table, however wide.")] = False,
+    columns: Annotated[
+        str | None,
+        typer.Option("--columns", metavar="A,B,…",
+                     help="Columns to show after rank and controller, e.g. ise,iae,rmse,max_v "
+                          "(any figure of summary.json) \\[default: ise,iae,settle,steady,clipped,infeasible]."),
+    ] = None,
 ) -> None:
     """Compare controllers on one scenario: ranked table (ISE eq. 28 and the rest) and figures.
 
@@ -552,7 +663,7 @@ def compare(
     if quiet:
         typer.echo(str(result.path))
         return
-    _print_rows(result.rows, title)
+    _print_rows(result.rows, title, columns, wide)
     _console().print(f"compare folder: {result.path}", soft_wrap=True)
 
 

@@ -34,7 +34,9 @@ if TYPE_CHECKING:
 __all__ = [
     "PAPER_CONTROLLERS",
     "COLUMNS",
+    "DEFAULT_COLUMNS",
     "Comparison",
+    "select_columns",
     "comparison_rows",
     "run_comparison",
     "compare_runs",
@@ -58,6 +60,23 @@ COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("clipped_samples", "clipped", "samples"),
     ("infeasible_samples", "infeasible", "samples"),
 )
+
+# What the terminal shows by default: the figures that rank and qualify a controller, narrow
+# enough for an 80-column terminal with every number whole (``--wide``: all of COLUMNS).
+DEFAULT_COLUMNS: tuple[str, ...] = (
+    "ise", "iae", "settle_50mm_s", "steady_state_max_error", "clipped_samples", "infeasible_samples",
+)
+# Short names accepted by ``--columns`` besides the metric keys themselves.
+COLUMN_ALIASES: dict[str, str] = {
+    "settle": "settle_50mm_s",
+    "settle5": "settle_50mm_s",
+    "settle1": "settle_10mm_s",
+    "steady": "steady_state_max_error",
+    "max_v": "max_abs_v",
+    "max_w": "max_abs_w",
+    "clipped": "clipped_samples",
+    "infeasible": "infeasible_samples",
+}
 
 COMPARE_LOG = "compare.mcap"
 Progress = Callable[[str, int, int], None]
@@ -105,6 +124,39 @@ def comparison_rows(traces: dict[str, Trace]) -> list[dict[str, Any]]:
     return rows
 
 
+def select_columns(
+    rows: Sequence[dict[str, Any]], columns: str | None = None, wide: bool = False
+) -> list[tuple[str, str, str]]:
+    """The (key, header, unit) columns of the table after rank and controller.
+
+    ``columns``: a comma-separated list of metric keys or short names (``ise,iae,settle``);
+    ``wide``: every column of :data:`COLUMNS`; neither: :data:`DEFAULT_COLUMNS`.
+    Unknown names raise a :class:`SpecError` naming ``--columns`` with the closest name.
+    """
+    known = {k: (k, h, u) for k, h, u in COLUMNS}
+    if columns is None:
+        keys = [k for k, _, _ in COLUMNS] if wide else list(DEFAULT_COLUMNS)
+        return [known[k] for k in keys]
+    available = [k for k in (rows[0] if rows else known) if k not in ("rank", "controller")]
+    out = []
+    for name in (c.strip() for c in columns.split(",")):
+        if not name:
+            continue
+        key = COLUMN_ALIASES.get(name, name)
+        if key not in available:
+            import difflib
+
+            names = sorted(set(available) | set(COLUMN_ALIASES))
+            close = difflib.get_close_matches(name, names, n=1)
+            hint = f"did you mean {close[0]!r}? " if close else ""
+            raise SpecError(f"--columns {name}: no such column; {hint}"
+                            f"choose from {', '.join(sorted(COLUMN_ALIASES))} or a figure of summary.json")
+        out.append(known.get(key, (key, key, "")))
+    if not out:
+        raise SpecError("--columns: give at least one column, e.g. --columns ise,iae,settle")
+    return out
+
+
 def _fmt(value: Any) -> str:
     if value is None:
         return "—"
@@ -115,12 +167,19 @@ def _fmt(value: Any) -> str:
     return f"{value:.4g}"
 
 
+def md_cell(text: str) -> str:
+    """Text safe inside a Markdown (GFM) table cell: a bare ``|`` would end the cell, so
+    ``|V|`` is written ``\\|V\\|``; a line break would end the row."""
+    return " ".join(str(text).replace("\\", "\\\\").replace("|", "\\|").split())
+
+
 def table_markdown(rows: Sequence[dict[str, Any]], title: str) -> str:
-    """The comparison as a Markdown table (the one ``compare`` prints)."""
+    """The comparison as a Markdown table, every column of :data:`COLUMNS`."""
     head = ["rank", "controller"] + [f"{h} ({u})" for _, h, u in COLUMNS]
-    lines = [f"# {title}", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    lines = [f"# {md_cell(title)}", "", "| " + " | ".join(map(md_cell, head)) + " |",
+             "|" + "---|" * len(head)]
     for r in rows:
-        cells = [str(r["rank"]), str(r["controller"])] + [_fmt(r[k]) for k, _, _ in COLUMNS]
+        cells = [md_cell(str(r["rank"])), md_cell(str(r["controller"]))] + [_fmt(r[k]) for k, _, _ in COLUMNS]
         lines.append("| " + " | ".join(cells) + " |")
     lines.append("")
     lines.append("Ranked by ISE (eq. 28: T0·Σ over every sample from n = 0 of the squared "
@@ -162,10 +221,13 @@ def _figures(folder: Path, traces: dict[str, Trace]) -> list[Path]:
 
 def _write_log(folder: Path, traces: dict[str, Trace]) -> Path:
     from trapctl.mcaplog import TraceLogWriter
+    from trapctl.runs import build_summary
 
     path = folder / COMPARE_LOG
     with TraceLogWriter(path) as w:
-        w.add_many([(tr, f"/{label}") for label, tr in traces.items()])
+        # Each prefix with its summary, so `inspect compare.mcap --prefix c1` has a stored column.
+        w.add_many([(tr, f"/{label}") for label, tr in traces.items()],
+                   summaries=[build_summary(tr) for tr in traces.values()])
     return path
 
 
@@ -264,21 +326,29 @@ def load_runs(run_dirs: Sequence[str | Path]) -> dict[str, Trace]:
     from trapctl.mcaplog import read_trace
     from trapctl.runs import LOG_FILE, PARTIAL_PREFIX
 
+    from trapctl.mcaplog import log_prefixes
+
     traces: dict[str, Trace] = {}
     for d in run_dirs:
         d = Path(d)
         if d.name.startswith(PARTIAL_PREFIX):
             raise LogError(f"{d}: an unfinished (partial) run folder; run `trapctl clean` to remove it")
         log = d / LOG_FILE if d.is_dir() else d
+        if d.is_dir() and not log.is_file() and (d / COMPARE_LOG).is_file():
+            log = d / COMPARE_LOG  # a compare folder: its runs, from its compare.mcap
         if not log.is_file():
-            raise LogError(f"{d}: no {LOG_FILE} here; give finished run folders")
-        tr = read_trace(log)
-        label = tr.experiment.controller.variant
-        base, k = label, 2
-        while label in traces:  # two runs of one variant: keep both, distinctly labelled
-            label = f"{base}-{k}"
-            k += 1
-        traces[label] = tr
+            raise LogError(f"{d}: no {LOG_FILE} or {COMPARE_LOG} here; give finished run or compare folders")
+        prefixes = log_prefixes(log)
+        if "" in prefixes or not prefixes:
+            prefixes = [""]  # a run's log (read_trace says what is wrong with a foreign one)
+        for prefix in prefixes:
+            tr = read_trace(log, prefix)
+            label = prefix.strip("/") or tr.experiment.controller.variant
+            base, k = label, 2
+            while label in traces:  # two runs of one variant: keep both, distinctly labelled
+                label = f"{base}-{k}"
+                k += 1
+            traces[label] = tr
     return traces
 
 

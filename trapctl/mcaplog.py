@@ -64,6 +64,7 @@ __all__ = [
     "write_trace",
     "read_trace",
     "read_metadata",
+    "log_prefixes",
     "log_info",
     "schema_for",
     "frame_names",
@@ -847,6 +848,24 @@ def read_metadata(path: str | Path, name: str, prefix: str = "") -> dict[str, An
         except _mcap_errors() as exc:
             raise LogError(f"{path}: not a readable MCAP log ({type(exc).__name__}: {exc})") from None
     return None
+
+
+def log_prefixes(path: str | Path) -> list[str]:
+    """The topic prefixes of the traces a log holds (``[""]`` for a run's ``run.mcap``,
+    ``["/c1", "/c2", …]`` for a ``compare.mcap``), in the order they were written."""
+    path = Path(path)
+    found: list[str] = []
+    with _open(path) as f:
+        try:
+            for record in _open_reader(f).iter_metadata():
+                prefix = record.metadata.get(PREFIX_KEY, "")
+                if record.name == SPEC_METADATA and prefix not in found:
+                    found.append(prefix)
+        except TrapctlError:
+            raise
+        except _mcap_errors() as exc:
+            raise LogError(f"{path}: not a readable MCAP log ({type(exc).__name__}: {exc})") from None
+    return found
 
 
 def read_trace(path: str | Path, prefix: str = "") -> Trace:

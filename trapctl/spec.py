@@ -40,6 +40,7 @@ __all__ = [
     "parse_spec",
     "apply_overrides",
     "format_validation_error",
+    "validation_problems",
 ]
 
 
@@ -370,38 +371,147 @@ def _clean_loc(loc: tuple[Any, ...]) -> tuple[Any, ...]:
     return loc
 
 
+def _model_at(raw_loc: tuple[Any, ...]) -> type[BaseModel] | None:
+    """The spec model that holds the field at pydantic's ``raw_loc`` (with union tags in it,
+    e.g. ``("controller", "c1", "k_v")`` → C1Controller), or None."""
+    import typing
+
+    model: type[BaseModel] = Experiment
+    items = list(raw_loc[:-1])
+    while items:
+        key = items.pop(0)
+        field = model.model_fields.get(key) if isinstance(key, str) else None
+        if field is None:
+            return None
+        members = [m for m in typing.get_args(field.annotation) if isinstance(m, type) and issubclass(m, BaseModel)]
+        if isinstance(field.annotation, type) and issubclass(field.annotation, BaseModel):
+            model = field.annotation
+        elif members and items and isinstance(items[0], str):
+            tag = items.pop(0)
+            found = [m for m in members if tag in {f.default for f in m.model_fields.values()}]
+            if not found:
+                return None
+            model = found[0]
+        else:
+            return None
+    return model
+
+
+def _unknown_key(raw_loc: tuple[Any, ...], loc: tuple[Any, ...]) -> str:
+    """``unknown key``, with where the key belongs (another variant of the block) or the
+    closest field name (difflib), as the command names get."""
+    import difflib
+
+    key = str(raw_loc[-1]) if raw_loc else ""
+    block = loc[0] if loc else ""
+    if len(loc) == 2 and block in union_tags() and len(raw_loc) == 3:
+        tag_key, tags = union_tags()[block]
+        union = typing_members(block)
+        owners = [m.model_fields[tag_key].default for m in union if key in m.model_fields]
+        if owners:
+            current = raw_loc[1]
+            them = " or ".join(f"{block} {o}" for o in owners)
+            how = (f"--controller {owners[0]}" if block == "controller"
+                   else f"--set {block}.{tag_key}={owners[0]}")
+            return (f"unknown key for {block} {current}; {key} belongs to {them} "
+                    f"(switch with {how}, or {tag_key}: {owners[0]} in the spec)")
+    model = _model_at(raw_loc)
+    names = list(model.model_fields) if model is not None else []
+    close = difflib.get_close_matches(key, names, n=1, cutoff=0.6)
+    if close:
+        return f"unknown key; did you mean {close[0]!r}?"
+    return f"unknown key; expected one of {', '.join(names)}" if names else "unknown key (remove it)"
+
+
+def typing_members(block: str) -> tuple[type[BaseModel], ...]:
+    """The models of the discriminated union of ``block`` (trajectory, controller, robot)."""
+    import typing
+
+    return tuple(typing.get_args(Experiment.model_fields[block].annotation))
+
+
+_WHAT = {"Limits": "{v_max: …, w_max: …}", "OdometryNoise": "{position_std: …, heading_std: …}"}
+
+
+def _message(e: Any, raw_loc: tuple[Any, ...], loc: tuple[Any, ...]) -> str:
+    """pydantic's message for one problem, said in the spec's terms."""
+    import difflib
+
+    kind, ctx, msg = e["type"], e.get("ctx") or {}, str(e["msg"])
+    if kind == "extra_forbidden":
+        return _unknown_key(raw_loc, loc)
+    if kind == "union_tag_invalid":
+        tag, expected = str(ctx.get("tag")), union_tags().get(loc[0] if loc else "", ("tag", ()))[1]
+        close = difflib.get_close_matches(tag, expected, n=1)
+        hint = f"did you mean {close[0]!r}? " if close else ""
+        return f"unknown {str(ctx.get('discriminator', 'tag')).strip(chr(39))} {tag!r}; {hint}expected one of {', '.join(expected)}"
+    if kind == "union_tag_not_found":
+        key, choices = union_tags().get(loc[0] if loc else "", ("tag", ()))
+        return f"missing {key!r}; expected one of {', '.join(map(repr, choices))}"
+    if kind == "missing":
+        return "required field is missing"
+    if kind == "string_pattern_mismatch" and loc == ("name",):
+        return ("expected 1 to 64 letters, digits, '.', '_' or '-', starting with a letter or a "
+                "digit (it names the run folder)")
+    if kind in ("model_type", "model_attributes_type", "dict_type"):
+        what = _WHAT.get(str(ctx.get("class_name")), "of its fields")
+        value = e.get("input")
+        got = ("nothing" if value is None else "a boolean" if isinstance(value, bool)
+               else "a number" if isinstance(value, (int, float)) else "a string" if isinstance(value, str)
+               else "a list" if isinstance(value, (list, tuple)) else type(value).__name__)
+        return f"expected a mapping {what}, got {got}"
+    if kind in ("float_parsing", "float_type"):
+        return "expected a number"
+    if kind in ("int_parsing", "int_type", "int_from_float"):
+        return "expected a whole number"
+    if kind in ("bool_parsing", "bool_type"):
+        return "expected true or false"
+    for prefix, replacement in (("Value error, ", ""), ("Input should be greater", "must be greater"),
+                                ("Input should be less", "must be less"), ("Input should be ", "expected ")):
+        if msg.startswith(prefix):
+            msg = replacement + msg[len(prefix):]
+    return msg
+
+
+def _where(loc: tuple[Any, ...], source: str, lines: dict[tuple[Any, ...], int] | None) -> str:
+    if lines:
+        for k in range(len(loc), 0, -1):
+            if loc[:k] in lines:
+                return f"{source}:{lines[loc[:k]]}"
+    return source
+
+
 def format_validation_error(
-    err: ValidationError, source: str, lines: dict[tuple[Any, ...], int] | None = None
+    err: ValidationError, source: str, lines: dict[tuple[Any, ...], int] | None = None,
+    blame: Any = None,
 ) -> str:
-    """One line per problem: ``source:line: field.path: message``; the first problem leads."""
-    msgs = []
-    for e in err.errors():
-        loc = _clean_loc(tuple(e["loc"]))
-        where = source
-        if lines:
-            for k in range(len(loc), 0, -1):
-                if loc[:k] in lines:
-                    where = f"{source}:{lines[loc[:k]]}"
-                    break
-        msg = e["msg"]
-        if e["type"] == "extra_forbidden":
-            msg = "unknown key (remove it or check its spelling)"
-        elif e["type"] == "union_tag_invalid":
-            ctx = e.get("ctx", {})
-            msg = f"unknown {ctx.get('discriminator', 'tag')} {ctx.get('tag')!s}; expected one of {ctx.get('expected_tags')}"
-        elif e["type"] == "union_tag_not_found":
-            key, choices = union_tags().get(loc[0] if loc else "", ("tag", ()))
-            msg = f"missing {key!r}; expected one of {', '.join(map(repr, choices))}"
-        elif e["type"] == "missing":
-            msg = "required field is missing"
-        msgs.append(f"{where}: {_loc_str(loc)}: {msg}")
-        if len(msgs) > _MAX_LISTED:  # a list of 100 000 bad points is one problem, said briefly
+    """The problems as one line, each with its own ``source:line: field.path: message``.
+
+    ``blame(loc, message)`` may return the command-line option that set the field at ``loc``
+    (e.g. ``--set duration=abc``), which is then named instead of the file.
+    """
+    return "; ".join(validation_problems(err, source, lines, blame, limit=_MAX_LISTED + 1))
+
+
+def validation_problems(
+    err: ValidationError, source: str, lines: dict[tuple[Any, ...], int] | None = None,
+    blame: Any = None, limit: int | None = None,
+) -> list[str]:
+    """One ``where: field.path: message`` string per problem; past ``limit`` problems, the last
+    item says how many more there are and where to see them all."""
+    out = []
+    errors = err.errors()
+    for i, e in enumerate(errors):
+        if limit is not None and i >= limit:
+            rest = len(errors) - i
+            out.append(f"and {rest} more error{'s' if rest > 1 else ''} (`trapctl validate` lists every one)")
             break
-    total = len(err.errors())
-    if total == 1:
-        return msgs[0]
-    more = "; ".join(m.split(": ", 1)[1] for m in msgs[1:_MAX_LISTED + 1])
-    return msgs[0] + f" (and {total - 1} more: {more}{'; …' if total - 1 > _MAX_LISTED else ''})"
+        raw = tuple(e["loc"])
+        loc = _clean_loc(raw)
+        msg = _message(e, raw, loc)
+        where = (blame(loc, msg) if blame is not None else None) or _where(loc, source, lines)
+        out.append(f"{where}: {_loc_str(loc)}: {msg}")
+    return out
 
 
 _MAX_LISTED = 3  # problems spelled out after the first one
@@ -419,15 +529,24 @@ def union_tags() -> dict[str, tuple[str, tuple[str, ...]]]:
     return out
 
 
-def parse_spec(data: Any, source: str = "<spec>", lines: dict[tuple[Any, ...], int] | None = None) -> Experiment:
-    """Validate a mapping into an Experiment; problems raise one SpecError."""
+def parse_spec(
+    data: Any, source: str = "<spec>", lines: dict[tuple[Any, ...], int] | None = None, blame: Any = None
+) -> Experiment:
+    """Validate a mapping into an Experiment; problems raise one SpecError.
+
+    The error's ``problems`` attribute lists every problem, one line each (``trapctl validate``
+    prints them all); its message holds the first few. ``blame``: see
+    :func:`format_validation_error`.
+    """
     if not isinstance(data, dict):
         kind = "empty" if data is None else type(data).__name__
         raise SpecError(f"{source}: the spec must be a YAML mapping of fields, got {kind}")
     try:
         return Experiment.model_validate(data)
     except ValidationError as err:
-        raise SpecError(format_validation_error(err, source, lines)) from None
+        exc = SpecError(format_validation_error(err, source, lines, blame))
+        exc.problems = validation_problems(err, source, lines, blame)  # type: ignore[attr-defined]
+        raise exc from None
 
 
 MAX_SPEC_BYTES = 1_000_000
@@ -503,24 +622,67 @@ _DEFAULT_TAGS: dict[str, dict[str, str]] = {
 }
 
 
-def apply_overrides(data: dict[str, Any], overrides: list[str], source: str = "--set") -> dict[str, Any]:
-    """Apply ``path.to.field=value`` overrides (value parsed as YAML) to a spec mapping."""
+Override = Union[str, tuple[str, str]]
+
+
+def _override_parts(item: Override, source: str) -> tuple[str, str]:
+    """(label naming the option in errors, ``path=value``)."""
+    if isinstance(item, tuple):
+        return item
+    return f"{source} {item}", item
+
+
+def _switch_variant(block: str, node: dict[str, Any], tag: Any) -> None:
+    """Give ``node`` (a trajectory, controller or robot mapping) the tag ``tag``: a different
+    variant starts from its own defaults, keeping only the fields the new variant has."""
+    key, _tags = union_tags()[block]
+    if node.get(key, _DEFAULT_TAGS[block][key]) == tag:
+        node[key] = tag
+        return
+    members = [m for m in typing_members(block) if m.model_fields[key].default == tag]
+    if not members:  # an unknown tag: validation says so, with the choices
+        node[key] = tag
+        return
+    kept = {k: v for k, v in node.items() if k in members[0].model_fields and k != key}
+    node.clear()
+    node[key] = tag
+    node.update(kept)
+
+
+def override_paths(overrides: list[Override], source: str = "--set") -> list[tuple[str, tuple[str, ...]]]:
+    """(label, field path) of each override, for naming the option that caused an error."""
+    out = []
+    for item in overrides:
+        label, text = _override_parts(item, source)
+        out.append((label, tuple(k for k in text.partition("=")[0].strip().split(".") if k)))
+    return out
+
+
+def apply_overrides(data: dict[str, Any], overrides: list[Override], source: str = "--set") -> dict[str, Any]:
+    """Apply ``path.to.field=value`` overrides (value parsed as YAML) to a spec mapping.
+
+    An override may be a ``(label, "path=value")`` pair, whose label names it in errors
+    (``--controller c9``); a bare string is labelled ``--set path=value``. Setting the tag of
+    a block (``trajectory.type``, ``controller.variant``, ``robot.model``) to another variant
+    starts the block from that variant's defaults, keeping the fields it has too.
+    """
     import copy
 
     import yaml
 
     out = copy.deepcopy(data)
     for item in overrides:
-        if "=" not in item:
-            raise SpecError(f"{source} {item!r}: expected path.to.field=value")
-        path, _, value_text = item.partition("=")
+        label, text = _override_parts(item, source)
+        if "=" not in text:
+            raise SpecError(f"{label}: expected path.to.field=value")
+        path, _, value_text = text.partition("=")
         keys = [k for k in path.strip().split(".") if k]
         if not keys:
-            raise SpecError(f"{source} {item!r}: empty field path; expected path.to.field=value")
+            raise SpecError(f"{label}: empty field path; expected path.to.field=value")
         try:
             value = yaml.safe_load(value_text) if value_text.strip() else None
         except yaml.YAMLError:
-            raise SpecError(f"{source} {item!r}: the value is not valid YAML") from None
+            raise SpecError(f"{label}: the value is not valid YAML") from None
         node: Any = out
         for i, key in enumerate(keys[:-1]):
             child = node.get(key) if isinstance(node, dict) else None
@@ -530,20 +692,43 @@ def apply_overrides(data: dict[str, Any], overrides: list[str], source: str = "-
                 child = dict(_DEFAULT_TAGS[key]) if i == 0 and key in _DEFAULT_TAGS else {}
                 node[key] = child
             if not isinstance(child, dict):
-                raise SpecError(f"{source} {item!r}: {'.'.join(keys[: i + 1])} is not a mapping")
+                raise SpecError(f"{label}: {'.'.join(keys[: i + 1])} is not a mapping")
             node = child
         if not isinstance(node, dict):
-            raise SpecError(f"{source} {item!r}: cannot set a field inside a non-mapping")
-        node[keys[-1]] = value
+            raise SpecError(f"{label}: cannot set a field inside a non-mapping")
+        if len(keys) == 2 and keys[0] in _DEFAULT_TAGS and keys[1] == union_tags()[keys[0]][0]:
+            _switch_variant(keys[0], node, value)
+        else:
+            node[keys[-1]] = value
     return out
 
 
-def load_spec(path: str | Path, overrides: list[str] | None = None) -> Experiment:
-    """Read, parse and validate a YAML spec file; ``--set`` style overrides validated the same way."""
+def _blamer(overrides: list[Override]) -> Any:
+    """``blame`` for :func:`format_validation_error`: the last override that set the field at
+    ``loc`` (or a field inside it, or the block it belongs to) is what the user must fix."""
+    paths = override_paths(overrides)
+
+    def blame(loc: tuple[Any, ...], message: str) -> str | None:
+        for label, path in reversed(paths):
+            if not path:
+                continue
+            if loc[: len(path)] == path or (loc and path[: len(loc)] == loc):
+                return label
+            if not loc and path[0] in message:  # a check across fields, e.g. duration >= sample_time
+                return label
+        return None
+
+    return blame
+
+
+def load_spec(path: str | Path, overrides: list[Override] | None = None) -> Experiment:
+    """Read, parse and validate a YAML spec file; ``--set`` style overrides validated the same
+    way (see :func:`apply_overrides`). A problem in a field an override set names the override,
+    not the file."""
     path = Path(path)
     data, lines = _read_yaml(path)
     if overrides:
         if not isinstance(data, dict):
             parse_spec(data, str(path))  # raises the "not a mapping" error
         data = apply_overrides(data, overrides)
-    return parse_spec(data, str(path), lines)
+    return parse_spec(data, str(path), lines, _blamer(overrides) if overrides else None)
