@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, TypeVar
 
 import typer
+from typer.core import TyperArgument, TyperCommand, TyperGroup, TyperOption
 
 from trapctl import __version__
 from trapctl.errors import TrapctlError
@@ -32,10 +33,66 @@ EXIT_TERMINATED = 143  # 128 + SIGTERM
 EXIT_FAILED = 1
 EXIT_MISMATCH = 1
 
+class _Argument(TyperArgument):
+    """An argument shown by its metavar alone (``SPEC``), not with a type (``<path>``)."""
+
+    def display_type_rich(self, ctx: Any) -> str | None:
+        return None
+
+    def get_usage_pieces(self, ctx: Any) -> list[str]:
+        name = str(self.metavar) + ("…" if self.nargs != 1 else "")
+        return [name if self.required else f"[{name}]"]
+
+
+class _Command(TyperCommand):
+    """A command whose help reads like a Unix tool's: ``trapctl run [OPTIONS] SPEC``, options
+    with plain metavars (``PATH``, ``N``), flags with none, instead of Typer's ``{spec}``,
+    ``<bool>`` and ``<list[str]>``."""
+
+    def get_params(self, ctx: Any) -> list[Any]:
+        params = super().get_params(ctx)
+        for param in params:
+            _tidy(param, ctx)
+        return params
+
+
+def _tidy(param: Any, ctx: Any) -> None:
+    if isinstance(param, TyperArgument):
+        if param.metavar is None:
+            param.metavar = str(param.name).upper()
+        if type(param) is TyperArgument:
+            param.__class__ = _Argument
+    elif isinstance(param, TyperOption) and param.metavar is None:
+        if param.is_flag or param.count:
+            param.metavar = ""  # a flag takes no value: show none
+        else:  # Typer's "<list[str]>" → "TEXT", "<int>" → "N", "<path>" → "PATH"
+            shown = getattr(param, "display_type", None)
+            label = str(shown(ctx) if shown else "value").strip("<>").removeprefix("list[").removesuffix("]")
+            param.metavar = {"str": "TEXT", "int": "N", "float": "X"}.get(label, label.upper())
+
+
+class _Group(TyperGroup):
+    """The ``trapctl`` group: every command it hands out (ours and any added later) gets the
+    help of :class:`_Command`."""
+
+    def get_command(self, ctx: Any, cmd_name: str) -> Any:
+        command = super().get_command(ctx, cmd_name)
+        if type(command) is TyperCommand:
+            command.__class__ = _Command
+        return command
+
+    def get_params(self, ctx: Any) -> list[Any]:
+        params = super().get_params(ctx)
+        for param in params:
+            _tidy(param, ctx)
+        return params
+
+
 app = typer.Typer(
     name="trapctl",
+    cls=_Group,
     no_args_is_help=True,
-    add_completion=False,
+    add_completion=True,
     pretty_exceptions_enable=False,
     context_settings={"help_option_names": ["-h", "--help"]},
 )
@@ -191,20 +248,20 @@ def _overrides(controller: str | None, seed: int | None, sets: list[str] | None)
 @app.command()
 @_handled
 def run(
-    spec: Annotated[Path, typer.Argument(help="YAML experiment spec.", show_default=False)],
+    spec: Annotated[Path, typer.Argument(metavar="SPEC", help="YAML experiment spec.", show_default=False)],
     controller: Annotated[
         str | None,
-        typer.Option("--controller", "-c", help="Replace the spec's controller with {variant: V}, e.g. c1, c2, c3, c4, euler or tanh."),
+        typer.Option("--controller", "-c", metavar="VARIANT", help="Replace the spec's controller with {variant: V}, e.g. c1, c2, c3, c4, euler or tanh."),
     ] = None,
     out: Annotated[
         Path | None,
-        typer.Option("--out", "-o", help="Run folder to create \\[default: runs/<UTC time>-<name>-<controller>]."),
+        typer.Option("--out", "-o", metavar="DIR", help="Run folder to create \\[default: runs/<UTC time>-<name>-<controller>]."),
     ] = None,
     set_: Annotated[
         list[str] | None,
-        typer.Option("--set", "-s", help="Override a field: path.to.field=value (value in YAML); repeatable."),
+        typer.Option("--set", "-s", metavar="FIELD=VALUE", help="Override a field: path.to.field=value (value in YAML); repeatable."),
     ] = None,
-    seed: Annotated[int | None, typer.Option("--seed", help="Override the spec's seed.")] = None,
+    seed: Annotated[int | None, typer.Option("--seed", metavar="N", help="Override the spec's seed.")] = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar or table; print only the folder.")] = False,
     force: Annotated[bool, typer.Option("--force", "-f", help="Replace an existing --out run folder.")] = False,
 ) -> None:
@@ -267,7 +324,7 @@ def run(
 @app.command()
 @_handled
 def validate(
-    specs: Annotated[list[Path], typer.Argument(help="YAML experiment specs.", show_default=False)],
+    specs: Annotated[list[Path], typer.Argument(metavar="SPEC", help="YAML experiment specs.", show_default=False)],
 ) -> None:
     """Check specs; print each resolved spec (every default filled in) or its errors.
 
@@ -322,9 +379,9 @@ def _same(a: Any, b: Any) -> bool:
 @_handled
 def inspect(
     target: Annotated[
-        Path, typer.Argument(help="A run folder or an .mcap log (a folder of runs: list them).", show_default=False)
+        Path, typer.Argument(metavar="TARGET", help="A run folder or an .mcap log (a folder of runs: list them).", show_default=False)
     ],
-    prefix: Annotated[str, typer.Option("--prefix", help="Topic prefix of the trace to read, e.g. /c1.")] = "",
+    prefix: Annotated[str, typer.Option("--prefix", metavar="PREFIX", help="Topic prefix of the trace to read, e.g. c1 or /c1 (default: every trace in the log).")] = "",
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON document instead of tables.")] = False,
 ) -> None:
     """Show a log's topics, counts, time range, and its summary recomputed from the log alone.
@@ -436,7 +493,7 @@ def _list_runs(folder: Path, as_json: bool) -> None:
 @_handled
 def clean(
     runs_dir: Annotated[
-        Path, typer.Argument(help="The folder of run folders.", show_default=True)
+        Path, typer.Argument(metavar="RUNS_DIR", help="The folder of run folders.", show_default=True)
     ] = Path("runs"),
 ) -> None:
     """Remove the unfinished .partial-* folders that killed runs left; print each one removed.
@@ -587,21 +644,21 @@ def _print_rows(rows: list[dict[str, Any]], title: str, columns: str | None = No
 def compare(
     targets: Annotated[
         list[Path],
-        typer.Argument(help="One YAML spec (run every controller on it), or finished run folders.", show_default=False),
+        typer.Argument(metavar="SPEC | RUN_DIR", help="One YAML spec (run every controller on it), or finished run folders.", show_default=False),
     ],
     controllers: Annotated[
         str,
-        typer.Option("--controllers", help="Comma-separated variants to run on the spec (default: the paper's C1-C4)."),
+        typer.Option("--controllers", metavar="V,V,…", help="Comma-separated variants to run on the spec (default: the paper's C1-C4)."),
     ] = "c1,c2,c3,c4",
     out: Annotated[
         Path | None,
-        typer.Option("--out", "-o", help="Compare folder to create \\[default: runs/<UTC time>-<name>-compare]."),
+        typer.Option("--out", "-o", metavar="DIR", help="Compare folder to create \\[default: runs/<UTC time>-<name>-compare]."),
     ] = None,
     set_: Annotated[
         list[str] | None,
-        typer.Option("--set", "-s", help="Override a field of the spec: path.to.field=value; repeatable."),
+        typer.Option("--set", "-s", metavar="FIELD=VALUE", help="Override a field of the spec: path.to.field=value; repeatable."),
     ] = None,
-    seed: Annotated[int | None, typer.Option("--seed", help="Override the spec's seed.")] = None,
+    seed: Annotated[int | None, typer.Option("--seed", metavar="N", help="Override the spec's seed.")] = None,
     force: Annotated[
         bool, typer.Option("--force", "-f", help="Replace an existing --out; compare runs of different scenarios.")
     ] = False,
@@ -659,7 +716,7 @@ def compare(
         if set_ or seed is not None:
             raise SpecError("compare: --set and --seed apply to a spec, not to finished runs")
         result = compare_runs(targets, out=out, force=force, figures=plots)
-        title = f"{len(targets)} runs (from their logs), ranked by ISE"
+        title = f"{len(result.rows)} runs (from their logs), ranked by ISE"
     if quiet:
         typer.echo(str(result.path))
         return
@@ -676,8 +733,8 @@ def _variants() -> list[str]:
 @app.command()
 @_handled
 def plot(
-    run_dir: Annotated[Path, typer.Argument(help="A finished run folder.", show_default=False)],
-    out: Annotated[Path | None, typer.Option("--out", "-o", help="Folder for the PNGs [default: the run folder].")] = None,
+    run_dir: Annotated[Path, typer.Argument(metavar="RUN_DIR", help="A finished run folder.", show_default=False)],
+    out: Annotated[Path | None, typer.Option("--out", "-o", metavar="DIR", help="Folder for the PNGs \\[default: the run folder].")] = None,
 ) -> None:
     """Draw a run's figures (paths, errors, V and W, gains) from its log, as PNG files.
 
@@ -691,11 +748,47 @@ def plot(
         typer.echo(str(path))
 
 
+def _usage_line(exc: Any) -> str:
+    """A Click usage error as one line: ``error: trapctl run: No such option: --bogus; see
+    trapctl run --help`` (Click and Typer print three lines and a box)."""
+    import re
+
+    ctx = getattr(exc, "ctx", None)
+    command = ctx.command_path.partition(" ")[2] if ctx is not None else ""
+    where = f"{command}: " if command else ""
+    see = f"; see `{ctx.command_path} --help`" if ctx is not None else ""
+    # Typer checks option values with pydantic: say "expected a whole number", not its wording.
+    message = re.sub(r"Input should be a valid (integer|number)\b[^;]*",
+                     lambda m: "expected a whole number" if m[1] == "integer" else "expected a number",
+                     exc.format_message())
+    return f"error: {where}{message.rstrip('.')}{see}"
+
+
 def main() -> None:
     """Console-script entry point (``trapctl``)."""
+    import sys
+
+    # Click's exceptions, wherever this Typer takes Click from (its own copy since 0.22).
+    click_errors = sys.modules[typer.BadParameter.__module__]
+    ClickException, UsageError = click_errors.ClickException, click_errors.UsageError
+    NoArgsIsHelpError = getattr(click_errors, "NoArgsIsHelpError", ())
+
     code: Any = 0
     try:
-        app(prog_name="trapctl")
+        # Not standalone: Click's usage errors come here, to be said in one line like ours.
+        code = app(prog_name="trapctl", standalone_mode=False) or 0
+    except NoArgsIsHelpError as exc:  # bare `trapctl`: the help, as before
+        typer.echo(exc.ctx.get_help())
+        code = 2
+    except UsageError as exc:
+        _err(_usage_line(exc))
+        code = exc.exit_code
+    except ClickException as exc:
+        _err(f"error: {exc.format_message()}")
+        code = exc.exit_code
+    except typer.Abort:
+        _err("aborted")
+        code = EXIT_FAILED
     except SystemExit as exc:
         code = exc.code
     except KeyboardInterrupt:  # outside a command (e.g. during start-up)
