@@ -16,6 +16,7 @@ import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from typing import Any
 
 import pytest
 from typer.testing import CliRunner
@@ -32,6 +33,19 @@ trajectory: {type: circle, radius: 1.5, speed: 0.3}
 controller: {variant: c1}
 robot: {model: kinematic}
 """
+
+
+@pytest.fixture(autouse=True)
+def _sigint_reaches_the_children() -> Any:
+    """A shell starts background jobs (``pytest &``, ``nohup``) with SIGINT ignored, and the
+    children inherit that: Python then installs no KeyboardInterrupt handler and these tests'
+    Ctrl-C does nothing (each waits out its 60 s timeout). Restore the default for the runs."""
+    previous = signal.getsignal(signal.SIGINT)
+    if previous is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)  # exec() resets it to SIG_DFL
+    yield
+    if previous is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def env() -> dict[str, str]:

@@ -344,7 +344,9 @@ def bad_field_values(draw: st.DrawFn) -> BadSpec:
     spec = base_spec(leaf.tags)
     if draw(st.booleans()):
         return BadSpec(spec_text(set_path(spec, leaf.path, PLACEHOLDER), {PLACEHOLDER: bad}), (), (SPEC, leaf.dotted))
-    return BadSpec(spec_text(spec) if spec else b"name: x\n", ("--set", f"{leaf.dotted}={bad}"), (SPEC, leaf.dotted))
+    # Through --set, the error names the option, not the file (issue 9).
+    return BadSpec(spec_text(spec) if spec else b"name: x\n", ("--set", f"{leaf.dotted}={bad}"),
+                   (f"--set {leaf.dotted}=", leaf.dotted))
 
 
 @st.composite
@@ -580,9 +582,10 @@ SUBPROCESS_SAMPLE: list[tuple[str, bytes, list[str], list[str]]] = [
     ("binary", bytes(range(256)) * 4, [], ["spec.yaml", "UTF-8"]),
     ("huge", b"name: x\n" + b"#" * 1_500_000 + b"\n", [], ["spec.yaml", "too large"]),
     ("python tag", f"duration: !!python/object/apply:os.system ['touch {SENTINEL}']\n".encode(), [], ["spec.yaml:1", "python"]),
-    ("--set nan", b"name: x\n", ["--set", "limits.w_max=.NaN"], ["spec.yaml", "limits.w_max"]),
-    ("--set escape", b"name: x\n", ["--set", "name=../../outside"], ["spec.yaml", "name"]),
-    ("--seed negative", b"name: x\n", ["--seed", "-3"], ["spec.yaml", "seed"]),
+    # An error an option caused names the option, not the file (issue 9).
+    ("--set nan", b"name: x\n", ["--set", "limits.w_max=.NaN"], ["--set limits.w_max=.NaN: limits.w_max"]),
+    ("--set escape", b"name: x\n", ["--set", "name=../../outside"], ["--set name=../../outside: name"]),
+    ("--seed negative", b"name: x\n", ["--seed", "-3"], ["--seed -3: seed"]),
 ]
 
 
@@ -964,15 +967,26 @@ def run_scenarios(variant: str, count: int, max_duration: float, max_samples: in
             "redrawn": sum(p["redrawn"] for p in parts), "failures": [f for p in parts for f in p["failures"]]}
 
 
-# 10 000 experiments in the default run, split evenly over the variants (at least 1 000 each);
-# the slow test adds more, and longer runs. TRAPCTL_SCENARIOS=N scales the slow test to N short
+# 10 000 experiments in the slow set, split evenly over the variants (at least 1 000 each), and
+# the first 150 of each variant in the default run (the same generator, the same checks: the
+# property in a faster form; c1's NLP makes 1 000 of its experiments cost ~20 s on 2 cores).
+# The second slow test adds more, and longer runs. TRAPCTL_SCENARIOS=N scales it to N short
 # experiments per variant for a soak run (e.g. 100000 overnight).
 PER_VARIANT = max(1000, math.ceil(10_000 / len(VARIANTS)))
+FAST_PER_VARIANT = 150
 SLOW_PER_VARIANT = int(os.environ.get("TRAPCTL_SCENARIOS", "2000"))
 
 
 @pytest.mark.parametrize("variant", VARIANTS)
 def test_random_experiments_keep_the_limits_and_stay_finite(variant: str) -> None:
+    report = run_scenarios(variant, FAST_PER_VARIANT, max_duration=3.0, max_samples=60)
+    assert report["experiments"] == FAST_PER_VARIANT
+    assert report["failures"] == [], "\n".join(report["failures"])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_10000_random_experiments_keep_the_limits_and_stay_finite(variant: str) -> None:
     report = run_scenarios(variant, PER_VARIANT, max_duration=3.0, max_samples=60)
     assert report["experiments"] == PER_VARIANT
     assert report["failures"] == [], "\n".join(report["failures"])
@@ -1236,19 +1250,21 @@ def run_measured(args: list[str], cwd: Path, timeout: float = 300) -> tuple[int,
     return p.returncode, p.stdout, p.stderr, rss
 
 
-def test_an_hour_of_circles_with_c1(tmp_path: Path) -> None:
+@pytest.mark.parametrize("minutes", [pytest.param(60, marks=pytest.mark.slow), 15])
+def test_an_hour_of_circles_with_c1(tmp_path: Path, minutes: int) -> None:
     """3 600 s, ~115 laps: θ passes ±π hundreds of times. No W spike, the error stays settled
-    (it does not creep up lap after lap), θ stays unwrapped, memory stays bounded."""
+    (it does not creep up lap after lap), θ stays unwrapped, memory stays bounded. The default
+    run checks the same on a quarter of an hour (~29 laps); the slow set, the hour."""
     from trapctl.mcaplog import read_trace
 
-    (tmp_path / SPEC).write_text(LONG)
+    (tmp_path / SPEC).write_text(LONG.replace("duration: 3600", f"duration: {minutes * 60}"))
     code, _out, err, rss = run_measured(["run", SPEC, "--out", "long", "-q"], tmp_path)
     assert code == 0, err
     assert rss < 250 * 2**20, f"peak RSS {rss / 2**20:.0f} MB"
     tr = read_trace(tmp_path / "long" / "run.mcap")
-    assert len(tr) == 36_001
+    assert len(tr) == minutes * 600 + 1
     laps = (tr.theta_ref[-1] - tr.theta_ref[0]) / (2 * math.pi)
-    assert laps > 100
+    assert laps > 100 * minutes / 60
     settled = tr.t >= 60.0
     # The circle needs W_ref = 0.2 rad/s: after settling, W follows it exactly — a wrap glitch
     # would be a spike of 2π/T0 ≈ 63 rad/s, clipped to the 0.5 rad/s limit.
@@ -1259,12 +1275,12 @@ def test_an_hour_of_circles_with_c1(tmp_path: Path) -> None:
     e = tr.e_norm
     first = e[(tr.t >= 60) & (tr.t < 600)].max()
     assert first < 1e-3
-    for start in range(600, 3600, 600):  # every later ten minutes: no worse than the first
-        window = e[(tr.t >= start) & (tr.t < start + 600)].max()
+    for start in range(600, minutes * 60, 300):  # every later five minutes: no worse than the first ten
+        window = e[(tr.t >= start) & (tr.t < start + 300)].max()
         assert window <= first * (1 + 1e-6) + 1e-12, (start, window, first)
     assert np.abs(tr.e_theta[settled]).max() < 1e-3
     # The heading is integrated, never wrapped: after ~115 laps it is ~720 rad, like θ_ref.
-    assert abs(tr.theta[-1] - tr.theta_ref[-1]) < 1e-3 and tr.theta_ref[-1] > 700
+    assert abs(tr.theta[-1] - tr.theta_ref[-1]) < 1e-3 and tr.theta_ref[-1] > 700 * minutes / 60
 
 
 # --- 6. no surprises from a spec -----------------------------------------------------------------

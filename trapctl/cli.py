@@ -636,7 +636,7 @@ def _print_rows(rows: list[dict[str, Any]], title: str, columns: str | None = No
     _print_table(console, table)
     if hidden:
         console.print(f"not shown at {console.width} columns: {', '.join(hidden)} "
-                      f"(--wide or --columns shows them; comparison.md has every column)", soft_wrap=True)
+                      f"(--wide or --columns shows them; comparison.md has every column)")
 
 
 @app.command()
@@ -682,8 +682,11 @@ def compare(
     Example: trapctl compare configs/eight.yaml --controllers c1,c2,c3,c4,euler,tanh
     Example: trapctl compare runs/A runs/B
     """
-    from trapctl.compare import compare_runs, run_comparison
+    from trapctl.compare import compare_runs, figure_names, run_comparison, select_columns
     from trapctl.errors import SpecError
+
+    if columns is not None:  # a bad --columns must fail before anything runs or is written
+        select_columns([dict.fromkeys(figure_names())], columns, wide)
 
     specs = [t for t in targets if t.suffix in (".yaml", ".yml") or t.is_file() and t.suffix != ".mcap"]
     if specs and len(targets) > 1:

@@ -37,6 +37,7 @@ __all__ = [
     "DEFAULT_COLUMNS",
     "Comparison",
     "select_columns",
+    "figure_names",
     "comparison_rows",
     "run_comparison",
     "compare_runs",
@@ -122,6 +123,16 @@ def comparison_rows(traces: dict[str, Trace]) -> list[dict[str, Any]]:
     for rank, row in enumerate(rows, start=1):
         row["rank"] = rank
     return rows
+
+
+def figure_names() -> list[str]:
+    """Every figure a comparison row holds (the keys of compute_metrics), in order; taken from
+    a one-sample run, so the list can never drift from the metrics."""
+    from trapctl.metrics import compute_metrics
+    from trapctl.simulate import simulate
+    from trapctl.spec import parse_spec
+
+    return list(compute_metrics(simulate(parse_spec({"duration": 0.1, "robot": {"model": "kinematic"}}))))
 
 
 def select_columns(
@@ -231,8 +242,12 @@ def _write_log(folder: Path, traces: dict[str, Trace]) -> Path:
     return path
 
 
-def _new_folder(out: str | Path | None, root: str | Path, name: str, force: bool) -> tuple[Path, Path]:
-    """(final, temporary sibling) for a compare folder written atomically."""
+def _new_folder(
+    out: str | Path | None, root: str | Path, name: str, force: bool, made: dict[str, Any] | None = None
+) -> tuple[Path, Path]:
+    """(final, temporary sibling) for a compare folder written atomically. ``made["tmp"]``
+    names the temporary folder before it exists, so that a Ctrl-C right after its mkdir
+    still finds it to remove."""
     from trapctl.runs import PARTIAL_PREFIX
 
     if out is None:
@@ -251,8 +266,12 @@ def _new_folder(out: str | Path | None, root: str | Path, name: str, force: bool
         import secrets
 
         tmp = final.parent / f"{PARTIAL_PREFIX}{name}-compare-{secrets.token_hex(4)}"
+        if made is not None:
+            made["tmp"] = tmp
         tmp.mkdir()
     except OSError as exc:
+        if made is not None:
+            made["tmp"] = None  # not made by us: nothing to remove
         raise OutputError(f"{final}: cannot create the compare folder ({exc.strerror or exc})") from None
     return final, tmp
 
@@ -291,8 +310,9 @@ def run_comparison(
     if len(set(variants)) != len(variants):
         raise SpecError(f"--controllers: each variant once, got {','.join(variants)}")
     exps = {v: with_controller(experiment, v) for v in variants}
-    final, tmp = _new_folder(out, root, experiment.name, force)
+    made: dict[str, Any] = {}
     try:
+        final, tmp = _new_folder(out, root, experiment.name, force, made)
         with lock_partial(tmp):  # `trapctl clean` leaves a compare that is still running alone
             traces: dict[str, Trace] = {}
             for v, exp in exps.items():
@@ -302,7 +322,8 @@ def run_comparison(
             meta = {"scenario": experiment.name, "source": "spec", "controllers": list(variants)}
             return _finish(tmp, final, force, traces, f"Comparison: {experiment.name}", meta, figures)
     except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
+        if made.get("tmp") is not None:
+            shutil.rmtree(made["tmp"], ignore_errors=True)
         raise
 
 
@@ -374,10 +395,12 @@ def compare_runs(
                 f"(they differ in {', '.join(diff)}); pass --force to compare them anyway"
             )
     name = next(iter(traces.values())).experiment.name
-    final, tmp = _new_folder(out, root, name, force)
+    made: dict[str, Any] = {}
     try:
+        final, tmp = _new_folder(out, root, name, force, made)
         meta = {"scenario": name, "source": "logs", "runs": [str(Path(d)) for d in run_dirs]}
         return _finish(tmp, final, force, traces, f"Comparison: {name} (from logs)", meta, figures)
     except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
+        if made.get("tmp") is not None:
+            shutil.rmtree(made["tmp"], ignore_errors=True)
         raise

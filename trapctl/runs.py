@@ -167,15 +167,19 @@ def _is_replaceable(folder: Path) -> bool:
     )
 
 
-def _make_temp(final: Path, name: str) -> tuple[Path, list[Path]]:
+def _make_temp(final: Path, name: str, made: dict[str, Any] | None = None) -> tuple[Path, list[Path]]:
     """Create the temporary sibling of ``final``; every failure names ``final`` and the reason.
 
     Returns the temporary folder and the parent folders created for it (deepest first), which a
-    failed run removes again if they are still empty.
+    failed run removes again if they are still empty. ``made`` learns both (``"tmp"``,
+    ``"created"``) *before* they exist on disk, so a Ctrl-C that lands between the ``mkdir`` and
+    the caller's ``try`` still finds what to remove.
     """
     parent = final.parent
     what = f"{final}: cannot create the run folder"
     created = [p for p in (parent, *parent.parents) if not p.exists() and not p.is_symlink()]
+    made = {} if made is None else made
+    made["created"] = created
     try:
         parent.mkdir(parents=True, exist_ok=True)
     except FileExistsError:
@@ -187,10 +191,12 @@ def _make_temp(final: Path, name: str) -> tuple[Path, list[Path]]:
     retries = 3
     while True:
         tmp = parent / f"{PARTIAL_PREFIX}{name}-{secrets.token_hex(4)}"
+        made["tmp"] = tmp
         try:
             tmp.mkdir()
             return tmp, created
-        except FileExistsError:
+        except FileExistsError:  # another run's folder: not ours to remove
+            made["tmp"] = None
             continue
         except FileNotFoundError:  # a failed run next door just removed the empty parent
             if retries <= 0:
@@ -366,10 +372,13 @@ def run_experiment(
         numbered = False
         if (final.exists() or final.is_symlink()) and not force:
             raise _exists_error(final)  # before simulating: don't wait for a run that cannot land
-    # The temporary folder is a sibling, so the final rename stays on one file system.
-    tmp, created = _make_temp(final, experiment.name)
-    lock = _lock(tmp)
+    # The temporary folder is a sibling, so the final rename stays on one file system. It is
+    # made inside the try: a Ctrl-C right after its mkdir must remove it too (`made` knows it).
+    made: dict[str, Any] = {"tmp": None, "created": []}
+    lock = None
     try:
+        tmp, _created = _make_temp(final, experiment.name, made)
+        lock = _lock(tmp)
         t_start = time.perf_counter()
         trace = simulate(experiment, progress=progress)
         t_simulated = time.perf_counter()
@@ -387,14 +396,17 @@ def run_experiment(
         path = _place(tmp, final, force=force, numbered=numbered)
         _fsync(path.parent, strict=False)
     except BaseException as exc:
-        shutil.rmtree(tmp, ignore_errors=True)
-        _remove_empty(created)
+        tmp_made: Path | None = made["tmp"]
+        if tmp_made is not None:
+            shutil.rmtree(tmp_made, ignore_errors=True)
+        _remove_empty(made["created"])
+        tmp_text = str(tmp_made) if tmp_made is not None else str(final)
         if isinstance(exc, OutputError):
             # Name the run folder the user asked for, not the temporary one that is gone now.
-            raise OutputError(f"{str(exc).replace(str(tmp), str(final))}; nothing was kept") from None
+            raise OutputError(f"{str(exc).replace(tmp_text, str(final))}; nothing was kept") from None
         if isinstance(exc, OSError) and not isinstance(exc, TrapctlError):
             where = f"{exc.filename}: " if exc.filename else ""
-            where = where.replace(str(tmp), str(final))
+            where = where.replace(tmp_text, str(final))
             raise OutputError(f"{final}: cannot write the run: {where}{exc.strerror or exc}; nothing was kept") from None
         raise
     finally:
