@@ -316,12 +316,14 @@ def test_every_problem_has_its_line(tmp_path: Path) -> None:
     assert "spec.yaml:2: duration: expected a number" in line and "spec.yaml:3: seed:" in line, line
     assert "more:" not in line
     spec.write_text("name: a b\nduration: abc\nseed: -1\nsample_time: x\nlimits: {v_max: 0, w_max: 0}\nfoo: 1\n")
-    r = invoke(["run", str(spec)])
-    assert "and 3 more errors (`trapctl validate` lists every one)" in r.stderr, r.stderr
-    r = invoke(["validate", str(spec)])
-    problems = r.stderr.strip().splitlines()
-    assert r.exit_code == 2 and len(problems) == 7, r.stderr
-    assert all(re.match(r"trapctl: error: \S*spec\.yaml:\d+: ", p) for p in problems), problems
+    for command in ("run", "validate"):
+        r = invoke([command, str(spec)])
+        line = r.stderr.strip()
+        assert r.exit_code == 2 and len(line.splitlines()) == 1, r.stderr
+        # seven problems: four spelled out, each with its own line number, and the count of the rest
+        listed = line.removeprefix("trapctl: error: ").split("; ")
+        assert listed[-1] == "and 3 more errors", line
+        assert all(re.match(r"\S*spec\.yaml:\d+: ", p) for p in listed[:-1]), listed
 
 
 def test_usage_errors_are_one_line(tmp_path: Path) -> None:

@@ -341,8 +341,7 @@ def validate(
         try:
             experiment = load_spec(path)
         except SpecError as exc:
-            for problem in getattr(exc, "problems", None) or [str(exc)]:  # every problem, one line each
-                _err(f"error: {problem}")
+            _err(f"error: {exc}")
             failed += 1
             continue
         typer.echo(f"# {path}: valid")

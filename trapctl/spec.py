@@ -504,7 +504,7 @@ def validation_problems(
     for i, e in enumerate(errors):
         if limit is not None and i >= limit:
             rest = len(errors) - i
-            out.append(f"and {rest} more error{'s' if rest > 1 else ''} (`trapctl validate` lists every one)")
+            out.append(f"and {rest} more error{'s' if rest > 1 else ''}")
             break
         raw = tuple(e["loc"])
         loc = _clean_loc(raw)
@@ -532,11 +532,8 @@ def union_tags() -> dict[str, tuple[str, tuple[str, ...]]]:
 def parse_spec(
     data: Any, source: str = "<spec>", lines: dict[tuple[Any, ...], int] | None = None, blame: Any = None
 ) -> Experiment:
-    """Validate a mapping into an Experiment; problems raise one SpecError.
-
-    The error's ``problems`` attribute lists every problem, one line each (``trapctl validate``
-    prints them all); its message holds the first few. ``blame``: see
-    :func:`format_validation_error`.
+    """Validate a mapping into an Experiment; problems raise one SpecError (its message: the
+    first few problems, each with its own line). ``blame``: see :func:`format_validation_error`.
     """
     if not isinstance(data, dict):
         kind = "empty" if data is None else type(data).__name__
@@ -544,9 +541,7 @@ def parse_spec(
     try:
         return Experiment.model_validate(data)
     except ValidationError as err:
-        exc = SpecError(format_validation_error(err, source, lines, blame))
-        exc.problems = validation_problems(err, source, lines, blame)  # type: ignore[attr-defined]
-        raise exc from None
+        raise SpecError(format_validation_error(err, source, lines, blame)) from None
 
 
 MAX_SPEC_BYTES = 1_000_000
