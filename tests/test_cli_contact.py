@@ -356,7 +356,7 @@ def test_shell_completion_is_enabled(tmp_path: Path) -> None:
 TYPER_LABELS = re.compile(r"<(bool|str|int|float|path|list\[[^\]]*\])>|\{[a-z_]+\}")
 
 
-@pytest.mark.parametrize("command", ["", "run", "validate", "schema", "inspect", "compare", "plot", "clean"])
+@pytest.mark.parametrize("command", ["", "run", "validate", "schema", "inspect", "compare", "plot", "clean", "reproduce"])
 def test_help_shows_plain_metavars(command: str) -> None:
     r = invoke([command, "--help"] if command else ["--help"], columns=200)
     assert r.exit_code == 0, r.output
