@@ -272,8 +272,9 @@ def test_inspect_a_compare_log_inspects_every_prefix(compared: Any) -> None:
     for prefix, report in doc["prefixes"].items():
         assert report["stored"]["ise"] == rows[prefix[1:]]["ise"] == report["recomputed"]["ise"]
         assert report["mismatches"] == []
-    r = invoke(["inspect", log], columns=100)
-    assert r.exit_code == 0 and all(f"/{v}: summary" in r.stdout for v in VARIANTS), r.stdout
+    for target in (log, str(compared.path)):  # the log, or the compare folder that holds it
+        r = invoke(["inspect", target], columns=100)
+        assert r.exit_code == 0 and all(f"/{v}: summary" in r.stdout for v in VARIANTS), r.stdout
     for prefix in ("c2", "/c2", "/c2/"):  # with or without the slash
         r = invoke(["inspect", log, "--prefix", prefix, "--json"])
         assert r.exit_code == 0, r.output
@@ -356,13 +357,15 @@ def test_shell_completion_is_enabled(tmp_path: Path) -> None:
 TYPER_LABELS = re.compile(r"<(bool|str|int|float|path|list\[[^\]]*\])>|\{[a-z_]+\}")
 
 
-@pytest.mark.parametrize("command", ["", "run", "validate", "schema", "inspect", "compare", "plot", "clean", "reproduce"])
+@pytest.mark.parametrize("command", ["", "run", "validate", "schema", "inspect", "compare", "plot", "clean", "reproduce", "layout"])
 def test_help_shows_plain_metavars(command: str) -> None:
     r = invoke([command, "--help"] if command else ["--help"], columns=200)
     assert r.exit_code == 0, r.output
     assert not TYPER_LABELS.search(r.stdout), TYPER_LABELS.findall(r.stdout)
     if command == "plot":
         assert "[default: the run folder]" in r.stdout
+    if command == "layout":  # a "[default: …]" in any option's help survives rich's markup
+        assert "[default: print to stdout]" in r.stdout and "[default: 0.55]" in r.stdout
     if command == "run":
         assert "Usage: trapctl run [OPTIONS] SPEC" in r.stdout and "FIELD=VALUE" in r.stdout
 

@@ -57,6 +57,10 @@ class _Command(TyperCommand):
 
 
 def _tidy(param: Any, ctx: Any) -> None:
+    import re
+
+    if getattr(param, "help", None):  # rich reads "[default: x]" as markup and drops it: escape
+        param.help = re.sub(r"(?<!\\)\[", r"\\[", param.help)
     if isinstance(param, TyperArgument):
         if param.metavar is None:
             param.metavar = str(param.name).upper()
@@ -415,6 +419,8 @@ def inspect(
     from trapctl.runs import LOG_FILE, PARTIAL_PREFIX, SUMMARY_FILE
 
     log_path = target / LOG_FILE if target.is_dir() else target
+    if target.is_dir() and not log_path.exists() and (target / "compare.mcap").is_file():
+        log_path = target / "compare.mcap"  # a compare folder: its log, trace by trace
     summary_path = target / SUMMARY_FILE if target.is_dir() else target.with_name(SUMMARY_FILE)
     if target.is_dir() and target.name.startswith(PARTIAL_PREFIX):
         raise LogError(f"{target}: an unfinished run folder (the run was killed or is still "
