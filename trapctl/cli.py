@@ -255,7 +255,7 @@ def run(
     spec: Annotated[Path, typer.Argument(metavar="SPEC", help="YAML experiment spec.", show_default=False)],
     controller: Annotated[
         str | None,
-        typer.Option("--controller", "-c", metavar="VARIANT", help="Replace the spec's controller with {variant: V}, e.g. c1, c2, c3, c4, euler or tanh."),
+        typer.Option("--controller", "-c", metavar="VARIANT", help="Switch the controller to variant c1, c2, c3, c4, euler or tanh (= --set controller.variant=V: its defaults, plus the spec's fields it shares)."),
     ] = None,
     out: Annotated[
         Path | None,
