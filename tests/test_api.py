@@ -69,6 +69,16 @@ def test_no_public_name_is_a_module_even_after_every_module_is_imported() -> Non
     assert p.returncode == 0 and p.stdout.strip() == "[]", p.stdout + p.stderr
 
 
+def test_nothing_imports_the_old_simulate_module() -> None:
+    # The closed loop is trapctl.closedloop; a branch written before the rename that still
+    # imports trapctl.simulate fails only where that import runs, so look for it everywhere.
+    old = re.compile(r"^\s*(from trapctl\.simulate import|import trapctl\.simulate\b)|trapctl\.simulate\.simulate",
+                     re.M)
+    offenders = [str(p.relative_to(ROOT)) for d in ("trapctl", "tests", "bench") for p in (ROOT / d).rglob("*.py")
+                 if old.search(p.read_text(encoding="utf-8"))]
+    assert offenders == []
+
+
 def test_unknown_attribute_is_an_attribute_error() -> None:
     with pytest.raises(AttributeError, match="no_such_thing"):
         trapctl.no_such_thing  # noqa: B018
@@ -105,6 +115,9 @@ def test_load_spec_from_a_path_or_a_mapping_with_overrides() -> None:
     base = trapctl.load_spec(CIRCLE)
     assert trapctl.override(base, ["duration=30", "trajectory.radius=2.0"]) == from_file
     assert base.duration == 90.0
+    # switching a block's variant on a resolved experiment starts it from the new defaults
+    c2 = trapctl.override(base, ["controller.variant=c2"])
+    assert c2.controller.variant == "c2" and c2.controller.k_v == 0.94 and c2.trajectory == base.trajectory
     # a mapping takes the defaults for what it leaves out
     assert trapctl.load_spec({}) == trapctl.parse_spec({})
 
@@ -112,8 +125,8 @@ def test_load_spec_from_a_path_or_a_mapping_with_overrides() -> None:
 def test_bad_specs_and_overrides_raise_spec_error() -> None:
     with pytest.raises(trapctl.SpecError, match="duration"):
         trapctl.load_spec({"duration": "abc"})
-    with pytest.raises(trapctl.SpecError, match="duration"):
-        trapctl.load_spec(CIRCLE, {"duration": -1})
+    with pytest.raises(trapctl.SpecError, match=r"^override duration=-1: duration"):
+        trapctl.load_spec(CIRCLE, {"duration": -1})  # the override is named, not the file
     with pytest.raises(trapctl.SpecError, match="path.to.field=value"):
         trapctl.override(trapctl.load_spec({}), ["duration"])
     with pytest.raises(ValueError):  # SpecError is a ValueError (python-control's habit)

@@ -22,6 +22,9 @@ def test_override_tag_rule() -> None:
     # the folder already shows the name and the controller variant
     assert override_tag(['controller={"variant": "c2"}', "controller.variant=c3", "name=x"]) == ""
     assert override_tag(["controller.k_v=0.9"]) == "-k_v=0.9"
+    # the command line's labelled overrides give the same tag as the bare texts
+    assert override_tag([("--seed 3", "seed=3"), ("--set duration=5", "duration=5")]) == "-seed=3-duration=5"
+    assert override_tag([("--controller c2", 'controller.variant="c2"')]) == ""
     # values reduced to safe path characters
     assert override_tag(["trajectory.start=[0, 0.5]"]) == "-start=0_0.5"
     assert override_tag(["robot.preset=p3dx-laser"]) == "-preset=p3dx-laser"

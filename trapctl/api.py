@@ -115,13 +115,14 @@ def load_spec(source: str | os.PathLike[str] | Mapping[str, Any], overrides: Ove
 
     items = _override_items(overrides)
     if isinstance(source, Mapping):
-        data = _spec.apply_overrides(dict(source), items) if items else dict(source)
+        data = _spec.apply_overrides(dict(source), items, "override") if items else dict(source)
         return _spec.parse_spec(data, "<spec mapping>")
     if not isinstance(source, (str, os.PathLike)):
         from trapctl.errors import SpecError
 
         raise SpecError(f"load_spec: expected a path or a mapping, got {type(source).__name__}")
-    return _spec.load_spec(Path(source), items or None)
+    # Labelled, so that an error caused by an override names it, not the file.
+    return _spec.load_spec(Path(source), [(f"override {t}", t) for t in items] or None)
 
 
 def override(experiment: Experiment, overrides: Overrides) -> Experiment:
@@ -148,7 +149,7 @@ def override(experiment: Experiment, overrides: Overrides) -> Experiment:
     from trapctl import spec as _spec
 
     data = experiment.model_dump(mode="json")
-    return _spec.parse_spec(_spec.apply_overrides(data, _override_items(overrides)), "<overrides>")
+    return _spec.parse_spec(_spec.apply_overrides(data, _override_items(overrides), "override"), "<overrides>")
 
 
 def simulate(experiment: Experiment, *, progress: Progress | None = None) -> Trace:

@@ -110,7 +110,7 @@ _TAG_MAX = 80  # characters of the override part of a folder name; longer: a dig
 _UNTAGGED = {("name",), ("controller",), ("controller", "variant")}
 
 
-def override_tag(overrides: Sequence[str]) -> str:
+def override_tag(overrides: Sequence[str | tuple[str, str]]) -> str:
     """The folder-name suffix that says which fields the command line overrode.
 
     The spec's ``name`` names the scenario of the file; once ``--set trajectory.radius=2.0``
@@ -119,14 +119,16 @@ def override_tag(overrides: Sequence[str]) -> str:
     ``-<last path component>=<value>``, in the order given: ``--set trajectory.radius=2.0
     --seed 3`` gives ``-radius=2.0-seed=3``. Characters outside ``[A-Za-z0-9._-]`` in a value
     become ``_``; a suffix longer than 80 characters becomes ``-set-<8 hex digits>`` (a digest
-    of the overrides). ``overrides`` are ``path=value`` strings, as ``--set`` takes them.
+    of the overrides). ``overrides`` are ``path=value`` strings, as ``--set`` takes them, or
+    ``(label, "path=value")`` pairs as the command line labels them for its errors.
     """
     import hashlib
     import re
 
+    texts = [item[1] if isinstance(item, tuple) else str(item) for item in overrides]
     parts: list[str] = []
-    for item in overrides:
-        path, sep, value = str(item).partition("=")
+    for text_item in texts:
+        path, sep, value = text_item.partition("=")
         keys = tuple(k for k in path.strip().split(".") if k)
         if not sep or not keys or keys in _UNTAGGED:
             continue
@@ -135,7 +137,7 @@ def override_tag(overrides: Sequence[str]) -> str:
         parts.append(f"-{key}={text}")
     tag = "".join(parts)
     if len(tag) > _TAG_MAX:
-        digest = hashlib.sha256("\n".join(map(str, overrides)).encode("utf-8")).hexdigest()[:8]
+        digest = hashlib.sha256("\n".join(texts).encode("utf-8")).hexdigest()[:8]
         tag = f"-set-{digest}"
     return tag
 
@@ -205,15 +207,19 @@ def _is_replaceable(folder: Path) -> bool:
     )
 
 
-def _make_temp(final: Path, name: str) -> tuple[Path, list[Path]]:
+def _make_temp(final: Path, name: str, made: dict[str, Any] | None = None) -> tuple[Path, list[Path]]:
     """Create the temporary sibling of ``final``; every failure names ``final`` and the reason.
 
     Returns the temporary folder and the parent folders created for it (deepest first), which a
-    failed run removes again if they are still empty.
+    failed run removes again if they are still empty. ``made`` learns both (``"tmp"``,
+    ``"created"``) *before* they exist on disk, so a Ctrl-C that lands between the ``mkdir`` and
+    the caller's ``try`` still finds what to remove.
     """
     parent = final.parent
     what = f"{final}: cannot create the run folder"
     created = [p for p in (parent, *parent.parents) if not p.exists() and not p.is_symlink()]
+    made = {} if made is None else made
+    made["created"] = created
     try:
         parent.mkdir(parents=True, exist_ok=True)
     except FileExistsError:
@@ -225,10 +231,12 @@ def _make_temp(final: Path, name: str) -> tuple[Path, list[Path]]:
     retries = 3
     while True:
         tmp = parent / f"{PARTIAL_PREFIX}{name}-{secrets.token_hex(4)}"
+        made["tmp"] = tmp
         try:
             tmp.mkdir()
             return tmp, created
-        except FileExistsError:
+        except FileExistsError:  # another run's folder: not ours to remove
+            made["tmp"] = None
             continue
         except FileNotFoundError:  # a failed run next door just removed the empty parent
             if retries <= 0:
@@ -413,10 +421,13 @@ def run_experiment(
         numbered = False
         if (final.exists() or final.is_symlink()) and not force:
             raise _exists_error(final)  # before simulating: don't wait for a run that cannot land
-    # The temporary folder is a sibling, so the final rename stays on one file system.
-    tmp, created = _make_temp(final, experiment.name)
-    lock = _lock(tmp)
+    # The temporary folder is a sibling, so the final rename stays on one file system. It is
+    # made inside the try: a Ctrl-C right after its mkdir must remove it too (`made` knows it).
+    made: dict[str, Any] = {"tmp": None, "created": []}
+    lock = None
     try:
+        tmp, _created = _make_temp(final, experiment.name, made)
+        lock = _lock(tmp)
         t_start = time.perf_counter()
         simulated = trace is None
         if trace is None:
@@ -437,14 +448,17 @@ def run_experiment(
         path = _place(tmp, final, force=force, numbered=numbered)
         _fsync(path.parent, strict=False)
     except BaseException as exc:
-        shutil.rmtree(tmp, ignore_errors=True)
-        _remove_empty(created)
+        tmp_made: Path | None = made["tmp"]
+        if tmp_made is not None:
+            shutil.rmtree(tmp_made, ignore_errors=True)
+        _remove_empty(made["created"])
+        tmp_text = str(tmp_made) if tmp_made is not None else str(final)
         if isinstance(exc, OutputError):
             # Name the run folder the user asked for, not the temporary one that is gone now.
-            raise OutputError(f"{str(exc).replace(str(tmp), str(final))}; nothing was kept") from None
+            raise OutputError(f"{str(exc).replace(tmp_text, str(final))}; nothing was kept") from None
         if isinstance(exc, OSError) and not isinstance(exc, TrapctlError):
             where = f"{exc.filename}: " if exc.filename else ""
-            where = where.replace(str(tmp), str(final))
+            where = where.replace(tmp_text, str(final))
             raise OutputError(f"{final}: cannot write the run: {where}{exc.strerror or exc}; nothing was kept") from None
         raise
     finally:
