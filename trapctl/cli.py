@@ -580,10 +580,10 @@ def _print_figures(console: Console, prefix: str, report: dict[str, Any]) -> Non
 
 
 _FORMAT_OPTION = typer.Option(
-    "--format", help="Figure file format: png, svg or pdf.", show_default=True
+    "--format", metavar="png|svg|pdf", help="Figure file format.", show_default=True
 )
 _DPI_OPTION = typer.Option(
-    "--dpi", help="Resolution of the figures, dots per inch \\[default: 120].", show_default=False
+    "--dpi", metavar="N", help="Resolution of the figures, dots per inch \\[default: 120].", show_default=False
 )
 
 
