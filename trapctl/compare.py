@@ -34,7 +34,10 @@ if TYPE_CHECKING:
 __all__ = [
     "PAPER_CONTROLLERS",
     "COLUMNS",
+    "DEFAULT_COLUMNS",
     "Comparison",
+    "select_columns",
+    "figure_names",
     "comparison_rows",
     "run_comparison",
     "compare_runs",
@@ -58,6 +61,23 @@ COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("clipped_samples", "clipped", "samples"),
     ("infeasible_samples", "infeasible", "samples"),
 )
+
+# What the terminal shows by default: the figures that rank and qualify a controller, narrow
+# enough for an 80-column terminal with every number whole (``--wide``: all of COLUMNS).
+DEFAULT_COLUMNS: tuple[str, ...] = (
+    "ise", "iae", "settle_50mm_s", "steady_state_max_error", "clipped_samples", "infeasible_samples",
+)
+# Short names accepted by ``--columns`` besides the metric keys themselves.
+COLUMN_ALIASES: dict[str, str] = {
+    "settle": "settle_50mm_s",
+    "settle5": "settle_50mm_s",
+    "settle1": "settle_10mm_s",
+    "steady": "steady_state_max_error",
+    "max_v": "max_abs_v",
+    "max_w": "max_abs_w",
+    "clipped": "clipped_samples",
+    "infeasible": "infeasible_samples",
+}
 
 COMPARE_LOG = "compare.mcap"
 Progress = Callable[[str, int, int], None]
@@ -105,6 +125,49 @@ def comparison_rows(traces: dict[str, Trace]) -> list[dict[str, Any]]:
     return rows
 
 
+def figure_names() -> list[str]:
+    """Every figure a comparison row holds (the keys of compute_metrics), in order; taken from
+    a one-sample run, so the list can never drift from the metrics."""
+    from trapctl.closedloop import simulate
+    from trapctl.metrics import compute_metrics
+    from trapctl.spec import parse_spec
+
+    return list(compute_metrics(simulate(parse_spec({"duration": 0.1, "robot": {"model": "kinematic"}}))))
+
+
+def select_columns(
+    rows: Sequence[dict[str, Any]], columns: str | None = None, wide: bool = False
+) -> list[tuple[str, str, str]]:
+    """The (key, header, unit) columns of the table after rank and controller.
+
+    ``columns``: a comma-separated list of metric keys or short names (``ise,iae,settle``);
+    ``wide``: every column of :data:`COLUMNS`; neither: :data:`DEFAULT_COLUMNS`.
+    Unknown names raise a :class:`SpecError` naming ``--columns`` with the closest name.
+    """
+    known = {k: (k, h, u) for k, h, u in COLUMNS}
+    if columns is None:
+        keys = [k for k, _, _ in COLUMNS] if wide else list(DEFAULT_COLUMNS)
+        return [known[k] for k in keys]
+    available = [k for k in (rows[0] if rows else known) if k not in ("rank", "controller")]
+    out = []
+    for name in (c.strip() for c in columns.split(",")):
+        if not name:
+            continue
+        key = COLUMN_ALIASES.get(name, name)
+        if key not in available:
+            import difflib
+
+            names = sorted(set(available) | set(COLUMN_ALIASES))
+            close = difflib.get_close_matches(name, names, n=1)
+            hint = f"did you mean {close[0]!r}? " if close else ""
+            raise SpecError(f"--columns {name}: no such column; {hint}"
+                            f"choose from {', '.join(sorted(COLUMN_ALIASES))} or a figure of summary.json")
+        out.append(known.get(key, (key, key, "")))
+    if not out:
+        raise SpecError("--columns: give at least one column, e.g. --columns ise,iae,settle")
+    return out
+
+
 def _fmt(value: Any) -> str:
     if value is None:
         return "—"
@@ -115,12 +178,19 @@ def _fmt(value: Any) -> str:
     return f"{value:.4g}"
 
 
+def md_cell(text: str) -> str:
+    """Text safe inside a Markdown (GFM) table cell: a bare ``|`` would end the cell, so
+    ``|V|`` is written ``\\|V\\|``; a line break would end the row."""
+    return " ".join(str(text).replace("\\", "\\\\").replace("|", "\\|").split())
+
+
 def table_markdown(rows: Sequence[dict[str, Any]], title: str) -> str:
-    """The comparison as a Markdown table (the one ``compare`` prints)."""
+    """The comparison as a Markdown table, every column of :data:`COLUMNS`."""
     head = ["rank", "controller"] + [f"{h} ({u})" for _, h, u in COLUMNS]
-    lines = [f"# {title}", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    lines = [f"# {md_cell(title)}", "", "| " + " | ".join(map(md_cell, head)) + " |",
+             "|" + "---|" * len(head)]
     for r in rows:
-        cells = [str(r["rank"]), str(r["controller"])] + [_fmt(r[k]) for k, _, _ in COLUMNS]
+        cells = [md_cell(str(r["rank"])), md_cell(str(r["controller"]))] + [_fmt(r[k]) for k, _, _ in COLUMNS]
         lines.append("| " + " | ".join(cells) + " |")
     lines.append("")
     lines.append("Ranked by ISE (eq. 28: T0·Σ over every sample from n = 0 of the squared "
@@ -154,30 +224,39 @@ def _write_tables(folder: Path, rows: list[dict[str, Any]], title: str, meta: di
     return out
 
 
-def _figures(folder: Path, traces: dict[str, Trace]) -> list[Path]:
+def _figures(folder: Path, traces: dict[str, Trace], fmt: str = "png", dpi: float | None = None) -> list[Path]:
     from trapctl.plots import plot_comparison
 
-    return list(plot_comparison(traces, folder))
+    return list(plot_comparison(traces, folder, fmt=fmt, dpi=dpi))
 
 
 def _write_log(folder: Path, traces: dict[str, Trace]) -> Path:
     from trapctl.mcaplog import TraceLogWriter
+    from trapctl.runs import build_summary
 
     path = folder / COMPARE_LOG
     with TraceLogWriter(path) as w:
-        w.add_many([(tr, f"/{label}") for label, tr in traces.items()])
+        # Each prefix with its summary, so `inspect compare.mcap --prefix c1` has a stored column.
+        w.add_many([(tr, f"/{label}") for label, tr in traces.items()],
+                   summaries=[build_summary(tr) for tr in traces.values()])
     return path
 
 
-def _new_folder(out: str | Path | None, root: str | Path, name: str, force: bool) -> tuple[Path, Path, int | None, bool]:
+def _new_folder(
+    out: str | Path | None, root: str | Path, name: str, force: bool, made: dict[str, Any] | None = None,
+    tag: str = "",
+) -> tuple[Path, Path, int | None, bool]:
     """(final, locked temporary sibling, its lock, numbered) for a compare folder written
     atomically. An automatic name is numbered at the end, like a run's (two compares in one
-    second); an explicit ``out`` that cannot be placed is refused before any work."""
+    second); an explicit ``out`` that cannot be placed is refused before any work.
+    ``made["tmp"]`` and ``made["lock"]`` name the temporary folder and its lock before they
+    exist, so that a Ctrl-C right after the mkdir still finds them. ``tag`` (from
+    :func:`trapctl.runs.override_tag`) ends an automatic name."""
     from trapctl.folders import locked_temp, preflight
 
     if out is None:
         stamp = datetime.now(timezone.utc).strftime("%Y%m%d-%H%M%S")
-        final, numbered = Path(root) / f"{stamp}-{name}-compare", True
+        final, numbered = Path(root) / f"{stamp}-{name}-compare{tag}", True
     else:
         final, numbered = Path(out), False
         preflight(final, force=force, kind="compare")
@@ -188,7 +267,7 @@ def _new_folder(out: str | Path | None, root: str | Path, name: str, force: bool
         raise OutputError(f"{what}: {final.parent} is a file, not a folder") from None
     except OSError as exc:
         raise OutputError(f"{what} ({exc.strerror or exc})") from None
-    tmp, lock = locked_temp(final.parent, f"{name}-compare", what)
+    tmp, lock = locked_temp(final.parent, f"{name}-compare", what, made)
     return final, tmp, lock, numbered
 
 
@@ -201,10 +280,14 @@ def run_comparison(
     force: bool = False,
     progress: Progress | None = None,
     figures: bool = True,
+    fig_format: str = "png",
+    dpi: float | None = None,
+    tag: str = "",
 ) -> Comparison:
     """Run every controller in ``variants`` on ``experiment``'s scenario and write the compare folder.
 
-    ``progress(variant, done, total)`` reports each controller's simulation.
+    ``progress(variant, done, total)`` reports each controller's simulation. ``fig_format``
+    (png, svg, pdf) and ``dpi`` are the figures'; ``tag`` ends an automatic folder name.
     """
     from trapctl.folders import unlock
     from trapctl.runs import run_experiment
@@ -214,25 +297,28 @@ def run_comparison(
     if len(set(variants)) != len(variants):
         raise SpecError(f"--controllers: each variant once, got {','.join(variants)}")
     exps = {v: with_controller(experiment, v) for v in variants}
-    final, tmp, lock, numbered = _new_folder(out, root, experiment.name, force)
+    made: dict[str, Any] = {}
     try:  # the lock, held from creation to placement: `trapctl clean` leaves a live compare alone
+        final, tmp, lock, numbered = _new_folder(out, root, experiment.name, force, made, tag)
         traces: dict[str, Trace] = {}
         for v, exp in exps.items():
             cb = None if progress is None else (lambda d, t, v=v: progress(v, d, t))
             res = run_experiment(exp, out=tmp / v, progress=cb)
             traces[v] = res.trace
         meta = {"scenario": experiment.name, "source": "spec", "controllers": list(variants)}
-        return _finish(tmp, lock, final, numbered, force, traces, f"Comparison: {experiment.name}", meta, figures)
+        return _finish(tmp, lock, final, numbered, force, traces, f"Comparison: {experiment.name}", meta,
+                       figures, fig_format, dpi)
     except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
+        if made.get("tmp") is not None:
+            shutil.rmtree(made["tmp"], ignore_errors=True)
         raise
     finally:
-        unlock(lock)
+        unlock(made.get("lock"))
 
 
 def _finish(
     tmp: Path, lock: int | None, final: Path, numbered: bool, force: bool, traces: dict[str, Trace],
-    title: str, meta: dict[str, Any], figures: bool,
+    title: str, meta: dict[str, Any], figures: bool, fig_format: str = "png", dpi: float | None = None,
 ) -> Comparison:
     """Write the table, compare.mcap and figures into ``tmp``, then move it to ``final``."""
     from trapctl.folders import place, still_there
@@ -241,7 +327,7 @@ def _finish(
     files = _write_tables(tmp, rows, title, meta)
     files.append(_write_log(tmp, traces))
     if figures:
-        files += _figures(tmp, traces)
+        files += _figures(tmp, traces, fig_format, dpi)
     # Never report a folder as complete that is not: the folder filled must be the one created.
     still_there(tmp, lock, f"{final}: cannot create the compare folder")
     final = place(tmp, final, force=force, numbered=numbered, kind="compare")
@@ -254,21 +340,29 @@ def load_runs(run_dirs: Sequence[str | Path]) -> dict[str, Trace]:
     from trapctl.mcaplog import read_trace
     from trapctl.runs import LOG_FILE, PARTIAL_PREFIX
 
+    from trapctl.mcaplog import log_prefixes
+
     traces: dict[str, Trace] = {}
     for d in run_dirs:
         d = Path(d)
         if d.name.startswith(PARTIAL_PREFIX):
             raise LogError(f"{d}: an unfinished (partial) run folder; run `trapctl clean` to remove it")
         log = d / LOG_FILE if d.is_dir() else d
-        if not log.exists():  # a FIFO or device exists too: read_trace refuses it by name
-            raise LogError(f"{d}: no {LOG_FILE} here; give finished run folders")
-        tr = read_trace(log)
-        label = tr.experiment.controller.variant
-        base, k = label, 2
-        while label in traces:  # two runs of one variant: keep both, distinctly labelled
-            label = f"{base}-{k}"
-            k += 1
-        traces[label] = tr
+        if d.is_dir() and not log.exists() and (d / COMPARE_LOG).exists():
+            log = d / COMPARE_LOG  # a compare folder: its runs, from its compare.mcap
+        if not log.exists():  # a FIFO or device exists too: reading refuses it by name
+            raise LogError(f"{d}: no {LOG_FILE} or {COMPARE_LOG} here; give finished run or compare folders")
+        prefixes = log_prefixes(log)
+        if "" in prefixes or not prefixes:
+            prefixes = [""]  # a run's log (read_trace says what is wrong with a foreign one)
+        for prefix in prefixes:
+            tr = read_trace(log, prefix)
+            label = prefix.strip("/") or tr.experiment.controller.variant
+            base, k = label, 2
+            while label in traces:  # two runs of one variant: keep both, distinctly labelled
+                label = f"{base}-{k}"
+                k += 1
+            traces[label] = tr
     return traces
 
 
@@ -280,6 +374,8 @@ def compare_runs(
     force: bool = False,
     mixed: bool = False,
     figures: bool = True,
+    fig_format: str = "png",
+    dpi: float | None = None,
 ) -> Comparison:
     """The comparison of finished runs, from their logs.
 
@@ -301,12 +397,15 @@ def compare_runs(
                 f"(they differ in {', '.join(diff)}); pass --mixed to compare them anyway"
             )
     name = next(iter(traces.values())).experiment.name
-    final, tmp, lock, numbered = _new_folder(out, root, name, force)
+    made: dict[str, Any] = {}
     try:
+        final, tmp, lock, numbered = _new_folder(out, root, name, force, made)
         meta = {"scenario": name, "source": "logs", "runs": [str(Path(d)) for d in run_dirs]}
-        return _finish(tmp, lock, final, numbered, force, traces, f"Comparison: {name} (from logs)", meta, figures)
+        return _finish(tmp, lock, final, numbered, force, traces, f"Comparison: {name} (from logs)", meta,
+                       figures, fig_format, dpi)
     except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
+        if made.get("tmp") is not None:
+            shutil.rmtree(made["tmp"], ignore_errors=True)
         raise
     finally:
-        unlock(lock)
+        unlock(made.get("lock"))

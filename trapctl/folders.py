@@ -107,31 +107,40 @@ def _same_inode(fd: int, path: Path) -> bool:
     return (a.st_dev, a.st_ino) == (b.st_dev, b.st_ino) and a.st_nlink > 0
 
 
-def locked_temp(parent: Path, name: str, what: str) -> tuple[Path, int | None]:
+def locked_temp(parent: Path, name: str, what: str, made: dict[str, Any] | None = None) -> tuple[Path, int | None]:
     """Create ``parent/.partial-<name>-XXXXXXXX`` and lock it; return it and the lock.
 
     ``parent`` must exist. Between ``mkdir`` and ``flock`` a ``trapctl clean`` could remove
     the folder (it is not locked yet): the lock is taken on the descriptor, and the folder is
     checked to still be the one locked, else a new one is made. ``what`` names the folder
-    the user asked for, in errors.
+    the user asked for, in errors. ``made`` learns ``"tmp"`` before the ``mkdir`` and
+    ``"lock"`` as soon as it is held, so a Ctrl-C at any moment leaves the caller able to
+    remove the folder and release the lock.
     """
+    made = {} if made is None else made
     # Not tempfile.mkdtemp: its 0o700 mode would stick to the finished folder; mkdir honours
     # the user's umask like any folder they create.
     for _ in range(100):
         tmp = parent / f"{PARTIAL_PREFIX}{name}-{secrets.token_hex(4)}"
+        made["tmp"] = tmp
         try:
             tmp.mkdir()
-        except FileExistsError:
+        except FileExistsError:  # another process's folder: not ours to remove
+            made["tmp"] = None
             continue
         except FileNotFoundError:  # the parent was just removed (a failed run next door)
             parent.mkdir(parents=True, exist_ok=True)
             continue
         except OSError as exc:
+            made["tmp"] = None
             raise OutputError(f"{what}: {parent} is not writable ({exc.strerror or exc})") from None
         fd, _busy = try_flock(tmp)
+        made["lock"] = fd
         if fd is None or _same_inode(fd, tmp):
             return tmp, fd
+        made["lock"] = None
         unlock(fd)  # removed (and perhaps re-created by someone else) before we locked it
+        made["tmp"] = None  # whatever is there now is not ours
     raise OutputError(f"{what}: cannot create a temporary folder in {parent}")
 
 
