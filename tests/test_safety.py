@@ -297,8 +297,9 @@ def _closed_pipe() -> int:
     return w
 
 
-def test_a_closed_stdout_after_a_complete_run_is_still_success(work: Path) -> None:
-    for extra in ([], ["-q"]):
+@pytest.mark.parametrize("extras", [[[]], pytest.param([["-q"]], marks=pytest.mark.slow)])
+def test_a_closed_stdout_after_a_complete_run_is_still_success(work: Path, extras: list[list[str]]) -> None:
+    for extra in extras:
         w = _closed_pipe()
         try:
             r = trapctl(["run", "spec.yaml", "--out", f"o{len(extra)}", *extra], work, stdout=w, stderr=subprocess.PIPE)
@@ -317,6 +318,11 @@ def test_head_of_validate_is_quiet(work: Path) -> None:
     finally:
         os.close(w)
     assert r.returncode in (0, 141) and r.stderr == ""
+
+
+@pytest.mark.slow
+def test_head_of_validate_in_a_shell(work: Path) -> None:
+    configs = sorted(str(p) for p in (Path(__file__).parents[1] / "configs").glob("*.yaml"))
     p = subprocess.run(f"{sys.executable} -m trapctl validate {' '.join(configs)} | head -1", shell=True, cwd=work,
                        capture_output=True, text=True, env={**os.environ}, timeout=120)
     assert p.returncode == 0 and p.stderr == "" and p.stdout.startswith("# ")
@@ -348,9 +354,13 @@ def test_an_ascii_terminal_does_not_fail_a_compare(work: Path) -> None:
 # --- 8. FIFOs are refused, never waited on ------------------------------------------------------
 
 
-def test_a_fifo_spec_is_refused(work: Path) -> None:
+@pytest.mark.parametrize("commands", [
+    [["validate", "fifo.yaml"], ["run", "fifo.yaml"]],
+    pytest.param([["compare", "fifo.yaml"]], marks=pytest.mark.slow),
+])
+def test_a_fifo_spec_is_refused(work: Path, commands: list[list[str]]) -> None:
     os.mkfifo(work / "fifo.yaml")
-    for command in (["validate", "fifo.yaml"], ["run", "fifo.yaml"], ["compare", "fifo.yaml"]):
+    for command in commands:
         r = trapctl(command, work, timeout=30)
         assert r.returncode == 2 and "FIFO" in one_line(r.stderr)
 
