@@ -503,6 +503,9 @@ def compare(
     ] = False,
     plots: Annotated[bool, typer.Option("--plots/--no-plots", help="Write the figures (PNG).")] = True,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Print only the folder.")] = False,
+    bound: Annotated[
+        bool, typer.Option("--bound", help="Add gap_to_optimum (ISE / whole-run optimum − 1) to the rows; needs trapctl[mpc].")
+    ] = False,
 ) -> None:
     """Compare controllers on one scenario: ranked table (ISE eq. 28 and the rest) and figures.
 
@@ -516,6 +519,11 @@ def compare(
     """
     from trapctl.compare import compare_runs, run_comparison
     from trapctl.errors import SpecError
+
+    if bound:
+        from trapctl.optimum import require_casadi
+
+        require_casadi()
 
     specs = [t for t in targets if t.suffix in (".yaml", ".yml") or t.is_file() and t.suffix != ".mcap"]
     if specs and len(targets) > 1:
@@ -539,15 +547,15 @@ def compare(
                          for v in variants}
                 result = run_comparison(
                     experiment, variants, out=out, force=force, figures=plots,
-                    progress=lambda v, d, t: bar.update(tasks[v], completed=d, total=t),
+                    progress=lambda v, d, t: bar.update(tasks[v], completed=d, total=t), bound=bound,
                 )
         else:
-            result = run_comparison(experiment, variants, out=out, force=force, figures=plots)
+            result = run_comparison(experiment, variants, out=out, force=force, figures=plots, bound=bound)
         title = f"{experiment.name}: {len(variants)} controllers, ranked by ISE"
     else:
         if set_ or seed is not None:
             raise SpecError("compare: --set and --seed apply to a spec, not to finished runs")
-        result = compare_runs(targets, out=out, force=force, figures=plots)
+        result = compare_runs(targets, out=out, force=force, figures=plots, bound=bound)
         title = f"{len(targets)} runs (from their logs), ranked by ISE"
     if quiet:
         typer.echo(str(result.path))
@@ -578,6 +586,59 @@ def plot(
     trace = next(iter(load_runs([run_dir]).values()))
     for path in plot_run(trace, out or run_dir):
         typer.echo(str(path))
+
+
+# --- bound (issue 14) -----------------------------------------------------------------------
+
+
+@app.command()
+@_handled
+def bound(
+    spec: Annotated[Path, typer.Argument(help="YAML experiment spec (its controller is ignored).", show_default=False)],
+    set_: Annotated[
+        list[str] | None,
+        typer.Option("--set", "-s", help="Override a field: path.to.field=value (value in YAML); repeatable."),
+    ] = None,
+    kinematic: Annotated[
+        bool,
+        typer.Option("--kinematic", help="pioneer3at specs: the kinematic ZOH optimum (a reference figure, not a bound) instead of the optimum through the velocity loop."),
+    ] = False,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the result as JSON.")] = False,
+) -> None:
+    """The whole-run optimum: the least ISE any command sequence within the limits can reach.
+
+    One NLP over the whole run (CasADi + IPOPT, multiple shooting, the plant's exact discrete
+    model), warm-started from a simulated C2 run; the optimal commands are re-simulated through
+    the plant and that ISE is reported. Needs pip install 'trapctl[mpc]'.
+
+    Example: trapctl bound configs/square.yaml --set robot.model=kinematic
+    """
+    from trapctl.optimum import require_casadi, whole_run_optimum
+    from trapctl.spec import load_spec
+
+    experiment = load_spec(spec, _overrides(None, None, set_))
+    require_casadi()
+    errors = _console(stderr=True)
+    if errors.is_terminal:
+        with errors.status(f"solving the whole-run optimum of {experiment.name} ({experiment.n_samples} samples)"):
+            opt = whole_run_optimum(experiment, model="kinematic" if kinematic else "auto")
+    else:
+        opt = whole_run_optimum(experiment, model="kinematic" if kinematic else "auto")
+    data = {"scenario": experiment.name, **opt.summary(), "label": opt.label, "solve_time_s": opt.solve_time}
+    if as_json:
+        typer.echo(json.dumps(data, indent=2, sort_keys=True, allow_nan=False))
+        return
+    from rich.table import Table
+
+    table = Table(title=f"{experiment.name} · whole-run optimum ({opt.label})", title_justify="left")
+    table.add_column("figure")
+    table.add_column("value", justify="right")
+    table.add_column("unit")
+    units = {"ise": "m²·s", "ise_nlp": "m²·s", "warm_ise": "m²·s", "max_abs_v": "m/s", "max_abs_w": "rad/s", "solve_time_s": "s"}
+    for key, value in data.items():
+        if key not in ("scenario", "label"):
+            table.add_row(key, _fmt(value), units.get(key, ""))
+    _console().print(table)
 
 
 def main() -> None:

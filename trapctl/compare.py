@@ -217,10 +217,12 @@ def run_comparison(
     force: bool = False,
     progress: Progress | None = None,
     figures: bool = True,
+    bound: bool = False,
 ) -> Comparison:
     """Run every controller in ``variants`` on ``experiment``'s scenario and write the compare folder.
 
-    ``progress(variant, done, total)`` reports each controller's simulation.
+    ``progress(variant, done, total)`` reports each controller's simulation. ``bound``: add
+    ``gap_to_optimum`` (ISE / whole-run optimum − 1) to every row (:mod:`trapctl.optimum`).
     """
     from trapctl.runs import lock_partial, run_experiment
 
@@ -238,7 +240,7 @@ def run_comparison(
                 res = run_experiment(exp, out=tmp / v, progress=cb)
                 traces[v] = res.trace
             meta = {"scenario": experiment.name, "source": "spec", "controllers": list(variants)}
-            return _finish(tmp, final, force, traces, f"Comparison: {experiment.name}", meta, figures)
+            return _finish(tmp, final, force, traces, f"Comparison: {experiment.name}", meta, figures, bound)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
@@ -246,10 +248,16 @@ def run_comparison(
 
 def _finish(
     tmp: Path, final: Path, force: bool, traces: dict[str, Trace], title: str,
-    meta: dict[str, Any], figures: bool,
+    meta: dict[str, Any], figures: bool, bound: bool = False,
 ) -> Comparison:
     """Write the table, compare.mcap and figures into ``tmp``, then move it to ``final``."""
     rows = comparison_rows(traces)
+    if bound:  # issue 14: the gap to the whole-run optimum, one NLP per scenario (cached)
+        from trapctl.optimum import add_gap_to_optimum, cached_optimum
+
+        opt = cached_optimum(next(iter(traces.values())).experiment)
+        add_gap_to_optimum(rows, opt)
+        meta = {**meta, "optimum": opt.summary()}
     files = _write_tables(tmp, rows, title, meta)
     files.append(_write_log(tmp, traces))
     if figures:
@@ -289,6 +297,7 @@ def compare_runs(
     root: str | Path = "runs",
     force: bool = False,
     figures: bool = True,
+    bound: bool = False,
 ) -> Comparison:
     """The comparison of finished runs, from their logs; refuses different scenarios unless ``force``."""
     if len(run_dirs) < 1:
@@ -307,7 +316,7 @@ def compare_runs(
     final, tmp = _new_folder(out, root, name, force)
     try:
         meta = {"scenario": name, "source": "logs", "runs": [str(Path(d)) for d in run_dirs]}
-        return _finish(tmp, final, force, traces, f"Comparison: {name} (from logs)", meta, figures)
+        return _finish(tmp, final, force, traces, f"Comparison: {name} (from logs)", meta, figures, bound)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
