@@ -30,6 +30,8 @@ __all__ = [
     "C4Controller",
     "EulerController",
     "TanhController",
+    "NMPCController",
+    "LTVMPCController",
     "Controller",
     "KinematicRobot",
     "Pioneer3ATRobot",
@@ -247,9 +249,59 @@ class TanhController(_Model):
     k2: PosFloat = Field(5.0, description="K2, slope of the tanh, 1/m (linear gain K1·K2, 1/s)")
 
 
+# --- issue 14: MPC baselines (controllers/mpc.py) -------------------------------------------
+
+Horizon = Annotated[int, Field(ge=1, le=1000), NotBool]
+NonNegFloat = Annotated[float, Field(ge=0, allow_inf_nan=False), NotBool]
+
+
+class NMPCController(_Model):
+    """Receding-horizon NMPC: CasADi + IPOPT on the exact discrete unicycle, box constraints.
+
+    At every sample: minimise T0·Σ_{k=1..H} q‖p_ref,n+k − p_n+k‖² + T0·Σ_k (r_v V_k² + r_w W_k²)
+    subject to the model and |V| <= v_max, |W| <= w_max; apply the first command. Warm-started
+    from the previous solution, shifted; a solve that does not converge is a solver failure
+    (counted as an infeasible sample). See :mod:`trapctl.controllers.mpc`.
+    """
+
+    variant: Literal["nmpc"] = "nmpc"
+    horizon: Horizon = Field(40, description="H, samples predicted (40 = 4 s at T0 = 0.1 s)")
+    q_position: PosFloat = Field(1.0, description="q, weight of the squared position error, 1/(m²·s)")
+    r_v: NonNegFloat = Field(1e-5, description="r_v, weight of V², s/m² (small: the limits do the work)")
+    r_w: NonNegFloat = Field(1e-5, description="r_w, weight of W², s/rad²")
+    model: Literal["auto", "zoh", "foh"] = Field(
+        "auto", description="prediction model: auto = the kinematic plant's hold (zoh for pioneer3at)"
+    )
+    max_iter: Annotated[int, Field(ge=1, le=10_000), NotBool] = Field(200, description="IPOPT iterations per sample")
+    tol: PosFloat = Field(1e-8, description="IPOPT tolerance")
+
+
+class LTVMPCController(_Model):
+    """Linear time-varying MPC: one QP per sample (OSQP), linearised along the previous solution.
+
+    The exact ZOH unicycle is linearised along the previous plan shifted by one sample; the
+    condensed QP in the command change, with the box as bounds, is solved once (a real-time
+    iteration). See :mod:`trapctl.controllers.mpc`.
+    """
+
+    variant: Literal["ltv-mpc"] = "ltv-mpc"
+    horizon: Horizon = Field(40, description="H, samples predicted")
+    q_position: PosFloat = Field(1.0, description="q, weight of the squared position error, 1/(m²·s)")
+    r_v: NonNegFloat = Field(1e-5, description="r_v, weight of V², s/m²")
+    r_w: NonNegFloat = Field(1e-5, description="r_w, weight of W², s/rad²")
+    trust: NonNegFloat = Field(
+        1e-3, description="ρ, weight of the squared change from the linearisation point (keeps the QP where the model is valid)"
+    )
+    first_iterations: Annotated[int, Field(ge=1, le=100), NotBool] = Field(
+        10, description="QP iterations at n = 0 (no previous plan to linearise along yet)"
+    )
+    eps: PosFloat = Field(1e-7, description="OSQP absolute and relative tolerance")
+
+
 Controller = Annotated[
     Union[
-        C1Controller, C2Controller, C3Controller, C4Controller, EulerController, TanhController
+        C1Controller, C2Controller, C3Controller, C4Controller, EulerController, TanhController,
+        NMPCController, LTVMPCController,
     ],
     Field(discriminator="variant"),
 ]
