@@ -32,6 +32,7 @@ __all__ = [
     "TanhController",
     "NMPCController",
     "LTVMPCController",
+    "PreviewGNController",
     "Controller",
     "KinematicRobot",
     "Pioneer3ATRobot",
@@ -298,10 +299,33 @@ class LTVMPCController(_Model):
     eps: PosFloat = Field(1e-7, description="OSQP absolute and relative tolerance")
 
 
+# --- issue 14: ours (controllers/preview_gn.py) ---------------------------------------------
+
+
+class PreviewGNController(_Model):
+    """preview-gn: one Gauss–Newton step per sample on a move-blocked preview of the reference.
+
+    Keeps a plan of the next H = sum(blocks) commands, improves it by one Gauss–Newton step of
+    the preview ISE (exact ZOH unicycle, sensitivities in closed form) within the box, applies
+    its first command: within the limits by construction. See :mod:`trapctl.controllers.preview_gn`.
+    """
+
+    variant: Literal["preview-gn"] = "preview-gn"
+    blocks: list[Annotated[int, Field(ge=1, le=1000), NotBool]] = Field(
+        [1, 1, 2, 4, 8, 12, 12], min_length=1, max_length=64,
+        description="samples per move block, nearest first (their sum is the preview H)",
+    )
+    r: NonNegFloat = Field(1e-5, description="r, weight of ‖u‖² per sample, s·(m/s)⁻² (small: the limits do the work)")
+    trust: NonNegFloat = Field(1e-2, description="ρ, weight of the squared step ‖δ‖² (damps the step: keeps it where the model holds; 1e-2 also absorbs the pioneer3at velocity loop's lag)")
+    first_iterations: Annotated[int, Field(ge=1, le=100), NotBool] = Field(
+        10, description="Gauss–Newton steps at n = 0 (the plan starts from the reference's speeds)"
+    )
+
+
 Controller = Annotated[
     Union[
         C1Controller, C2Controller, C3Controller, C4Controller, EulerController, TanhController,
-        NMPCController, LTVMPCController,
+        NMPCController, LTVMPCController, PreviewGNController,
     ],
     Field(discriminator="variant"),
 ]

@@ -72,4 +72,4 @@ def make_controller(experiment: Experiment, reference: ReferenceSamples) -> Cont
 def _load_builtin() -> None:
     # Importing a module registers its variants.
     from trapctl.controllers import euler, fuzzy, kanayama, tanh_sat, trapezoidal  # noqa: F401
-    from trapctl.controllers import mpc  # noqa: F401  (issue 14; CasADi/OSQP imported when built)
+    from trapctl.controllers import mpc, preview_gn  # noqa: F401  (issue 14; CasADi/OSQP imported when built)

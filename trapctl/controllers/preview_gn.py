@@ -1,0 +1,299 @@
+"""``preview-gn``: one Gauss–Newton step per sample on a move-blocked preview (issue 14, ours).
+
+The law keeps a plan of the next H commands ū_0 … ū_{H−1} (ū_j = (V̄_j, W̄_j)) and, at every
+sample n, improves it by one Gauss–Newton step on the same objective as the whole-run optimum
+restricted to the preview window, then applies the plan's first command:
+
+    J(U) = Σ_{k=1..H} w_k ‖p_ref,n+k − p_k(U)‖²  +  r Σ_j ‖u_j‖²,     w_k = 1 inside the run, 0 past it
+
+where p_k(U) is the exact ZOH unicycle (eq. 1 integrated over each held sample)
+
+    p_{j+1} = p_j + c_j (cos m_j, sin m_j),  c_j = V_j T0 sinc(W_j T0/2),  m_j = θ_j + W_j T0/2,
+    θ_{j+1} = θ_j + W_j T0,
+
+rolled out from the measured pose (p_0, θ_0) = (x_n, y_n, θ_n).
+
+**Sensitivities in closed form.** A heading change at sample j rotates every later position
+about the mid-chord point q_j = (p_j + p_{j+1})/2, so for j < k
+
+    ∂p_k/∂V_j = T0 sinc_j (cos m_j, sin m_j) =: a_j,
+    ∂p_k/∂W_j = T0 R(p_k − q_j) + c'_j (cos m_j, sin m_j),   R = [[0, −1], [1, 0]],
+    c'_j = ∂c_j/∂W_j = V_j T0 sinc'(W_j T0/2) T0/2,
+
+and 0 for j >= k. **Move blocking**: the step changes the plan by a constant δ_b = (δV_b, δW_b)
+over each block b = [s_b, e_b) of samples (default sizes 1, 1, 2, 4, 8, 12, 12: the first
+command has its own variables, the far preview is coarse). The block sensitivities are sums of
+the above over j ∈ b, j < k, which prefix sums give without a loop over (k, j):
+
+    G_V[k, b] = A(min(k, e_b)) − A(s_b)                     (A = prefix sums of a_j)
+    G_W[k, b] = T0 R(n_kb p_k − (Q(min(k,e_b)) − Q(s_b))) + (C'(min(k,e_b)) − C'(s_b)),
+    n_kb = clip(k − s_b, 0, e_b − s_b).
+
+**The step** minimises the Gauss–Newton model of J plus a trust term ρ‖δ‖² over the box
+
+    lo_b = max_{j∈b} (−u_max − ū_j) <= δ_b <= hi_b = min_{j∈b} (u_max − ū_j),
+
+so every command of the updated plan, and in particular the one applied, satisfies
+|V| <= V_max and |W| <= W_max *by construction*: the simulator's saturator never acts. The
+2M-variable box QP (M = 7: 14 variables) is solved exactly by a primal active-set method
+(block principal pivoting; in practice 1–3 small linear solves).
+
+Then ū ← ū + δ (per block), u_n = ū_0 is applied, and the plan is shifted by one sample
+(the last command repeated) for the next step, so over successive samples the Gauss–Newton
+iterations accumulate (a real-time iteration) along a plan of full per-sample resolution.
+At n = 0 the plan starts from the reference's speeds and ``first_iterations`` steps are taken.
+
+What makes it cheap: no solver library, one rollout, the sensitivities by prefix sums
+(O(H·M)), one 14 × 14 system: a few dozen numpy operations per sample. It uses the
+preview of the known reference (it is planned) and the measured pose only.
+
+Deterministic: no randomness, fixed iteration counts; ``iterations`` reports the active-set
+solves of the step, ``solve_time`` the wall time of the whole step.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import TYPE_CHECKING
+
+import numpy as np
+from scipy.linalg.lapack import dposv as _dposv
+
+from trapctl.controllers import Command, register
+
+if TYPE_CHECKING:
+    from trapctl.reference import ReferenceSamples
+    from trapctl.spec import Experiment
+
+__all__ = ["PreviewGN", "box_qp", "block_sensitivities"]
+
+
+def box_qp(Hm: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray, max_iter: int = 64) -> tuple[np.ndarray, int]:
+    """argmin ½ δᵀHδ + gᵀδ subject to lo <= δ <= hi (H positive definite), active set.
+
+    Alternates: solve on the free set with the others at their bounds, fixing every free
+    variable that crosses a bound (block principal pivoting); when the free solution is inside,
+    release the bound whose KKT multiplier has the wrong sign (most violated first). Ends at a
+    KKT point, which is the minimiser (the QP is strictly convex); after ``max_iter`` solves,
+    the last iterate clipped. Returns (δ, linear solves)."""
+    x, solves, _ = _active_set(Hm, g, lo, hi, np.zeros(g.size, dtype=np.int8), max_iter)
+    return x, solves
+
+
+def block_sensitivities(
+    S: np.ndarray, U: np.ndarray, T0: float, starts: np.ndarray, ends: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """∂p_k/∂δV_b and ∂p_k/∂δW_b, each H × M × 2, for k = 1..H (see the module docstring)."""
+    V, W = U
+    H = V.size
+    half = 0.5 * W * T0
+    small = np.abs(half) < 1e-3
+    hs = np.where(small, 1.0, half)
+    sinc = np.where(small, 1.0 - half * half / 6.0, np.sin(hs) / hs)
+    dsinc = np.where(small, -half / 3.0, (hs * np.cos(hs) - np.sin(hs)) / (hs * hs))
+    mid = S[2, :H] + half
+    cs = np.stack([np.cos(mid), np.sin(mid)], axis=1)  # H × 2
+    a = (T0 * sinc)[:, None] * cs
+    dc = (V * T0 * dsinc * 0.5 * T0)[:, None] * cs
+    P = S[0:2].T  # (H+1) × 2
+    q = 0.5 * (P[:-1] + P[1:])
+    zero = np.zeros((1, 2))
+    A = np.concatenate([zero, np.cumsum(a, axis=0)])
+    Q = np.concatenate([zero, np.cumsum(q, axis=0)])
+    C = np.concatenate([zero, np.cumsum(dc, axis=0)])
+    k = np.arange(1, H + 1)[:, None]
+    K = np.clip(k, starts[None, :], ends[None, :])  # H × M
+    cnt = (K - starts[None, :]).astype(float)[:, :, None]
+    GV = A[K] - A[starts][None, :, :]
+    Qs = Q[K] - Q[starts][None, :, :]
+    d = cnt * P[1:, None, :] - Qs  # Σ (p_k − q_j)
+    GW = T0 * np.stack([-d[..., 1], d[..., 0]], axis=-1) + (C[K] - C[starts][None, :, :])
+    return GV, GW
+
+
+#: |W T0/2| below which the sinc series to h⁶ is exact to rounding (error h⁸/9! < 3e-14).
+_SERIES_MAX = 0.1
+
+
+class PreviewGN:
+    """The ``preview-gn`` law (see the module docstring).
+
+    Implementation notes (what keeps a step at a few dozen numpy operations): positions are
+    complex numbers p = x + iy, so e^{i m} gives cos and sin at once and R is multiplication by
+    i; the block sums over j ∈ b, j < k are one product with a constant 0/1 selection matrix;
+    sinc and its slope are their series when W_max T0/2 <= 0.1 (exact to rounding there); the
+    QP's active set is warm-started from the previous sample's.
+    """
+
+    def __init__(self, experiment: Experiment, reference: ReferenceSamples) -> None:
+        spec = experiment.controller
+        self._T0 = T0 = experiment.sample_time
+        N = experiment.n_samples
+        sizes = np.asarray(spec.blocks, dtype=np.int64)
+        self._H = H = int(sizes.sum())
+        self._ends = np.cumsum(sizes)
+        self._starts = self._ends - sizes
+        self._M = M = sizes.size
+        self._block_of = np.repeat(np.arange(M), sizes)
+        self._vmax = experiment.limits.v_max
+        self._wmax = experiment.limits.w_max
+        self._series = self._wmax * T0 / 2.0 <= _SERIES_MAX
+        pref = reference.x[: N + 1] + 1j * reference.y[: N + 1]
+        self._Pref = np.concatenate([pref, np.repeat(pref[-1:], H)])
+        self._wts = np.concatenate([np.ones(N + 1), np.zeros(H)])
+        self._N = N
+        # The block sums over j ∈ b, j < k are Z[min(k, e_b)] − Z[s_b] for the prefix sums Z
+        # of the per-sample terms: one gather at fixed indices.
+        K = np.clip(np.arange(1, H + 1)[:, None], self._starts[None, :], self._ends[None, :])
+        self._Kflat = K.ravel()
+        self._cnt = (K - self._starts[None, :]).astype(float)
+        self._Z = np.zeros((H + 1, 3), dtype=complex)
+        self._Gc = np.empty((H, 2 * M + 1), dtype=complex)
+        rdiag = float(spec.r) * T0 * np.concatenate([sizes, sizes]).astype(float)
+        self._rdiag = rdiag + float(spec.trust)
+        self._r = float(spec.r) * T0
+        self._first = int(spec.first_iterations)
+        self._qp_iter = int(getattr(spec, 'qp_solves', 64))
+        n0 = min(H, len(reference.v))
+        U = np.zeros((2, H))
+        U[0, :n0] = np.clip(reference.v[:n0], -self._vmax, self._vmax)
+        U[1, :n0] = np.clip(reference.w[:n0], -self._wmax, self._wmax)
+        if n0 < H:
+            U[:, n0:] = U[:, n0 - 1 : n0]
+        self._U = U
+        self._umax = np.array([[self._vmax], [self._wmax]])
+        self._active = np.zeros(2 * M, dtype=np.int8)
+        self._diag = np.diag_indices(2 * M)
+
+    def _sinc(self, half: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if self._series:
+            h2 = half * half
+            return (1.0 + h2 * (-1.0 / 6.0 + h2 * (1.0 / 120.0 - h2 / 5040.0)),
+                    half * (-1.0 / 3.0 + h2 * (1.0 / 30.0 - h2 / 840.0)))
+        small = np.abs(half) < 1e-3
+        hs = np.where(small, 1.0, half)
+        sinc = np.where(small, 1.0 - half * half / 6.0, np.sin(hs) / hs)
+        dsinc = np.where(small, -half / 3.0, (hs * np.cos(hs) - np.sin(hs)) / (hs * hs))
+        return sinc, dsinc
+
+    def _gn_step(self, n: int, s0: tuple[float, float, float], U: np.ndarray) -> tuple[np.ndarray, int]:
+        H, M, T0 = self._H, self._M, self._T0
+        V = U[0]
+        W = U[1]
+        half = (0.5 * T0) * W
+        sinc, dsinc = self._sinc(half)
+        mid = np.cumsum(W)
+        mid *= T0
+        mid -= half
+        mid += s0[2]
+        E = np.exp(1j * mid)
+        Z = self._Z
+        a = np.multiply(sinc * T0, E, out=Z[1:, 0])  # ∂p/∂V_j
+        step = V * a  # p_{j+1} − p_j
+        P = np.cumsum(step)
+        P += s0[0] + 1j * s0[1]  # p_1 … p_H
+        np.subtract(P, 0.5 * step, out=Z[1:, 1])  # mid-chord points q_j
+        np.multiply(((0.5 * T0 * T0) * V) * dsinc, E, out=Z[1:, 2])
+        np.cumsum(Z[1:], axis=0, out=Z[1:])
+        R = Z.take(self._Kflat, axis=0).reshape(H, M, 3)
+        R -= Z[self._starts]
+        # Complex Jacobian rows p_k, columns (δV_b, δW_b), and the residual as a last column.
+        Gc = self._Gc
+        Gc[:, :M] = R[:, :, 0]
+        Gw = Gc[:, M : 2 * M]
+        np.multiply(self._cnt, P[:, None], out=Gw)
+        Gw -= R[:, :, 1]
+        Gw *= 1j * T0
+        Gw += R[:, :, 2]
+        np.subtract(self._Pref[n + 1 : n + 1 + H], P, out=Gc[:, 2 * M])
+        # Real form, [Re; Im] stacked: Re(Gᴴ G) and Re(Gᴴ r) in one product.
+        Gb = np.concatenate((Gc.real, Gc.imag))
+        if n + H > self._N:  # past the end of the run: weights 0
+            w = self._wts[n + 1 : n + 1 + H]
+            Gb[:, : 2 * M] *= np.concatenate((w, w))[:, None]
+        X = Gb[:, : 2 * M].T @ Gb
+        Hm = X[:, : 2 * M]
+        Hm[self._diag] += self._rdiag
+        g = -X[:, 2 * M]
+        if self._r:
+            g += self._r * np.add.reduceat(U, self._starts, axis=1).ravel()
+        lo = (-self._umax - np.minimum.reduceat(U, self._starts, axis=1)).ravel()
+        hi = (self._umax - np.maximum.reduceat(U, self._starts, axis=1)).ravel()
+        delta, solves, self._active = box_qp_warm(Hm, g, lo, hi, self._active, self._qp_iter)
+        Un = U + delta.reshape(2, M)[:, self._block_of]
+        np.clip(Un, -self._umax, self._umax, out=Un)  # δ_b is inside the box up to rounding
+        return Un, solves
+
+    def step(self, n: int, x: float, y: float, theta: float) -> Command:
+        t0 = time.perf_counter()
+        s0 = (x, y, theta)
+        U = self._U
+        iters = 0
+        for _ in range(self._first if n == 0 else 1):
+            U, it = self._gn_step(n, s0, U)
+            iters += it
+        v = float(U[0, 0])
+        w = float(U[1, 0])
+        self._U = np.concatenate([U[:, 1:], U[:, -1:]], axis=1)
+        dt = time.perf_counter() - t0
+        return Command(v, w, 0.0, 0.0, theta + w * self._T0, True, iters, dt)
+
+
+def box_qp_warm(
+    Hm: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray, active: np.ndarray, max_iter: int = 64
+) -> tuple[np.ndarray, int, np.ndarray]:
+    """:func:`box_qp` started from a guess of the active set (−1 lo, +1 hi, 0 free).
+
+    Returns (δ, linear solves, the final active set). The guess only changes the path, not
+    the answer: the loop ends at the KKT point of the strictly convex QP."""
+    x, solves, at = _active_set(Hm, g, lo, hi, active.copy(), max_iter)
+    return x, solves, at
+
+
+def _spd_solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """A⁻¹b for symmetric positive definite A: LAPACK's Cholesky solve (a 14 × 14 system costs
+    ~1.5 µs this way, ~6 µs through numpy.linalg.solve's wrapper)."""
+    _, x, info = _dposv(A, b)
+    if info != 0:  # not positive definite to working precision: the general solver
+        return np.linalg.solve(A, b)
+    return x
+
+
+def _active_set(
+    Hm: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray, at: np.ndarray, max_iter: int
+) -> tuple[np.ndarray, int, np.ndarray]:
+    if not at.any():  # the common case: nothing active, and the Newton step inside the box
+        xf = _spd_solve(Hm, -g)
+        if ((xf >= lo) & (xf <= hi)).all():
+            return xf, 1, at
+    solves = 0
+    x = np.zeros(g.size)
+    for _ in range(max_iter):
+        free = at == 0
+        x = np.where(at < 0, lo, hi)  # the fixed values; free entries are overwritten below
+        if free.any():
+            fixed = ~free
+            Hf = Hm[free]
+            xf = _spd_solve(Hf[:, free], -(g[free] + Hf[:, fixed] @ x[fixed]))
+            solves += 1
+            out_lo = xf < lo[free]
+            out_hi = xf > hi[free]
+            if out_lo.any() or out_hi.any():
+                # Fix every variable that crossed a bound (block principal pivoting).
+                idx = np.flatnonzero(free)
+                at[idx[out_lo]] = -1
+                at[idx[out_hi]] = 1
+                continue
+            x[free] = xf
+        # KKT: at lo the gradient must be >= 0, at hi <= 0; release the worst violator.
+        grad = Hm @ x + g
+        bad = np.where(at < 0, -grad, grad)
+        bad[free] = 0.0
+        j = int(np.argmax(bad))
+        if bad[j] <= 1e-12:
+            return x, solves, at
+        at[j] = 0
+    return np.clip(x, lo, hi), solves, at
+
+
+register("preview-gn")(PreviewGN)
