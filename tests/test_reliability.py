@@ -967,23 +967,29 @@ def run_scenarios(variant: str, count: int, max_duration: float, max_samples: in
 # 10 000 experiments in the default run, split evenly over the variants (at least 1 000 each);
 # the slow test adds more, and longer runs. TRAPCTL_SCENARIOS=N scales the slow test to N short
 # experiments per variant for a soak run (e.g. 100000 overnight).
-PER_VARIANT = max(1000, math.ceil(10_000 / len(VARIANTS)))
+# Issue 14: variants that run a solver over a preview every sample cost far more per experiment
+# (nmpc and ltv-mpc ~0.5 s: IPOPT / OSQP; preview-gn ~30 ms): a fixed, smaller count each, the
+# default run's budget unchanged for the others (the split is over the others only).
+COSTLY = {"nmpc": (8, 60, 2), "ltv-mpc": (8, 60, 2), "preview-gn": (200, 1000, 10)}  # default, slow, longer
+PER_VARIANT = max(1000, math.ceil(10_000 / len([v for v in VARIANTS if v not in COSTLY])))
 SLOW_PER_VARIANT = int(os.environ.get("TRAPCTL_SCENARIOS", "2000"))
 
 
 @pytest.mark.parametrize("variant", VARIANTS)
 def test_random_experiments_keep_the_limits_and_stay_finite(variant: str) -> None:
-    report = run_scenarios(variant, PER_VARIANT, max_duration=3.0, max_samples=60)
-    assert report["experiments"] == PER_VARIANT
+    count = COSTLY[variant][0] if variant in COSTLY else PER_VARIANT
+    report = run_scenarios(variant, count, max_duration=3.0, max_samples=60)
+    assert report["experiments"] == count
     assert report["failures"] == [], "\n".join(report["failures"])
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("variant", VARIANTS)
 def test_random_experiments_more_and_longer(variant: str) -> None:
-    report = run_scenarios(variant, SLOW_PER_VARIANT, max_duration=3.0, max_samples=60, seed=SEED + 1)
+    _, slow, long_ = COSTLY.get(variant, (0, SLOW_PER_VARIANT, 20))
+    report = run_scenarios(variant, slow, max_duration=3.0, max_samples=60, seed=SEED + 1)
     assert report["failures"] == [], "\n".join(report["failures"])
-    longer = run_scenarios(variant, 20, max_duration=60.0, max_samples=600, seed=SEED + 2)
+    longer = run_scenarios(variant, long_, max_duration=60.0, max_samples=600, seed=SEED + 2)
     assert longer["failures"] == [], "\n".join(longer["failures"])
 
 

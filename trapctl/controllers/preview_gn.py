@@ -254,8 +254,13 @@ def _spd_solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     """A⁻¹b for symmetric positive definite A: LAPACK's Cholesky solve (a 14 × 14 system costs
     ~1.5 µs this way, ~6 µs through numpy.linalg.solve's wrapper)."""
     _, x, info = _dposv(A, b)
-    if info != 0:  # not positive definite to working precision: the general solver
-        return np.linalg.solve(A, b)
+    if info != 0:
+        # Singular to working precision (e.g. r = ρ = 0 with V = 0: W moves nothing): a
+        # Levenberg–Marquardt floor on the diagonal, then least squares as the last resort.
+        eps = 1e-10 * (float(np.max(np.abs(np.diag(A)))) + 1.0)
+        _, x, info = _dposv(A + eps * np.eye(A.shape[0]), b)
+        if info != 0 or not np.all(np.isfinite(x)):
+            x = np.linalg.lstsq(A, b, rcond=None)[0]
     return x
 
 

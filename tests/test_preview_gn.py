@@ -1,0 +1,182 @@
+"""``preview-gn`` (ours, issue 14): its parts against independent truths, its properties like the
+paper's law (limits on every sample, convergence on a line with a closed form, the angle wrap,
+1 h), and its goals on the paper's scenarios (slow)."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+from conftest import PAPER_SCENARIOS, paper_experiment
+
+from trapctl.controllers.mpc import zoh_rollout
+from trapctl.controllers.preview_gn import block_sensitivities, box_qp
+from trapctl.metrics import ise
+from trapctl.robot import KinematicPlant
+from trapctl.simulate import simulate
+from trapctl.spec import parse_spec
+
+OURS = {"variant": "preview-gn"}
+
+
+def exp(traj, pose, duration=20.0, controller=None, **robot):  # type: ignore[no-untyped-def]
+    return parse_spec({
+        "name": "t", "sample_time": 0.1, "duration": duration, "limits": {"v_max": 0.55, "w_max": 0.5},
+        "trajectory": traj, "controller": controller or OURS,
+        "robot": {"model": robot.pop("model", "kinematic"), "initial_pose": list(pose), **robot},
+    })
+
+
+# --- parts --------------------------------------------------------------------------------------
+
+
+def test_rollout_is_the_plant():
+    rng = np.random.default_rng(0)
+    U = np.vstack([rng.uniform(-0.55, 0.55, 40), rng.uniform(-0.5, 0.5, 40)])
+    U[1, 5] = 0.0
+    S = zoh_rollout((0.3, -0.2, 2.9), U, 0.1)
+    plant = KinematicPlant(0.1, (0.3, -0.2, 2.9))
+    for j in range(40):
+        plant.step(U[0, j], U[1, j])
+        assert np.max(np.abs(np.asarray(plant.pose()) - S[:, j + 1])) < 1e-13
+
+
+def test_block_sensitivities_match_finite_differences():
+    rng = np.random.default_rng(1)
+    T0 = 0.1
+    sizes = np.array([1, 1, 2, 4, 8])
+    ends = np.cumsum(sizes)
+    starts = ends - sizes
+    H = int(ends[-1])
+    U = np.vstack([rng.uniform(0, 0.5, H), rng.uniform(-0.5, 0.5, H)])
+    U[1, 3] = 0.0  # W = 0 exactly somewhere
+    s0 = (0.1, 0.2, 0.3)
+    S = zoh_rollout(s0, U, T0)
+    GV, GW = block_sensitivities(S, U, T0, starts, ends)
+    blk = np.repeat(np.arange(sizes.size), sizes)
+    h = 1e-6
+    for b in range(sizes.size):
+        for i, G in ((0, GV), (1, GW)):
+            up, um = U.copy(), U.copy()
+            up[i, blk == b] += h
+            um[i, blk == b] -= h
+            fd = (zoh_rollout(s0, up, T0)[0:2, 1:] - zoh_rollout(s0, um, T0)[0:2, 1:]).T / (2 * h)
+            assert np.max(np.abs(fd - G[:, b, :])) < 1e-8
+
+
+def _brute_box_qp(Hm, g, lo, hi):  # type: ignore[no-untyped-def]
+    """Enumerate every active pattern (free, at lo, at hi); keep the best feasible stationary one."""
+    n = g.size
+    best, best_f = None, np.inf
+    for pattern in itertools.product((0, -1, 1), repeat=n):
+        at = np.array(pattern)
+        x = np.where(at < 0, lo, np.where(at > 0, hi, 0.0))
+        free = at == 0
+        if free.any():
+            x[free] = np.linalg.solve(Hm[np.ix_(free, free)], -(g[free] + Hm[np.ix_(free, ~free)] @ x[~free]))
+        if np.all(x >= lo - 1e-12) and np.all(x <= hi + 1e-12):
+            f = 0.5 * x @ Hm @ x + g @ x
+            if f < best_f:
+                best, best_f = x, f
+    return best, best_f
+
+
+def test_box_qp_is_the_exact_minimiser():
+    rng = np.random.default_rng(2)
+    for _ in range(150):
+        n = int(rng.integers(1, 6))
+        A = rng.standard_normal((n, n))
+        Hm = A @ A.T + 0.05 * np.eye(n)
+        g = rng.standard_normal(n) * 3
+        lo = -rng.uniform(0, 1, n)
+        hi = rng.uniform(0, 1, n)
+        lo[rng.random(n) < 0.2] = 0.0  # zero-width sides, as when a plan sample sits at a limit
+        x, _ = box_qp(Hm, g, lo, hi)
+        xb, fb = _brute_box_qp(Hm, g, lo, hi)
+        assert np.all(x >= lo) and np.all(x <= hi)
+        assert 0.5 * x @ Hm @ x + g @ x <= fb + 1e-10
+        assert np.allclose(x, xb, atol=1e-8)
+
+
+# --- properties like the paper's law -----------------------------------------------------------
+
+
+@pytest.mark.parametrize("scenario", list(PAPER_SCENARIOS))
+@pytest.mark.parametrize("model", ["kinematic", "pioneer3at"])
+def test_raw_command_within_limits_on_every_sample(scenario, model):
+    tr = simulate(paper_experiment(scenario, controller=OURS, model=model, duration=30.0))
+    assert not tr.clipped.any()
+    assert np.all(np.abs(tr.v_cmd) <= 0.55) and np.all(np.abs(tr.w_cmd) <= 0.5)
+    assert tr.feasible.all() and np.all(np.isfinite(tr.v_cmd)) and np.all(np.isfinite(tr.w_cmd))
+
+
+def test_line_catch_up_is_the_closed_form_minimum():
+    """Robot on the line, aligned, d behind the reference. The reachable set after each sample
+    is an interval, so the minimum ISE is the greedy pursuit at V_max: e_n = max(0, d − (V_max −
+    V_ref) n T0), the last step closing exactly. Ours reaches it and stays on the line."""
+    d, v_ref, v_max, T0 = 1.0, 0.3, 0.55, 0.1
+    tr = simulate(exp({"type": "line", "start": [d, 0.0], "heading": 0.0, "speed": v_ref}, (0, 0, 0), duration=60.0))
+    n = np.arange(len(tr))
+    e = np.maximum(0.0, d - (v_max - v_ref) * n * T0)
+    closed = T0 * np.sum(e * e)
+    assert ise(tr) == pytest.approx(closed, rel=1e-6)
+    assert np.max(np.abs(tr.y)) < 1e-12 and np.max(np.abs(tr.theta)) < 1e-12
+    # Caught up after 4 s; one damped Gauss–Newton step per sample then settles the rest of the
+    # catch-up within ~6 s, down to ~1e-9 m (the bias of the small r‖u‖² weight).
+    assert np.max(np.abs(tr.e_x[100:550])) < 1e-7  # (the last 4 s see the end of the run)
+
+
+def test_angle_wrap_no_spin():
+    """A line heading π − 0.001 (just below the wrap), robot heading −π + 0.001 (just above it):
+    0.002 rad apart, not 2π − 0.002. A law that wraps naively spins a full turn (2π/W_max ≈ 13 s
+    at the limit); ours turns by the 0.002 rad and tracks."""
+    head = np.pi - 1e-3
+    tr = simulate(exp({"type": "line", "start": [0.0, 0.0], "heading": head, "speed": 0.3}, (0, 0, -np.pi + 1e-3)))
+    assert np.max(np.abs(tr.theta - tr.theta[0])) < 0.01
+    assert np.max(np.abs(tr.w)) < 0.05
+    assert np.max(tr.e_norm) < 1e-3 and np.max(tr.e_norm[100:150]) < 1e-8
+
+
+def test_many_laps_through_the_wrap():
+    tr = simulate(exp({"type": "circle", "radius": 1.5}, (0, 0, 0), duration=200.0))
+    assert tr.theta[-1] > 6 * 2 * np.pi  # the heading passed ±π many times, never wrapped
+    assert np.max(tr.e_norm[100:]) < 1e-3
+    assert np.max(np.abs(np.diff(tr.w[100:]))) < 0.05  # no spike at any wrap
+
+
+def test_deterministic():
+    e = paper_experiment("square", controller=OURS, duration=20.0)
+    a, b = simulate(e), simulate(e)
+    for k, arr in a.arrays().items():
+        if k != "solve_time":
+            assert np.array_equal(arr, getattr(b, k)), k
+
+
+@pytest.mark.slow
+def test_one_hour_run():
+    tr = simulate(exp({"type": "circle", "radius": 2.0}, (0, 0, 0), duration=3600.0))
+    assert not tr.clipped.any()
+    assert np.max(tr.e_norm[200:]) < 1e-3
+    assert np.all(np.isfinite(tr.v_cmd)) and np.all(np.isfinite(tr.w_cmd))
+
+
+# --- the issue's goals on the paper's scenarios (90 s) ------------------------------------------
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario", list(PAPER_SCENARIOS))
+def test_within_two_percent_of_the_optimum_and_beats_the_baselines(scenario):
+    pytest.importorskip("casadi")
+    from trapctl.optimum import whole_run_optimum
+
+    for model in ("kinematic", "pioneer3at"):
+        tr = simulate(paper_experiment(scenario, controller=OURS, model=model))
+        ours = ise(tr)
+        assert not tr.clipped.any() and tr.feasible.all()
+        if model == "kinematic":
+            opt = whole_run_optimum(paper_experiment(scenario))
+            assert ours <= 1.02 * opt.ise, (scenario, ours, opt.ise)
+        for c in ("c1", "c2", "c3", "c4", "euler", "tanh"):
+            other = ise(simulate(paper_experiment(scenario, controller={"variant": c}, model=model)))
+            assert ours < other, (scenario, model, c, ours, other)
