@@ -231,10 +231,11 @@ class LTVMPC(_MPCBase):
         cols = [np.arange(j + 1) for j in range(m)]
         self._order = (np.concatenate(cols), np.concatenate([np.full(j + 1, j) for j in range(m)]))
         self._qp = osqp.OSQP()
+        self._new_osqp = _osqp_new(osqp)
         self._qp.setup(
             P=self._P_pattern, q=np.zeros(m), A=sp.identity(m, format="csc"), l=-np.ones(m), u=np.ones(m),
             eps_abs=spec.eps, eps_rel=spec.eps, max_iter=20000, polishing=False, verbose=False, warm_starting=True,
-        ) if _osqp_new(osqp) else self._qp.setup(
+        ) if self._new_osqp else self._qp.setup(
             P=self._P_pattern, q=np.zeros(m), A=sp.identity(m, format="csc"), l=-np.ones(m), u=np.ones(m),
             eps_abs=spec.eps, eps_rel=spec.eps, max_iter=20000, polish=False, verbose=False, warm_start=True,
         )
@@ -262,7 +263,7 @@ class LTVMPC(_MPCBase):
         g = -Gp.T @ (wq * resid) + self._rdiag * u_flat
         Px = (2.0 * Hm)[self._order]
         self._qp.update(Px=Px, q=2.0 * g, l=self._lbU - u_flat, u=self._ubU - u_flat)
-        res = self._qp.solve()
+        res = self._qp.solve(raise_error=False) if self._new_osqp else self._qp.solve()
         status = str(getattr(res.info, "status", ""))
         ok = status == "solved" and res.x is not None and np.all(np.isfinite(res.x))
         if not ok:
