@@ -146,8 +146,9 @@ class PreviewGN:
         # of the per-sample terms: one gather at fixed indices.
         K = np.clip(np.arange(1, H + 1)[:, None], self._starts[None, :], self._ends[None, :])
         self._Kflat = K.ravel()
+        self._Sflat = np.tile(self._starts, H)
         self._cnt = (K - self._starts[None, :]).astype(float)
-        self._Z = np.zeros((H + 1, 3), dtype=complex)
+        self._Z = np.zeros((3, H + 1), dtype=complex)
         self._Gc = np.empty((H, 2 * M + 1), dtype=complex)
         rdiag = float(spec.r) * T0 * np.concatenate([sizes, sizes]).astype(float)
         self._rdiag = rdiag + float(spec.trust)
@@ -187,24 +188,24 @@ class PreviewGN:
         mid -= half
         mid += s0[2]
         E = np.exp(1j * mid)
-        Z = self._Z
-        a = np.multiply(sinc * T0, E, out=Z[1:, 0])  # ∂p/∂V_j
+        Z = self._Z  # 3 × (H+1), component-major: each gathered block is contiguous
+        a = np.multiply(sinc * T0, E, out=Z[0, 1:])  # ∂p/∂V_j
         step = V * a  # p_{j+1} − p_j
         P = np.cumsum(step)
         P += s0[0] + 1j * s0[1]  # p_1 … p_H
-        np.subtract(P, 0.5 * step, out=Z[1:, 1])  # mid-chord points q_j
-        np.multiply(((0.5 * T0 * T0) * V) * dsinc, E, out=Z[1:, 2])
-        np.cumsum(Z[1:], axis=0, out=Z[1:])
-        R = Z.take(self._Kflat, axis=0).reshape(H, M, 3)
-        R -= Z[self._starts]
+        np.subtract(P, 0.5 * step, out=Z[1, 1:])  # mid-chord points q_j
+        np.multiply(((0.5 * T0 * T0) * V) * dsinc, E, out=Z[2, 1:])
+        np.cumsum(Z, axis=1, out=Z)  # prefix sums (column 0 stays 0)
+        R = Z.take(self._Kflat, axis=1)
+        R -= Z.take(self._Sflat, axis=1)  # 3 × (H·M): Σ_{j∈b, j<k} of a, q, c'
         # Complex Jacobian rows p_k, columns (δV_b, δW_b), and the residual as a last column.
         Gc = self._Gc
-        Gc[:, :M] = R[:, :, 0]
+        Gc[:, :M] = R[0].reshape(H, M)
         Gw = Gc[:, M : 2 * M]
         np.multiply(self._cnt, P[:, None], out=Gw)
-        Gw -= R[:, :, 1]
+        Gw -= R[1].reshape(H, M)
         Gw *= 1j * T0
-        Gw += R[:, :, 2]
+        Gw += R[2].reshape(H, M)
         np.subtract(self._Pref[n + 1 : n + 1 + H], P, out=Gc[:, 2 * M])
         # Real form, [Re; Im] stacked: Re(Gᴴ G) and Re(Gᴴ r) in one product.
         Gb = np.concatenate((Gc.real, Gc.imag))
@@ -271,7 +272,17 @@ def _active_set(
         xf = _spd_solve(Hm, -g)
         if ((xf >= lo) & (xf <= hi)).all():
             return xf, 1, at
-    solves = 0
+    else:  # the warm active set is usually still right: one reduced solve and one KKT check
+        free = at == 0
+        fixed = ~free
+        x = np.where(at < 0, lo, hi)
+        if free.any():
+            Hf = Hm[free]
+            x[free] = _spd_solve(Hf[:, free], -(g[free] + Hf[:, fixed] @ x[fixed]))
+        # primal: inside the box; dual: at lo the gradient >= 0, at hi <= 0 (at·grad <= 0)
+        if ((x >= lo) & (x <= hi) & (at * (Hm @ x + g) <= 1e-12)).all():
+            return x, 1, at
+    solves = 1
     x = np.zeros(g.size)
     for _ in range(max_iter):
         free = at == 0
