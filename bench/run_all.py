@@ -301,6 +301,14 @@ def main() -> int:
         section_startup(results["startup"]), "",
         section_growth(results["growth"]), "",
         section_changes(results["run"], results["startup"]), "",
+    ]
+    # bench/bench_controllers.py (issue 14) writes its own marked section (minutes of MPC runs);
+    # keep the last one it wrote.
+    old = args.out.read_text(encoding="utf-8") if args.out.exists() else ""
+    start, end = "<!-- bench_controllers:start -->", "<!-- bench_controllers:end -->"
+    if start in old and end in old:
+        lines += [old[old.index(start) : old.index(end) + len(end)], ""]
+    lines += [
         "## Raw output", "",
         "Each script's console output from this session, verbatim.", "",
     ]

@@ -29,7 +29,12 @@ the above over j ∈ b, j < k, which prefix sums give without a loop over (k, j)
     G_W[k, b] = T0 R(n_kb p_k − (Q(min(k,e_b)) − Q(s_b))) + (C'(min(k,e_b)) − C'(s_b)),
     n_kb = clip(k − s_b, 0, e_b − s_b).
 
-**The step** minimises the Gauss–Newton model of J plus a trust term ρ‖δ‖² over the box
+**The step** minimises the Gauss–Newton model of J plus a trust term ρ‖δ‖². With e = the
+residuals p_ref,n+k − p_k(ū) stacked (x and y rows) and G = [G_V  G_W] the block Jacobian,
+
+    minimise  ½ δᵀ (Gᵀ diag(w) G + diag(r |b| + ρ)) δ − (Gᵀ diag(w) e − r Σ_{j∈b} ū_j)ᵀ δ
+
+(r |b| and Σ_{j∈b} ū_j per block b, for the V and the W part) subject to the box
 
     lo_b = max_{j∈b} (−u_max − ū_j) <= δ_b <= hi_b = min_{j∈b} (u_max − ū_j),
 
@@ -44,8 +49,17 @@ iterations accumulate (a real-time iteration) along a plan of full per-sample re
 At n = 0 the plan starts from the reference's speeds and ``first_iterations`` steps are taken.
 
 What makes it cheap: no solver library, one rollout, the sensitivities by prefix sums
-(O(H·M)), one 14 × 14 system: a few dozen numpy operations per sample. It uses the
-preview of the known reference (it is planned) and the measured pose only.
+(O(H·M)), one 14 × 14 Cholesky solve: about sixty numpy operations per sample (≈ 60–90 µs on
+the shared 2-core machine; ``bench/bench_controllers.py``). It uses the preview of the known
+reference (it is planned) and the measured pose only.
+
+The defaults (H = 40 samples = 4 s: the square's corners need the preview; ρ = 1e-2,
+r = 1e-5) were chosen on the paper's five scenarios: ρ damps the step, which matters on the
+pioneer3at plant, where the law still predicts with the kinematic model and the velocity loop's
+lag makes the undamped Gauss–Newton step overshoot (circle r = 2.5 m: ISE 3.196 with ρ = 0,
+3.151 with ρ = 1e-2); on the kinematic plant ρ costs at most 0.05 % of ISE. Measured (90 s,
+paper limits): within 0.03–0.22 % of the whole-run optimum on the kinematic plant, below every
+paper baseline on both plants, never clipped.
 
 Deterministic: no randomness, fixed iteration counts; ``iterations`` reports the active-set
 solves of the step, ``solve_time`` the wall time of the whole step.
@@ -57,7 +71,6 @@ import time
 from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.linalg.lapack import dposv as _dposv
 
 from trapctl.controllers import Command, register
 
@@ -249,6 +262,15 @@ def box_qp_warm(
     the answer: the loop ends at the KKT point of the strictly convex QP."""
     x, solves, at = _active_set(Hm, g, lo, hi, active.copy(), max_iter)
     return x, solves, at
+
+
+def _dposv(A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """LAPACK dposv, imported on first use (every ``trapctl run`` loads this module)."""
+    global _dposv
+    from scipy.linalg.lapack import dposv
+
+    _dposv = dposv  # type: ignore[assignment]
+    return dposv(A, b)
 
 
 def _spd_solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
