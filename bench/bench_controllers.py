@@ -79,7 +79,12 @@ def main() -> int:
     ap.add_argument("--duration", type=float, default=90.0)
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--no-write", action="store_true")
+    ap.add_argument("--from-json", type=Path, default=None, help="rewrite the section from a saved --json (no runs)")
     args = ap.parse_args()
+    if args.from_json:
+        data = json.loads(args.from_json.read_text())
+        write_section(HERE / "RESULTS.md", section(data))
+        return 0
 
     from conftest import PAPER_SCENARIOS, paper_experiment
 
@@ -180,7 +185,8 @@ def section(d: dict[str, Any]) -> str:
            "controller `step` call, timed the same way for every controller, per-sample times pooled over the rounds. "
            "Gap: ISE / optimum − 1, where the optimum is the whole-run NLP on the plant's own model "
            "(`trapctl bound`): kinematic ZOH, or pioneer3at through its velocity loop; `gap kin.` is against the "
-           "kinematic reference figure (not a bound for pioneer3at).", "",
+           "kinematic reference figure (not a bound for pioneer3at). `not feasible`: samples whose Command is "
+           "not feasible: C1's infeasible samples (no gains meet the limits), a solver failure for nmpc / ltv-mpc.", "",
            "| goal | measured | target | |", "|---|---|---|---|"]
     out += [f"| {g['name']} | {g['value']} | {g['goal']} | {'met' if g['met'] else '**not met**'} |" for g in d["goals"]]
     out += ["", "Optima (IPOPT status converged on every one unless marked):", "",
@@ -190,7 +196,7 @@ def section(d: dict[str, Any]) -> str:
                    f"{o['model']} | {o['iterations']} | {o['solve_s']:.2f} | {o['kinematic_reference']:.4f} |")
     for plant in ("kinematic", "pioneer3at"):
         out += ["", f"**{plant}** plant", "",
-                "| scenario | controller | ISE (m²·s) | gap | gap kin. | median step (µs) | p95 step (µs) | clipped | failures |",
+                "| scenario | controller | ISE (m²·s) | gap | gap kin. | median step (µs) | p95 step (µs) | clipped | not feasible |",
                 "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
         for r in d["rows"]:
             if r["plant"] != plant:

@@ -206,23 +206,40 @@ def run(
     seed: Annotated[int | None, typer.Option("--seed", help="Override the spec's seed.")] = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar or table; print only the folder.")] = False,
     force: Annotated[bool, typer.Option("--force", "-f", help="Replace an existing --out run folder.")] = False,
+    live: Annotated[bool, typer.Option("--live", help="Serve the run to Foxglove over its WebSocket protocol while it runs (needs trapctl[live]).")] = False,
+    port: Annotated[int, typer.Option("--port", help="--live: TCP port (0 picks a free one).")] = 8765,
+    rate: Annotated[float, typer.Option("--rate", help="--live: simulated seconds per real second (0 = as fast as possible).")] = 1.0,
+    host: Annotated[str, typer.Option("--host", help="--live: address to bind; anything but loopback exposes the run to the network.")] = "127.0.0.1",
+    wait: Annotated[bool, typer.Option("--wait/--no-wait", help="--live: wait for a Foxglove client before streaming.")] = True,
 ) -> None:
     """Simulate a spec and write its run folder (spec.yaml, summary.json, run.mcap, timing.json).
+
+    With --live, Foxglove can watch the run as it happens: Open connection → Foxglove
+    WebSocket → ws://127.0.0.1:8765, then import the layout of `trapctl layout`.
 
     Example: trapctl run configs/circle.yaml --controller c2 --set duration=30
     """
     from trapctl.runs import DEFAULT_ROOT, run_experiment
     from trapctl.spec import load_spec
 
+    if not live and (port, rate, host, wait) != (8765, 1.0, "127.0.0.1", True):
+        from trapctl.errors import SpecError
+
+        raise SpecError("--port, --rate, --host and --no-wait set up the live view; add --live")
     experiment = load_spec(spec, _overrides(controller, seed, set_))
-    if quiet:
+    if quiet and not live:
         result = run_experiment(experiment, out=out, root=DEFAULT_ROOT, force=force)
         typer.echo(str(result.path))
         return
     from rich.table import Table
 
     errors = _console(stderr=True)
-    if errors.is_terminal:  # a bar is noise in a log file or a pipe
+    if live:
+        result = _run_live(experiment, out=out, force=force, host=host, port=port, rate=rate, wait=wait)
+        if quiet:
+            typer.echo(str(result.path))
+            return
+    elif errors.is_terminal:  # a bar is noise in a log file or a pipe
         from rich.progress import (
             BarColumn,
             MofNCompleteColumn,
@@ -586,6 +603,215 @@ def plot(
     trace = next(iter(load_runs([run_dir]).values()))
     for path in plot_run(trace, out or run_dir):
         typer.echo(str(path))
+
+
+# --- live view and layout (issue 13) ------------------------------------------------------
+
+
+def _run_live(experiment: Any, *, out: Path | None, force: bool, host: str, port: int, rate: float, wait: bool) -> Any:
+    """``run --live``: serve the run over the Foxglove WebSocket protocol, then place its folder."""
+    from trapctl.runs import DEFAULT_ROOT, LOG_FILE, run_experiment
+    from trapctl.viewers.live import LiveView, check_live_options, is_loopback
+
+    check_live_options(host, port, rate)
+    if not is_loopback(host):
+        _err(f"warning: --host {host} serves the live view beyond this machine, without "
+             f"authentication: anyone who can reach the port can watch the run")
+    errors = _console(stderr=True)
+    bar: Any = None
+    task: Any = None
+
+    def on_event(kind: str, info: dict[str, Any]) -> None:
+        nonlocal bar, task
+        if kind == "serving":
+            _err(f"live: serving {info['url']}")
+        elif kind == "waiting":
+            _err(f"live: waiting for a Foxglove client at {info['url']} (Open connection → "
+                 f"Foxglove WebSocket; --no-wait streams at once)")
+        elif kind == "streaming":
+            pace = "as fast as possible" if rate == 0 else f"at {rate:g}× real time"
+            _err(f"live: streaming {info['messages']} messages {pace}")
+            if errors.is_terminal:
+                from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+                bar = Progress(TextColumn("live"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                               console=errors, transient=True)
+                bar.start()
+                task = bar.add_task("live", total=info["messages"])
+        elif kind == "progress" and bar is not None:
+            bar.update(task, completed=info["done"], total=info["total"])
+
+    try:
+        with LiveView(host=host, port=port, rate=rate, wait=wait, on_event=on_event) as view:
+            view.check_port()
+            return run_experiment(experiment, out=out, root=DEFAULT_ROOT, force=force,
+                                  before_place=lambda folder: view.serve_log(folder / LOG_FILE))
+    finally:
+        if bar is not None:
+            bar.stop()
+
+
+# --- layout (issue 13) ----------------------------------------------------------------------
+
+
+@app.command()
+@_handled
+def layout(
+    prefixes: Annotated[
+        str | None,
+        typer.Option("--prefixes", "-p", help="Controller prefixes of a comparison log, e.g. c1,c2 (default: a run log)."),
+    ] = None,
+    out: Annotated[Path | None, typer.Option("--out", "-o", help="File to write [default: print to stdout].")] = None,
+    from_log: Annotated[
+        Path | None,
+        typer.Option("--from", help="Take prefixes and limits from this run folder, compare folder or .mcap log."),
+    ] = None,
+    v_max: Annotated[float | None, typer.Option("--v-max", help="V limit drawn at ±v_max, m/s [default: 0.55].")] = None,
+    w_max: Annotated[float | None, typer.Option("--w-max", help="W limit drawn at ±w_max, rad/s [default: 0.5].")] = None,
+) -> None:
+    """Write the Foxglove layout for trapctl logs (Foxglove: Layouts → Import from file…).
+
+    A 3D panel in frame world, plots of V and W with the limits, the gains, the errors, and
+    the log. Without options it is the layout shipped with the package.
+
+    Example: trapctl layout --from runs/20250101-120000-circle-c1 --out circle.layout.json
+    """
+    from trapctl.errors import SpecError
+    from trapctl.viewers.layout import (
+        DEFAULT_V_MAX,
+        DEFAULT_W_MAX,
+        build_layout,
+        layout_text,
+        log_layout_inputs,
+        parse_prefixes,
+    )
+
+    for name, value in (("--v-max", v_max), ("--w-max", w_max)):
+        if value is not None and not (math.isfinite(value) and value > 0):
+            raise SpecError(f"{name} {value!r}: expected a limit > 0")
+    names = parse_prefixes(prefixes)
+    v_limits: list[float] = [DEFAULT_V_MAX]
+    w_limits: list[float] = [DEFAULT_W_MAX]
+    if from_log is not None:
+        log_path = from_log
+        if from_log.is_dir():
+            log_path = next((from_log / n for n in ("run.mcap", "compare.mcap") if (from_log / n).is_file()), from_log / "run.mcap")
+        found, v_limits, w_limits = log_layout_inputs(log_path)
+        if prefixes is None:
+            names = found
+    layout_doc = build_layout(names, v_max=[v_max] if v_max else v_limits, w_max=[w_max] if w_max else w_limits)
+    text = layout_text(layout_doc)
+    if out is None:
+        typer.echo(text, nl=False)
+        return
+    _write_atomic(out, text)
+    typer.echo(str(out))
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary sibling: never a half-written file."""
+    import os
+    import tempfile
+
+    from trapctl.errors import OutputError
+
+    if path.is_dir():
+        raise OutputError(f"{path}: is a directory; give a file name such as trapctl.layout.json")
+    tmp = None
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent if str(path.parent) else ".")
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+        tmp = None
+    except OSError as exc:
+        raise OutputError(f"{path}: cannot write ({exc.strerror or exc})") from None
+    finally:
+        if tmp is not None:
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
+
+
+# --- reproduce ----------------------------------------------------------------------------
+
+
+@app.command()
+@_handled
+def reproduce(
+    out: Annotated[
+        Path | None,
+        typer.Option("--out", "-o", help="Folder to create (refused if it exists) \\[default: reproduce/<UTC time>]."),
+    ] = None,
+    plant: Annotated[
+        str, typer.Option("--plant", help="kinematic, pioneer3at or both.")
+    ] = "both",
+    format_: Annotated[
+        str, typer.Option("--format", help="md (report.md) or html (report.md and a self-contained report.html).")
+    ] = "md",
+    set_: Annotated[
+        list[str] | None,
+        typer.Option("--set", "-s", help="Override a field of every §V experiment (limits.v_max=0.6) or of one "
+                     "controller (c1.fallback=k_max, c3.k_x=2); repeatable."),
+    ] = None,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Print only the folder.")] = False,
+) -> None:
+    """Rerun the paper's experiments and judge each of its claims: reproduced, partly or not.
+
+    Runs §V.A (circles r = 1.5, 2, 2.5 m), §V.B (square) and §V.C (the eight, C1-C4 plus euler
+    and tanh) with C1 and C2 on each plant, and the appendix's convergence check (kinematic,
+    ZOH); writes the run folders, the figures named after the paper's (Figs. 2-11, 14-17),
+    results.json and report.md (report.html with --format html).
+
+    Example: trapctl reproduce --plant both --format html
+    """
+    from trapctl.errors import SpecError
+    from trapctl.reproduce import PLANTS, reproduce as run_reproduce
+
+    choice = plant.strip().lower()
+    if choice not in (*PLANTS, "both"):
+        raise SpecError(f"--plant {plant!r}: expected kinematic, pioneer3at or both")
+    if format_ not in ("md", "html"):
+        raise SpecError(f"--format {format_!r}: expected md or html")
+    plants = PLANTS if choice == "both" else (choice,)
+    kwargs: dict[str, Any] = {"out": out, "plants": plants, "fmt": format_, "overrides": list(set_ or [])}
+    errors = _console(stderr=True)
+    if errors.is_terminal and not quiet:
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+        with Progress(TextColumn("reproduce"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                      TextColumn("{task.description}"), console=errors, transient=True) as bar:
+            task = bar.add_task("", total=None)
+            result = run_reproduce(
+                **kwargs, progress=lambda what, d, t: bar.update(task, description=what, completed=d, total=t)
+            )
+    else:
+        result = run_reproduce(**kwargs)
+    if quiet:
+        typer.echo(str(result.path))
+        return
+    from rich.table import Table
+
+    res = result.results
+    table = Table(title="The paper's claims in simulation", title_justify="left")
+    table.add_column("claim")
+    table.add_column("where")
+    for p in res["plants"]:
+        table.add_column(p)
+    table.add_column("overall")
+    for c in res["claims"]:
+        table.add_row(f"{c['number']}. {c['id']}", c["where"],
+                      *(c["results"][p]["verdict"] if p in c["results"] else "—" for p in res["plants"]),
+                      c["verdict"])
+    console = _console()
+    if not console.is_terminal:
+        console.width = 160
+    console.print(table)
+    console.print(f"report: {result.files[-1]}", soft_wrap=True)
+    console.print(f"folder: {result.path}", soft_wrap=True)
 
 
 # --- bound (issue 14) -----------------------------------------------------------------------

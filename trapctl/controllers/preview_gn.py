@@ -124,6 +124,9 @@ def block_sensitivities(
     return GV, GW
 
 
+#: Most linear solves of one box QP: a guard against cycling (1.1–1.9 on average per sample on
+#: the paper's scenarios).
+_QP_MAX_SOLVES = 64
 #: |W T0/2| below which the sinc series to h⁶ is exact to rounding (error h⁸/9! < 3e-14).
 _SERIES_MAX = 0.1
 
@@ -133,9 +136,10 @@ class PreviewGN:
 
     Implementation notes (what keeps a step at a few dozen numpy operations): positions are
     complex numbers p = x + iy, so e^{i m} gives cos and sin at once and R is multiplication by
-    i; the block sums over j ∈ b, j < k are one product with a constant 0/1 selection matrix;
+    i; the block sums over j ∈ b, j < k are one gather of the prefix sums at fixed indices;
     sinc and its slope are their series when W_max T0/2 <= 0.1 (exact to rounding there); the
-    QP's active set is warm-started from the previous sample's.
+    QP's active set is warm-started from the previous sample's, and its linear solves are
+    LAPACK Cholesky solves.
     """
 
     def __init__(self, experiment: Experiment, reference: ReferenceSamples) -> None:
@@ -167,7 +171,7 @@ class PreviewGN:
         self._rdiag = rdiag + float(spec.trust)
         self._r = float(spec.r) * T0
         self._first = int(spec.first_iterations)
-        self._qp_iter = int(getattr(spec, 'qp_solves', 64))
+        self._qp_iter = _QP_MAX_SOLVES
         n0 = min(H, len(reference.v))
         U = np.zeros((2, H))
         U[0, :n0] = np.clip(reference.v[:n0], -self._vmax, self._vmax)
