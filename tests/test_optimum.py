@@ -228,3 +228,18 @@ def test_compare_bound_adds_gap(tmp_path):
         assert row["gap_to_optimum"] == pytest.approx(row["ise"] / opt - 1.0, rel=1e-12)
         assert row["gap_to_optimum"] >= 0.0
     assert "gap_to_optimum" in (out / "comparison.csv").read_text().splitlines()[0]
+
+
+def test_optimum_path_figure_shows_the_resimulated_path(tmp_path):
+    pytest.importorskip("matplotlib")
+    from trapctl.optimum import figure_optimum_path, plot_optimum_path
+
+    exp = _short("square", 8.0)
+    opt = whole_run_optimum(exp)
+    traces = {"c2": simulate(paper_experiment("square", duration=8.0, controller={"variant": "c2"}))}
+    fig = figure_optimum_path(traces, opt)
+    (line,) = [ln for ln in fig.axes[0].lines if ln.get_gid() == "optimum"]
+    x, y = line.get_data()
+    assert np.array_equal(x, opt.x) and np.array_equal(y, opt.y)
+    png = plot_optimum_path(traces, opt, tmp_path / "o.png")
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -252,6 +252,7 @@ def _finish(
 ) -> Comparison:
     """Write the table, compare.mcap and figures into ``tmp``, then move it to ``final``."""
     rows = comparison_rows(traces)
+    opt = None
     if bound:  # issue 14: the gap to the whole-run optimum, one NLP per scenario (cached)
         from trapctl.optimum import add_gap_to_optimum, cached_optimum
 
@@ -262,6 +263,10 @@ def _finish(
     files.append(_write_log(tmp, traces))
     if figures:
         files += _figures(tmp, traces)
+        if opt is not None:
+            from trapctl.optimum import plot_optimum_path
+
+            files.append(plot_optimum_path(traces, opt, tmp / "optimum_path.png"))
     _place(tmp, final, force)
     files = [final / f.relative_to(tmp) for f in files]
     return Comparison(rows=rows, traces=traces, path=final, files=files)

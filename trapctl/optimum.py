@@ -59,6 +59,8 @@ __all__ = [
     "require_casadi",
     "zoh_step",
     "add_gap_to_optimum",
+    "figure_optimum_path",
+    "plot_optimum_path",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -426,3 +428,25 @@ def add_gap_to_optimum(rows: list[dict[str, Any]], opt: Optimum) -> None:
     for row in rows:
         row["gap_to_optimum"] = row["ise"] / opt.ise - 1.0 if opt.ise > 0 else None
         row["optimum_ise"] = opt.ise
+
+
+def figure_optimum_path(traces: dict[str, Any], opt: Optimum) -> Any:
+    """The paths figure of a comparison with the optimum's path drawn over it.
+
+    The optimum's path is the re-simulated one (its poses through our plant), a thick grey
+    line with ``gid="optimum"``."""
+    from trapctl.plots import figure_paths
+
+    fig = figure_paths(traces)
+    ax = fig.axes[0]
+    ax.plot(opt.x, opt.y, color="0.35", lw=4.0, alpha=0.35, zorder=1, gid="optimum",
+            label=f"whole-run optimum (ISE {opt.ise:.4g}{'' if opt.converged else ', not converged'})")
+    ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize="small")
+    return fig
+
+
+def plot_optimum_path(traces: dict[str, Any], opt: Optimum, path: Any) -> Any:
+    """Save :func:`figure_optimum_path` as a PNG at ``path``; returns the path."""
+    from trapctl.plots import _save
+
+    return _save(figure_optimum_path(traces, opt), path)
