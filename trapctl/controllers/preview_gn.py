@@ -29,6 +29,11 @@ the above over j ∈ b, j < k, which prefix sums give without a loop over (k, j)
     G_W[k, b] = T0 R(n_kb p_k − (Q(min(k,e_b)) − Q(s_b))) + (C'(min(k,e_b)) − C'(s_b)),
     n_kb = clip(k − s_b, 0, e_b − s_b).
 
+The step itself leaves out the c'_j term: |c'_j| <= V T0² |W| T0/12 ≈ 2e-5 m·s against
+T0 |p_k − q_j| ~ 0.1 m·s, so the Gauss–Newton model is inexact by ~1e-4 relatively, which moves
+the ISE by < 1e-4 % on the paper's scenarios and saves a fifth of the work;
+:func:`block_sensitivities` gives the exact ones (checked against finite differences).
+
 **The step** minimises the Gauss–Newton model of J plus a trust term ρ‖δ‖². With e = the
 residuals p_ref,n+k − p_k(ū) stacked (x and y rows) and G = [G_V  G_W] the block Jacobian,
 
@@ -49,7 +54,7 @@ iterations accumulate (a real-time iteration) along a plan of full per-sample re
 At n = 0 the plan starts from the reference's speeds and ``first_iterations`` steps are taken.
 
 What makes it cheap: no solver library, one rollout, the sensitivities by prefix sums
-(O(H·M)), one 14 × 14 Cholesky solve: about sixty numpy operations per sample (≈ 60–90 µs on
+(O(H·M)), one 14 × 14 Cholesky solve: about fifty numpy operations per sample (≈ 55–90 µs on
 the shared 2-core machine; ``bench/bench_controllers.py``). It uses the preview of the known
 reference (it is planned) and the measured pose only.
 
@@ -58,7 +63,7 @@ r = 1e-5) were chosen on the paper's five scenarios: ρ damps the step, which ma
 pioneer3at plant, where the law still predicts with the kinematic model and the velocity loop's
 lag makes the undamped Gauss–Newton step overshoot (circle r = 2.5 m: ISE 3.196 with ρ = 0,
 3.151 with ρ = 1e-2); on the kinematic plant ρ costs at most 0.05 % of ISE. Measured (90 s,
-paper limits): within 0.03–0.22 % of the whole-run optimum on the kinematic plant, below every
+paper limits): within 0.01–0.22 % of the whole-run optimum on the kinematic plant, below every
 paper baseline on both plants, never clipped.
 
 Deterministic: no randomness, fixed iteration counts; ``iterations`` reports the active-set
@@ -68,7 +73,7 @@ solves of the step, ``solve_time`` the wall time of the whole step.
 from __future__ import annotations
 
 import time
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -89,7 +94,7 @@ def box_qp(Hm: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray, max_it
     release the bound whose KKT multiplier has the wrong sign (most violated first). Ends at a
     KKT point, which is the minimiser (the QP is strictly convex); after ``max_iter`` solves,
     the last iterate clipped. Returns (δ, linear solves)."""
-    x, solves, _ = _active_set(Hm, g, lo, hi, np.zeros(g.size, dtype=np.int8), max_iter)
+    x, solves, _ = _active_set(Hm, g, lo, hi, np.zeros(g.size, dtype=np.int8), max_iter, None)
     return x, solves
 
 
@@ -165,7 +170,9 @@ class PreviewGN:
         self._Kflat = K.ravel()
         self._Sflat = np.tile(self._starts, H)
         self._cnt = (K - self._starts[None, :]).astype(float)
-        self._Z = np.zeros((3, H + 1), dtype=complex)
+        self._Z = np.zeros((2, H + 1), dtype=complex)
+        self._sinc_coef = (T0, -T0 / 6.0, T0 / 120.0, -T0 / 5040.0)
+        self._qp_cache: dict[str, Any] = {}
         self._Gc = np.empty((H, 2 * M + 1), dtype=complex)
         rdiag = float(spec.r) * T0 * np.concatenate([sizes, sizes]).astype(float)
         self._rdiag = rdiag + float(spec.trust)
@@ -183,46 +190,48 @@ class PreviewGN:
         self._active = np.zeros(2 * M, dtype=np.int8)
         self._diag = np.diag_indices(2 * M)
 
-    def _sinc(self, half: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _t0_sinc(self, half: np.ndarray) -> np.ndarray:
+        """T0·sinc(W T0/2): the series (T0 folded into its coefficients) or the closed form."""
         if self._series:
             h2 = half * half
-            return (1.0 + h2 * (-1.0 / 6.0 + h2 * (1.0 / 120.0 - h2 / 5040.0)),
-                    half * (-1.0 / 3.0 + h2 * (1.0 / 30.0 - h2 / 840.0)))
+            c = self._sinc_coef
+            out = h2 * c[3]
+            out += c[2]
+            out *= h2
+            out += c[1]
+            out *= h2
+            out += c[0]
+            return out
         small = np.abs(half) < 1e-3
         hs = np.where(small, 1.0, half)
-        sinc = np.where(small, 1.0 - half * half / 6.0, np.sin(hs) / hs)
-        dsinc = np.where(small, -half / 3.0, (hs * np.cos(hs) - np.sin(hs)) / (hs * hs))
-        return sinc, dsinc
+        return self._T0 * np.where(small, 1.0 - half * half / 6.0, np.sin(hs) / hs)
 
     def _gn_step(self, n: int, s0: tuple[float, float, float], U: np.ndarray) -> tuple[np.ndarray, int]:
         H, M, T0 = self._H, self._M, self._T0
         V = U[0]
         W = U[1]
         half = (0.5 * T0) * W
-        sinc, dsinc = self._sinc(half)
         mid = np.cumsum(W)
         mid *= T0
         mid -= half
         mid += s0[2]
         E = np.exp(1j * mid)
-        Z = self._Z  # 3 × (H+1), component-major: each gathered block is contiguous
-        a = np.multiply(sinc * T0, E, out=Z[0, 1:])  # ∂p/∂V_j
+        Z = self._Z  # 2 × (H+1), component-major: each gathered block is contiguous
+        a = np.multiply(self._t0_sinc(half), E, out=Z[0, 1:])  # ∂p/∂V_j
         step = V * a  # p_{j+1} − p_j
         P = np.cumsum(step)
         P += s0[0] + 1j * s0[1]  # p_1 … p_H
         np.subtract(P, 0.5 * step, out=Z[1, 1:])  # mid-chord points q_j
-        np.multiply(((0.5 * T0 * T0) * V) * dsinc, E, out=Z[2, 1:])
         np.cumsum(Z, axis=1, out=Z)  # prefix sums (column 0 stays 0)
         R = Z.take(self._Kflat, axis=1)
-        R -= Z.take(self._Sflat, axis=1)  # 3 × (H·M): Σ_{j∈b, j<k} of a, q, c'
+        R -= Z.take(self._Sflat, axis=1)  # 2 × (H·M): Σ_{j∈b, j<k} of a and q
         # Complex Jacobian rows p_k, columns (δV_b, δW_b), and the residual as a last column.
         Gc = self._Gc
         Gc[:, :M] = R[0].reshape(H, M)
         Gw = Gc[:, M : 2 * M]
         np.multiply(self._cnt, P[:, None], out=Gw)
         Gw -= R[1].reshape(H, M)
-        Gw *= 1j * T0
-        Gw += R[2].reshape(H, M)
+        Gw *= 1j * T0  # (the c'_j term of ∂p_k/∂W_j is left out here: see the docstring)
         np.subtract(self._Pref[n + 1 : n + 1 + H], P, out=Gc[:, 2 * M])
         # Real form, [Re; Im] stacked: Re(Gᴴ G) and Re(Gᴴ r) in one product.
         Gb = np.concatenate((Gc.real, Gc.imag))
@@ -237,7 +246,7 @@ class PreviewGN:
             g += self._r * np.add.reduceat(U, self._starts, axis=1).ravel()
         lo = (-self._umax - np.minimum.reduceat(U, self._starts, axis=1)).ravel()
         hi = (self._umax - np.maximum.reduceat(U, self._starts, axis=1)).ravel()
-        delta, solves, self._active = box_qp_warm(Hm, g, lo, hi, self._active, self._qp_iter)
+        delta, solves, self._active = box_qp_warm(Hm, g, lo, hi, self._active, self._qp_iter, self._qp_cache)
         Un = U + delta.reshape(2, M)[:, self._block_of]
         np.clip(Un, -self._umax, self._umax, out=Un)  # δ_b is inside the box up to rounding
         return Un, solves
@@ -258,13 +267,15 @@ class PreviewGN:
 
 
 def box_qp_warm(
-    Hm: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray, active: np.ndarray, max_iter: int = 64
+    Hm: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray, active: np.ndarray, max_iter: int = 64,
+    cache: dict[str, Any] | None = None,
 ) -> tuple[np.ndarray, int, np.ndarray]:
     """:func:`box_qp` started from a guess of the active set (−1 lo, +1 hi, 0 free).
 
     Returns (δ, linear solves, the final active set). The guess only changes the path, not
-    the answer: the loop ends at the KKT point of the strictly convex QP."""
-    x, solves, at = _active_set(Hm, g, lo, hi, active.copy(), max_iter)
+    the answer: the loop ends at the KKT point of the strictly convex QP. ``cache`` keeps the
+    index arrays of the last active set (it usually persists from one sample to the next)."""
+    x, solves, at = _active_set(Hm, g, lo, hi, active.copy(), max_iter, {} if cache is None else cache)
     return x, solves, at
 
 
@@ -291,50 +302,56 @@ def _spd_solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     return x
 
 
+def _solve_on(
+    Hm: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray, at: np.ndarray, cache: dict[str, Any]
+) -> np.ndarray:
+    """The minimiser with the variables of ``at`` fixed at their bounds and the others free.
+
+    ``cache`` keeps the index arrays of the last active set: it usually persists from one
+    sample to the next."""
+    if not at.any():
+        return _spd_solve(Hm, -g)
+    key = at.tobytes()
+    if cache.get("key") != key:
+        free = np.flatnonzero(at == 0)
+        fixed = np.flatnonzero(at)
+        cache.update(key=key, free=free, fixed=fixed, ff=np.ix_(free, free), fx=np.ix_(free, fixed))
+    x = np.where(at < 0, lo, hi)
+    free = cache["free"]
+    if free.size:
+        x[free] = _spd_solve(Hm[cache["ff"]], -(g[free] + Hm[cache["fx"]] @ x[cache["fixed"]]))
+    return x
+
+
 def _active_set(
-    Hm: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray, at: np.ndarray, max_iter: int
+    Hm: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray, at: np.ndarray, max_iter: int,
+    cache: dict[str, Any] | None = None,
 ) -> tuple[np.ndarray, int, np.ndarray]:
-    if not at.any():  # the common case: nothing active, and the Newton step inside the box
-        xf = _spd_solve(Hm, -g)
-        if ((xf >= lo) & (xf <= hi)).all():
-            return xf, 1, at
-    else:  # the warm active set is usually still right: one reduced solve and one KKT check
-        free = at == 0
-        fixed = ~free
-        x = np.where(at < 0, lo, hi)
-        if free.any():
-            Hf = Hm[free]
-            x[free] = _spd_solve(Hf[:, free], -(g[free] + Hf[:, fixed] @ x[fixed]))
-        # primal: inside the box; dual: at lo the gradient >= 0, at hi <= 0 (at·grad <= 0)
-        if ((x >= lo) & (x <= hi) & (at * (Hm @ x + g) <= 1e-12)).all():
-            return x, 1, at
+    """Block principal pivoting from the active set ``at``: one linear solve per iteration.
+
+    After each solve: free variables that crossed a bound are fixed at it (all at once);
+    otherwise the KKT multipliers are checked (at lo the gradient must be >= 0, at hi <= 0,
+    i.e. at·grad <= 0) and the worst violator is released; none left: the minimiser."""
+    c: dict[str, Any] = {} if cache is None else cache
+    x = _solve_on(Hm, g, lo, hi, at, c)
+    if not at.any() and ((x >= lo) & (x <= hi)).all():
+        return x, 1, at  # the common case: nothing active, the Newton step inside the box
     solves = 1
-    x = np.zeros(g.size)
-    for _ in range(max_iter):
+    while solves < max_iter:
         free = at == 0
-        x = np.where(at < 0, lo, hi)  # the fixed values; free entries are overwritten below
-        if free.any():
-            fixed = ~free
-            Hf = Hm[free]
-            xf = _spd_solve(Hf[:, free], -(g[free] + Hf[:, fixed] @ x[fixed]))
-            solves += 1
-            out_lo = xf < lo[free]
-            out_hi = xf > hi[free]
-            if out_lo.any() or out_hi.any():
-                # Fix every variable that crossed a bound (block principal pivoting).
-                idx = np.flatnonzero(free)
-                at[idx[out_lo]] = -1
-                at[idx[out_hi]] = 1
-                continue
-            x[free] = xf
-        # KKT: at lo the gradient must be >= 0, at hi <= 0; release the worst violator.
-        grad = Hm @ x + g
-        bad = np.where(at < 0, -grad, grad)
-        bad[free] = 0.0
-        j = int(np.argmax(bad))
-        if bad[j] <= 1e-12:
-            return x, solves, at
-        at[j] = 0
+        out_lo = free & (x < lo)
+        out_hi = free & (x > hi)
+        if out_lo.any() or out_hi.any():
+            at[out_lo] = -1
+            at[out_hi] = 1
+        else:
+            bad = at * (Hm @ x + g)
+            j = int(np.argmax(bad))
+            if bad[j] <= 1e-12:
+                return x, solves, at
+            at[j] = 0
+        x = _solve_on(Hm, g, lo, hi, at, c)
+        solves += 1
     return np.clip(x, lo, hi), solves, at
 
 
