@@ -11,7 +11,7 @@ median and p95 wall time of one controller step per sample, clipped samples, sol
 Timing: each controller's ``step`` is timed around the call by this script, the same way for
 every controller (C1's own ``solve_time`` covers only its NLP), in ``--rounds`` interleaved
 rounds (controller order rotated per round); per-sample times are pooled over the rounds. The
-ISE of the timed loop is checked equal to :func:`trapctl.simulate.simulate`'s.
+ISE of the timed loop is checked equal to :func:`trapctl.closedloop.simulate`'s.
 
 Writes the section between the markers in bench/RESULTS.md (``--no-write`` to skip).
 """
@@ -45,7 +45,7 @@ def timed_run(exp: Any) -> tuple[float, np.ndarray, int, int, bool]:
     from trapctl.controllers import make_controller
     from trapctl.reference import sample_reference
     from trapctl.robot import make_plant
-    from trapctl.simulate import clip
+    from trapctl.closedloop import clip
 
     N, T0 = exp.n_samples, exp.sample_time
     ref = sample_reference(exp.trajectory, T0, N + 1)
@@ -90,7 +90,7 @@ def main() -> int:
 
     from trapctl.metrics import ise
     from trapctl.optimum import whole_run_optimum
-    from trapctl.simulate import simulate
+    from trapctl.closedloop import simulate
 
     started = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
     loads = [load_average()]

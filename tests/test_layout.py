@@ -20,7 +20,7 @@ from mcap.reader import make_reader
 
 from trapctl import mcaplog
 from trapctl.runs import run_experiment
-from trapctl.simulate import simulate
+from trapctl.closedloop import simulate
 from trapctl.spec import parse_spec
 from trapctl.viewers import layout as lay
 

@@ -13,7 +13,7 @@ from conftest import PAPER_SCENARIOS, paper_experiment  # noqa: E402
 from trapctl.controllers.mpc import zoh_jacobians, zoh_rollout  # noqa: E402
 from trapctl.metrics import ise  # noqa: E402
 from trapctl.optimum import whole_run_optimum  # noqa: E402
-from trapctl.simulate import simulate  # noqa: E402
+from trapctl.closedloop import simulate  # noqa: E402
 
 
 def test_zoh_jacobians_match_finite_differences():

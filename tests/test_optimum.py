@@ -27,7 +27,7 @@ from trapctl.optimum import (  # noqa: E402
     zoh_step,
 )
 from trapctl.robot import KinematicPlant  # noqa: E402
-from trapctl.simulate import simulate  # noqa: E402
+from trapctl.closedloop import simulate  # noqa: E402
 from trapctl.spec import parse_spec  # noqa: E402
 
 ALL = ("c1", "c2", "c3", "c4", "euler", "tanh")

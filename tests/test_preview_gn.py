@@ -14,7 +14,7 @@ from trapctl.controllers.mpc import zoh_rollout
 from trapctl.controllers.preview_gn import block_sensitivities, box_qp
 from trapctl.metrics import ise
 from trapctl.robot import KinematicPlant
-from trapctl.simulate import simulate
+from trapctl.closedloop import simulate
 from trapctl.spec import parse_spec
 
 OURS = {"variant": "preview-gn"}

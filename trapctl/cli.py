@@ -281,23 +281,26 @@ def run(
 
     Example: trapctl run configs/circle.yaml --controller c2 --set duration=30
     """
-    from trapctl.runs import DEFAULT_ROOT, run_experiment
+    from trapctl.runs import DEFAULT_ROOT, override_tag, run_experiment
     from trapctl.spec import load_spec
 
     if not live and (port, rate, host, wait) != (8765, 1.0, "127.0.0.1", True):
         from trapctl.errors import SpecError
 
         raise SpecError("--port, --rate, --host and --no-wait set up the live view; add --live")
-    experiment = load_spec(spec, _overrides(controller, seed, set_))
+    overrides = _overrides(controller, seed, set_)
+    experiment = load_spec(spec, overrides)
+    tag = override_tag(overrides)  # the folder name says what --set/--seed changed
     if quiet and not live:
-        result = run_experiment(experiment, out=out, root=DEFAULT_ROOT, force=force)
+        result = run_experiment(experiment, out=out, root=DEFAULT_ROOT, force=force, tag=tag)
         typer.echo(str(result.path))
         return
     from rich.table import Table
 
     errors = _console(stderr=True)
     if live:
-        result = _run_live(experiment, out=out, force=force, host=host, port=port, rate=rate, wait=wait)
+        result = _run_live(experiment, out=out, force=force, host=host, port=port, rate=rate, wait=wait,
+                           tag=tag)
         if quiet:
             typer.echo(str(result.path))
             return
@@ -325,9 +328,10 @@ def run(
                 root=DEFAULT_ROOT,
                 force=force,
                 progress=lambda done, total: bar.update(task, completed=done, total=total),
+                tag=tag,
             )
     else:
-        result = run_experiment(experiment, out=out, root=DEFAULT_ROOT, force=force)
+        result = run_experiment(experiment, out=out, root=DEFAULT_ROOT, force=force, tag=tag)
     table = Table(title=f"{experiment.name} · {experiment.controller.variant}", title_justify="left")
     table.add_column("figure")
     table.add_column("value", justify="right", no_wrap=True)
@@ -575,6 +579,26 @@ def _print_figures(console: Console, prefix: str, report: dict[str, Any]) -> Non
 # --- compare, plot ---------------------------------------------------------------------
 
 
+_FORMAT_OPTION = typer.Option(
+    "--format", metavar="png|svg|pdf", help="Figure file format.", show_default=True
+)
+_DPI_OPTION = typer.Option(
+    "--dpi", metavar="N", help="Resolution of the figures, dots per inch \\[default: 120].", show_default=False
+)
+
+
+def _figure_options(fig_format: str, dpi: float | None) -> tuple[str, float | None]:
+    """--format and --dpi, checked before any work starts."""
+    from trapctl.errors import SpecError
+
+    fmt = fig_format.strip().lower().lstrip(".")
+    if fmt not in ("png", "svg", "pdf"):
+        raise SpecError(f"--format {fig_format}: expected png, svg or pdf")
+    if dpi is not None and not (math.isfinite(dpi) and 10 <= dpi <= 2400):
+        raise SpecError(f"--dpi {dpi:g}: expected a resolution between 10 and 2400 dots per inch")
+    return fmt, dpi
+
+
 def _whole_width(table: Any) -> None:
     """Make every no-wrap column of ``table`` at least as wide as its widest line (header
     included), so rich can only wrap or fold the text columns, never cut a number to ``2.7…``."""
@@ -684,8 +708,10 @@ def compare(
     force: Annotated[
         bool, typer.Option("--force", "-f", help="Replace an existing --out; compare runs of different scenarios.")
     ] = False,
-    plots: Annotated[bool, typer.Option("--plots/--no-plots", help="Write the figures (PNG).")] = True,
+    plots: Annotated[bool, typer.Option("--plots/--no-plots", help="Write the figures.")] = True,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Print only the folder.")] = False,
+    fig_format: Annotated[str, _FORMAT_OPTION] = "png",
+    dpi: Annotated[float | None, _DPI_OPTION] = None,
     bound: Annotated[
         bool, typer.Option("--bound", help="Add gap_to_optimum (ISE / whole-run optimum − 1) to the rows; needs trapctl[mpc].")
     ] = False,
@@ -714,6 +740,7 @@ def compare(
         from trapctl.optimum import require_casadi
 
         require_casadi()
+    fig_format, dpi = _figure_options(fig_format, dpi)
     if columns is not None:  # a bad --columns must fail before anything runs or is written
         select_columns([dict.fromkeys(figure_names())], columns, wide)
 
@@ -721,9 +748,12 @@ def compare(
     if specs and len(targets) > 1:
         raise SpecError("compare: give either one spec or run folders, not both")
     if specs:
+        from trapctl.runs import override_tag
         from trapctl.spec import load_spec
 
-        experiment = load_spec(specs[0], _overrides(None, seed, set_))
+        overrides = _overrides(None, seed, set_)
+        experiment = load_spec(specs[0], overrides)
+        tag = override_tag(overrides)
         variants = [v.strip() for v in controllers.split(",") if v.strip()]
         known = set(_variants())
         unknown = [v for v in variants if v not in known]
@@ -739,15 +769,17 @@ def compare(
                          for v in variants}
                 result = run_comparison(
                     experiment, variants, out=out, force=force, figures=plots,
-                    progress=lambda v, d, t: bar.update(tasks[v], completed=d, total=t), bound=bound,
+                    progress=lambda v, d, t: bar.update(tasks[v], completed=d, total=t),
+                    fig_format=fig_format, dpi=dpi, tag=tag, bound=bound,
                 )
         else:
-            result = run_comparison(experiment, variants, out=out, force=force, figures=plots, bound=bound)
+            result = run_comparison(experiment, variants, out=out, force=force, figures=plots,
+                                    fig_format=fig_format, dpi=dpi, tag=tag, bound=bound)
         title = f"{experiment.name}: {len(variants)} controllers, ranked by ISE"
     else:
         if set_ or seed is not None:
             raise SpecError("compare: --set and --seed apply to a spec, not to finished runs")
-        result = compare_runs(targets, out=out, force=force, figures=plots, bound=bound)
+        result = compare_runs(targets, out=out, force=force, figures=plots, fig_format=fig_format, dpi=dpi, bound=bound)
         title = f"{len(result.rows)} runs (from their logs), ranked by ISE"
     if quiet:
         typer.echo(str(result.path))
@@ -766,24 +798,28 @@ def _variants() -> list[str]:
 @_handled
 def plot(
     run_dir: Annotated[Path, typer.Argument(metavar="RUN_DIR", help="A finished run folder.", show_default=False)],
-    out: Annotated[Path | None, typer.Option("--out", "-o", metavar="DIR", help="Folder for the PNGs \\[default: the run folder].")] = None,
+    out: Annotated[Path | None, typer.Option("--out", "-o", metavar="DIR", help="Folder for the figures \\[default: the run folder].")] = None,
+    fig_format: Annotated[str, _FORMAT_OPTION] = "png",
+    dpi: Annotated[float | None, _DPI_OPTION] = None,
 ) -> None:
-    """Draw a run's figures (paths, errors, V and W, gains) from its log, as PNG files.
+    """Draw a run's figures (paths, errors, V and W, gains) from its log.
 
-    Example: trapctl plot runs/20250101-120000-circle-r1.5-c1
+    Example: trapctl plot runs/20250101-120000-circle-r1.5-c1 --format pdf
     """
     from trapctl.compare import load_runs
     from trapctl.plots import plot_run
 
+    fig_format, dpi = _figure_options(fig_format, dpi)
     trace = next(iter(load_runs([run_dir]).values()))
-    for path in plot_run(trace, out or run_dir):
+    for path in plot_run(trace, out or run_dir, fmt=fig_format, dpi=dpi):
         typer.echo(str(path))
 
 
 # --- live view and layout (issue 13) ------------------------------------------------------
 
 
-def _run_live(experiment: Any, *, out: Path | None, force: bool, host: str, port: int, rate: float, wait: bool) -> Any:
+def _run_live(experiment: Any, *, out: Path | None, force: bool, host: str, port: int, rate: float, wait: bool,
+              tag: str = "") -> Any:
     """``run --live``: serve the run over the Foxglove WebSocket protocol, then place its folder."""
     from trapctl.runs import DEFAULT_ROOT, LOG_FILE, run_experiment
     from trapctl.viewers.live import LiveView, check_live_options, is_loopback
@@ -819,7 +855,7 @@ def _run_live(experiment: Any, *, out: Path | None, force: bool, host: str, port
     try:
         with LiveView(host=host, port=port, rate=rate, wait=wait, on_event=on_event) as view:
             view.check_port()
-            return run_experiment(experiment, out=out, root=DEFAULT_ROOT, force=force,
+            return run_experiment(experiment, out=out, root=DEFAULT_ROOT, force=force, tag=tag,
                                   before_place=lambda folder: view.serve_log(folder / LOG_FILE))
     finally:
         if bar is not None:

@@ -301,7 +301,7 @@ def whole_run_optimum(
     ca = require_casadi()
     from trapctl.metrics import ise as trace_ise
     from trapctl.reference import sample_reference
-    from trapctl.simulate import simulate
+    from trapctl.closedloop import simulate
 
     name = optimum_model(experiment, model)
     exp = _model_experiment(experiment, name, warm_controller)
@@ -445,8 +445,8 @@ def figure_optimum_path(traces: dict[str, Any], opt: Optimum) -> Any:
     return fig
 
 
-def plot_optimum_path(traces: dict[str, Any], opt: Optimum, path: Any) -> Any:
-    """Save :func:`figure_optimum_path` as a PNG at ``path``; returns the path."""
+def plot_optimum_path(traces: dict[str, Any], opt: Optimum, path: Any, *, dpi: float | None = None) -> Any:
+    """Save :func:`figure_optimum_path` at ``path`` (format from its suffix); returns the path."""
     from trapctl.plots import _save
 
-    return _save(figure_optimum_path(traces, opt), path)
+    return _save(figure_optimum_path(traces, opt), path, dpi=dpi)

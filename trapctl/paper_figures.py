@@ -43,7 +43,8 @@ def _new(nrows: int, height: float, width: float = 10.0, sharex: bool = True) ->
         from trapctl.plots import PlotDependencyError
 
         raise PlotDependencyError(
-            "figures need matplotlib, which is not installed; install it with: pip install 'trapctl[plot]'"
+            "figures need matplotlib, a dependency of trapctl that is missing from this environment; "
+            "install it with: pip install matplotlib"
         ) from None
     fig = Figure(figsize=(width, height), dpi=DPI, layout="constrained")
     FigureCanvasAgg(fig)

@@ -1171,7 +1171,7 @@ def reproduce(
         from trapctl.plots import PlotDependencyError
 
         raise PlotDependencyError("reproduce draws the paper's figures with matplotlib, which is not "
-                                  "installed; install it with: pip install 'trapctl[plot]'")
+                                  "installed; install it with: pip install matplotlib")
     final, numbered = _final_folder(out, root)
     created = [p for p in (final.parent, *final.parent.parents) if not p.exists()]
     try:

@@ -24,7 +24,7 @@ A solve that does not converge (IPOPT's success flag, OSQP's status) is a solver
 sample is marked infeasible (counted in the summary, logged in the MCAP ``/log``), and the
 command applied is the previous plan's, shifted, which is inside the box. The command is
 projected on the box (a no-op for IPOPT with bound_relax_factor 0; for OSQP it removes its
-tolerance, ~1e-7), so the saturator of :mod:`trapctl.simulate` never acts.
+tolerance, ~1e-7), so the saturator of :mod:`trapctl.closedloop` never acts.
 ``iterations`` and ``solve_time`` report the solver's iterations and the wall time of the
 whole step, like C1.
 """
