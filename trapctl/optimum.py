@@ -321,7 +321,7 @@ def whole_run_optimum(
     delay = 0
     if dynamic:
         rob = exp.robot
-        step = ca.Function("F", [s, u], [pioneer_step(ca, s, u, T0, tuple(rob.dynamics), rob.substeps)])
+        step = ca.Function("F", [s, u], [pioneer_step(ca, s, u, T0, tuple(float(c) for c in rob.theta), rob.substeps)])
         delay = rob.delay_samples
     elif exp.robot.hold == "foh":
         u_prev = ca.SX.sym("u_prev", 2)

@@ -314,8 +314,10 @@ class PreviewGNController(_Model):
     """
 
     variant: Literal["preview-gn"] = "preview-gn"
+    # The default is a tuple (validated into the list): spec code that collects field defaults
+    # in a set needs them hashable.
     blocks: list[Annotated[int, Field(ge=1, le=1000), NotBool]] = Field(
-        [1, 1, 2, 4, 8, 12, 12], min_length=1, max_length=64,
+        (1, 1, 2, 4, 8, 12, 12), min_length=1, max_length=64, validate_default=True,
         description="samples per move block, nearest first (their sum is the preview H)",
     )
     r: NonNegFloat = Field(1e-5, description="r, weight of ‖u‖² per sample, s·(m/s)⁻² (small: the limits do the work)")
