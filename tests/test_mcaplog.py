@@ -40,6 +40,7 @@ def make_trace(seed: int = 0, *, duration: float = 3.0, name: str = "synthetic",
     arrays["feasible"] = rng.random(n) > 0.3
     arrays["clipped"] = ~arrays["feasible"] | (rng.random(n) > 0.7)
     arrays["iterations"] = rng.integers(0, 50, size=n).astype(np.int64)
+    arrays["solver_failure"] = arrays["feasible"] & (rng.random(n) > 0.8)
     return Trace(experiment=exp, **arrays)
 
 
@@ -101,7 +102,8 @@ def test_per_sample_values_equal_the_trace_through_the_mcap_reader(trace: Trace,
         "/reference/state": {"x": trace.x_ref, "y": trace.y_ref, "theta": trace.theta_ref,
                              "v": trace.v_ref, "w": trace.w_ref},
         "/control": {k: getattr(trace, k) for k in ("v_cmd", "w_cmd", "v", "w", "k_v", "k_w",
-                                                    "theta_ez", "feasible", "clipped", "iterations")},
+                                                    "theta_ez", "feasible", "clipped", "iterations",
+                                                    "solver_failure")},
         "/tracking/error": {"e_x": trace.e_x, "e_y": trace.e_y, "e_theta": trace.e_theta,
                             "e_norm": trace.e_norm},
     }

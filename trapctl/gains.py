@@ -13,11 +13,40 @@ V = |b| (atan2 convention), θez,n+1 = arg b unwrapped to the branch nearest θe
     W = A(k_v) − B·k_w,   A = (θez,n+1 + θez,n − 2θ_n)/T0,   B = (2/T0)(θez,n − θ_n).
 
 So |V| <= V_max is a quadratic inequality in k_v (an interval); for fixed k_v the feasible k_w
-is an interval and the best k_w is its lowest point; θez is monotone in k_v on each branch of
+is an interval and the best k_w is its lowest point. θez is monotone in k_v on each branch of
 the unwrapping (b moves on a straight line), which makes the W-feasible set an interval of k_v
-with closed-form ends. What remains is a bounded 1-D problem in k_v, solved by a derivative
-scan and safeguarded refinement. At n = 0, θez,0 := θez,1 makes A and B depend on k_v too; that
-sample (one per run) uses a dense scan instead.
+with closed-form ends. What remains is a bounded 1-D problem in k_v, solved by a scan (uniform
+in k_v, in θez, and geometric around the point where b passes closest to the origin, so that a
+fast turn of θez is resolved) and golden-section refinement. At n = 0, θez,0 := θez,1 makes
+W = (2/T0)(1 − k_w)(θez,1 − θ_0): the same machinery with |θez,1 − θ_0| in place of A.
+
+**One law, one feasibility test.** :func:`evaluate` is eq. (12) as the controller applies it
+(θez by :func:`theta_ez_of`), and :func:`meets_limits` is the only test of the limits. Every
+candidate's k_w is derived from θez = :func:`theta_ez_of` (never from another formula for the
+angle), then checked by evaluating the law; a candidate that rounding puts outside is refined
+inwards with the same test. The closed forms only say where to look. A solution is
+``feasible`` exactly when its (V, W) meet both limits, whatever path found it.
+
+**Infeasible samples and the least-violation rule** (DESIGN §2, fallback ``least_violation``).
+When no (k_v, k_w) in the box meets both limits, the gains minimise the violation
+max(|V_n+1|/V_max, |W_n+1|/W_max) over the box. Ties are broken in this order:
+
+1. among the points of least max-violation, prefer one that meets the *other* limit (when V
+   sets the violation, one with |W_n+1| <= W_max; when W sets it, one with |V_n+1| <= V_max);
+2. then the lowest objective k_v² + k_w².
+
+V depends on k_v alone and W is affine in k_w, so: when V sets the violation, k_v is the lowest
+minimiser of |b(k_v)| over the box and k_w the lowest one with |W| <= W_max if there is one
+(else the lowest with |W|/W_max <= the violation); when W sets it, k_w is the one that minimises
+|W| at the minimising k_v (unique unless B = 0, then k_min), and k_v is the minimiser of the
+violation (unique unless e_n = 0, then k_min).
+
+**SLSQP** (:func:`solve_slsqp`) is the paper's local solver. When its warm start (and any
+multistart) finds no feasible point, it retries from fixed cold starts in the box before
+giving up; a sample it still cannot solve is checked with the exact solver. If the exact solver
+exhibits a feasible point, the sample is a *solver failure* (``solver_failure=True``), not an
+infeasible sample: only a certificate (a feasible point, or the exact solver's interval
+argument) decides feasibility.
 
 Both solvers share :class:`GainProblem` and return :class:`GainSolution`.
 """
@@ -26,7 +55,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import Callable, Literal
 
 __all__ = [
     "GainProblem",
@@ -35,12 +64,21 @@ __all__ = [
     "solve_slsqp",
     "solve_fallback",
     "evaluate",
+    "meets_limits",
     "theta_ez_of",
+    "violation",
+    "COLD_STARTS",
 ]
 
 _TWO_PI = 2.0 * math.pi
-# Internal margin on the limits so a binding constraint stays inside after float rounding.
+# Internal margin on the limits so a binding constraint stays inside after float rounding (a
+# construction aid only: every candidate is checked at the true limits by meets_limits).
 _MARGIN = 1.0 - 1e-12
+# SLSQP's cold starts, as fractions of the box [k_min, k_max] for (k_v, k_w): fixed, so a run is
+# reproducible. The upper corner first (the paper's k → 1⁻ makes V → V_ref, W → W_ref).
+COLD_STARTS: tuple[tuple[float, float], ...] = (
+    (1.0, 1.0), (0.0, 0.0), (0.5, 0.5), (1.0, 0.0), (0.0, 1.0), (0.5, 1.0), (1.0, 0.5),
+)
 
 
 def _wrap(a: float) -> float:
@@ -71,7 +109,11 @@ class GainProblem:
 
 @dataclass(frozen=True, slots=True)
 class GainSolution:
-    """The chosen gains and the command they give (before any clipping)."""
+    """The chosen gains and the command they give (before any clipping).
+
+    ``feasible``: (v, w) meet both limits. ``solver_failure``: the solver returned no feasible
+    point although the exact solver exhibits one (SLSQP only; the sample is then not infeasible).
+    """
 
     k_v: float
     k_w: float
@@ -80,6 +122,7 @@ class GainSolution:
     theta_ez: float
     feasible: bool
     iterations: int
+    solver_failure: bool = False
 
 
 def theta_ez_of(p: GainProblem, k_v: float) -> float:
@@ -91,7 +134,7 @@ def theta_ez_of(p: GainProblem, k_v: float) -> float:
 
 
 def evaluate(p: GainProblem, k_v: float, k_w: float) -> tuple[float, float, float]:
-    """(V, W, θez,n+1) of eq. (12) for the given gains."""
+    """(V, W, θez,n+1) of eq. (12) for the given gains: the law as the controller applies it."""
     bx = p.c_x + k_v * p.d_x
     by = p.c_y + k_v * p.d_y
     th = theta_ez_of(p, k_v)
@@ -101,16 +144,74 @@ def evaluate(p: GainProblem, k_v: float, k_w: float) -> tuple[float, float, floa
     return v, w, th
 
 
-def _kw_interval(p: GainProblem, A: float, B: float, w_max: float) -> tuple[float, float]:
-    """[lo, hi] of k_w in the box with |A − B·k_w| <= w_max (lo > hi when empty)."""
+def meets_limits(p: GainProblem, v: float, w: float) -> bool:
+    """The feasibility test: |V| <= V_max and |W| <= W_max (the true limits, no margin)."""
+    return v <= p.v_max and abs(w) <= p.w_max
+
+
+def _ok(p: GainProblem, k_v: float, k_w: float) -> bool:
+    v, w, _ = evaluate(p, k_v, k_w)
+    return v <= p.v_max and abs(w) <= p.w_max
+
+
+def violation(p: GainProblem, k_v: float, k_w: float) -> float:
+    """max(|V|/V_max, |W|/W_max): <= 1 means feasible."""
+    v, w, _ = evaluate(p, k_v, k_w)
+    return max(v / p.v_max, abs(w) / p.w_max)
+
+
+def _kw_bounds(p: GainProblem, th: float, wm: float) -> tuple[float, float]:
+    """Unclamped [lo, hi] of k_w with |A − B·k_w| <= wm at θez,n+1 = th (lo > hi when none).
+
+    At n = 0 (θez,0 := θez,1) A = B = 2(th − θ_0)/T0, so W = (2/T0)(1 − k_w)(th − θ_0)."""
+    prev = th if p.theta_ez_prev is None else p.theta_ez_prev
+    A = (th + prev - 2.0 * p.theta) / p.T0
+    B = (2.0 / p.T0) * (prev - p.theta)
     if B > 0.0:
-        lo, hi = (A - w_max) / B, (A + w_max) / B
-    elif B < 0.0:
-        lo, hi = (A + w_max) / B, (A - w_max) / B
-    else:
-        ok = abs(A) <= w_max
-        return (p.k_min, p.k_max) if ok else (1.0, 0.0)
-    return max(p.k_min, lo), min(p.k_max, hi)
+        return (A - wm) / B, (A + wm) / B
+    if B < 0.0:
+        return (A + wm) / B, (A - wm) / B
+    return (-math.inf, math.inf) if abs(A) <= wm else (math.inf, -math.inf)
+
+
+def _lowest_kw(p: GainProblem, k_v: float, wm: float, *, with_v: bool = True) -> float | None:
+    """The lowest k_w in the box at which the law (:func:`evaluate`) meets the limits, or None.
+
+    The k_w interval comes in closed form from θez = theta_ez_of(k_v) (the law's own angle),
+    with the margin ``wm`` and, when that leaves nothing, at the true limit; its lower end is
+    then checked by evaluating the law and, if rounding puts it outside, moved inwards by
+    bisection with the same test. None means no k_w works at this k_v. ``with_v=False``
+    checks the W limit alone (the least-violation tie-break)."""
+    if with_v and math.hypot(p.c_x + k_v * p.d_x, p.c_y + k_v * p.d_y) > p.v_max:
+        return None
+    th = theta_ez_of(p, k_v)
+    lo, hi = _kw_bounds(p, th, wm)
+    lo, hi = max(p.k_min, lo), min(p.k_max, hi)
+    if lo > hi:
+        lo, hi = _kw_bounds(p, th, p.w_max)
+        lo, hi = max(p.k_min, lo), min(p.k_max, hi)
+        if lo > hi:
+            return None
+
+    def ok(k_w: float) -> bool:
+        v, w, _ = evaluate(p, k_v, k_w)
+        return (v <= p.v_max or not with_v) and abs(w) <= p.w_max
+
+    if ok(lo):
+        return lo
+    good = next((k for k in (0.5 * (lo + hi), hi) if ok(k)), None)
+    if good is None:
+        return None
+    bad = lo
+    for _ in range(64):
+        mid = 0.5 * (bad + good)
+        if mid == bad or mid == good:
+            break
+        if ok(mid):
+            good = mid
+        else:
+            bad = mid
+    return good
 
 
 def _v_interval(p: GainProblem, v_max: float) -> tuple[float, float]:
@@ -152,73 +253,60 @@ class _Best:
     k_w: float = math.nan
 
 
-def _consider(best: _Best, p: GainProblem, k_v: float, k_w: float) -> bool:
-    """Keep (k_v, k_w) if it is feasible (checked by evaluating eq. 12) and better.
-
-    Returns whether the point is feasible."""
-    v, w, _ = evaluate(p, k_v, k_w)
-    if v <= p.v_max and abs(w) <= p.w_max:
-        f = k_v * k_v + k_w * k_w
-        if f < best.f:
-            best.f, best.k_v, best.k_w = f, k_v, k_w
-        return True
-    return False
+def _take(best: _Best, k_v: float, k_w: float) -> None:
+    f = k_v * k_v + k_w * k_w
+    if f < best.f:
+        best.f, best.k_v, best.k_w = f, k_v, k_w
 
 
-def _solution(p: GainProblem, k_v: float, k_w: float, feasible: bool, iters: int) -> GainSolution:
+def _solution(p: GainProblem, k_v: float, k_w: float, iters: int, failure: bool = False) -> GainSolution:
     v, w, th = evaluate(p, k_v, k_w)
-    return GainSolution(k_v, k_w, v, w, th, feasible, iters)
+    return GainSolution(k_v, k_w, v, w, th, meets_limits(p, v, w), iters, failure)
 
 
 def solve_exact(p: GainProblem) -> GainSolution:
     """Global optimum of the gain NLP by its structure (plain float math, no scipy).
 
-    Returns ``feasible=False`` with the gains of :func:`solve_fallback` ("least_violation")
-    when no (k_v, k_w) in the box meets both limits; callers choose another fallback if asked.
+    When no (k_v, k_w) in the box meets both limits, returns the gains of
+    :func:`solve_fallback` ("least_violation") with ``feasible=False``; callers choose another
+    fallback if asked. ``feasible`` is always the verdict of :func:`meets_limits` on the
+    returned point.
     """
     # The unconstrained optimum of the box: most samples once the robot tracks.
     v, w, th = evaluate(p, p.k_min, p.k_min)
     if v <= p.v_max and abs(w) <= p.w_max:
         return GainSolution(p.k_min, p.k_min, v, w, th, True, 1)
     best = _Best()
-    if p.theta_ez_prev is None:
-        iters = _scan_first_sample(p, best)
-    else:
-        iters = _solve_structured(p, best)
+    iters = _search(p, best, _MARGIN)
     if best.f == math.inf:
-        return solve_fallback(p, "least_violation")
-    return _solution(p, best.k_v, best.k_w, True, iters)
+        # A feasible set thinner than the margin (a V circle tangent to b(k_v), limits so small
+        # that rounding is larger than the margin): search again at the true limits.
+        iters += _search(p, best, 1.0)
+    if best.f < math.inf:
+        return _solution(p, best.k_v, best.k_w, iters)
+    # Nothing found: the least-violation point, whose verdict is the law's like any other.
+    return solve_fallback(p, "least_violation")
 
 
-def _solve_structured(p: GainProblem, best: _Best) -> int:
-    vm, wm = p.v_max * _MARGIN, p.w_max * _MARGIN
+def _search(p: GainProblem, best: _Best, margin: float) -> int:
+    """Every local candidate of the structured problem, each checked by the law, into best."""
+    vm, wm = p.v_max * margin, p.w_max * margin
     a, b = _v_interval(p, vm)
     if a > b:
-        return 1
-    prev = p.theta_ez_prev
-    assert prev is not None
+        a, b = _v_interval(p, p.v_max)  # the V interval at the true limit (tangent circle)
+        if a > b:
+            return 1
+    first = p.theta_ez_prev is None
+    ref = p.theta if first else p.theta_ez_prev
+    assert ref is not None
     T0 = p.T0
-    B = (2.0 / T0) * (prev - p.theta)
-    # Split [a, b] where the unwrapping changes branch: b(k_v) anti-parallel to θez,n.
-    pieces = [(a, b)]
-    kj = _kv_at_angle(p, prev + math.pi)
-    if kj is not None and a < kj < b:
-        bx, by = p.c_x + kj * p.d_x, p.c_y + kj * p.d_y
-        if bx * math.cos(prev) + by * math.sin(prev) < 0.0:
-            pieces = [(a, kj), (kj, b)]
-    iters = 1
-    # W-feasible A-range: A − B k_w within ±w_max for some k_w in the box.
-    bk_lo = min(B * p.k_min, B * p.k_max)
-    bk_hi = max(B * p.k_min, B * p.k_max)
     dn = math.hypot(p.d_x, p.d_y)
     if dn == 0.0:
         # e_n = 0: b, θez and A do not depend on k_v; the lowest feasible k_v is optimal.
-        th = theta_ez_of(p, a)
-        A = (th + prev - 2.0 * p.theta) / T0
-        lo, hi = _kw_interval(p, A, B, wm)
-        if lo <= hi:
-            _consider(best, p, a, lo)
-        return iters
+        kw = _lowest_kw(p, a, wm)
+        if kw is not None:
+            _take(best, a, kw)
+        return 1
     # arg b(k) = arg d + atan2(h, s(k)) with s affine and increasing in k, h constant: a
     # continuous, monotone angle along the whole line (h != 0); the unwrapped θez differs
     # from it by a multiple of 2π that changes only where b is anti-parallel to θez,n.
@@ -226,13 +314,36 @@ def _solve_structured(p: GainProblem, best: _Best) -> int:
     ang_d = math.atan2(uy, ux)
     h = p.c_y * ux - p.c_x * uy  # c · n̂ with n̂ = d̂ rotated by +90°
     s0 = p.c_x * ux + p.c_y * uy
-    if h == 0.0:
-        k0 = -s0 / dn  # b passes through the origin: arg b jumps by π there
-        if a < k0 < b:
-            pieces = [(lo_k, min(hi_k, k0)) for lo_k, hi_k in pieces if lo_k < k0] + [
-                (max(lo_k, k0), hi_k) for lo_k, hi_k in pieces if hi_k > k0
-            ]
-    for lo_k, hi_k in pieces:
+    k0 = -s0 / dn  # where b passes closest to the origin
+    cr, sr = math.cos(ref), math.sin(ref)
+    cuts: list[float] = []
+    kj = _kv_at_angle(p, ref + math.pi)  # the unwrapping's branch cut
+    if kj is not None and a < kj < b:
+        if (p.c_x + kj * p.d_x) * cr + (p.c_y + kj * p.d_y) * sr < 0.0:
+            cuts.append(kj)
+    if first:
+        # n = 0: |W| grows with |θez,1 − θ_0|, which turns back where b is parallel to θ_0.
+        kp = _kv_at_angle(p, ref)
+        if kp is not None and a < kp < b:
+            if (p.c_x + kp * p.d_x) * cr + (p.c_y + kp * p.d_y) * sr > 0.0:
+                cuts.append(kp)
+    if h == 0.0 and a < k0 < b:
+        cuts.append(k0)  # b passes through the origin: arg b jumps by π there
+    edges = [a, *sorted(cuts), b]
+    # θ window: the θez,n+1 at which some k_w in the box meets |W| <= wm.
+    if first:
+        half = 0.5 * T0 * wm
+        dmax = half / (1.0 - p.k_max) if p.k_max < 1.0 else math.inf
+        phi_lo, phi_hi = ref - dmax, ref + dmax
+        B = 0.0
+    else:
+        B = (2.0 / T0) * (ref - p.theta)
+        bk_lo = min(B * p.k_min, B * p.k_max)
+        bk_hi = max(B * p.k_min, B * p.k_max)
+        phi_lo = T0 * (bk_lo - wm) - ref + 2.0 * p.theta
+        phi_hi = T0 * (bk_hi + wm) - ref + 2.0 * p.theta
+    iters = 1
+    for lo_k, hi_k in zip(edges[:-1], edges[1:]):
         mid = 0.5 * (lo_k + hi_k)
 
         def base(k: float) -> float:
@@ -240,15 +351,10 @@ def _solve_structured(p: GainProblem, best: _Best) -> int:
 
         turns = round((theta_ez_of(p, mid) - base(mid)) / _TWO_PI) * _TWO_PI
 
-        def theta_piece(k: float, turns: float = turns, base=base) -> float:  # type: ignore[no-untyped-def]
+        def theta_piece(k: float, turns: float = turns, base: Callable[[float], float] = base) -> float:
             return base(k) + turns
 
-        th_lo, th_hi = theta_piece(lo_k), theta_piece(hi_k)
-        # Feasible θ: A(θ) in [bk_lo − wm, bk_hi + wm], A = (θ + prev − 2θ_n)/T0.
-        phi_lo = T0 * (bk_lo - wm) - prev + 2.0 * p.theta
-        phi_hi = T0 * (bk_hi + wm) - prev + 2.0 * p.theta
         ka, kb = lo_k, hi_k
-        increasing = th_hi >= th_lo
         # Shrink [ka, kb] to the θ-feasible part, with closed-form ends.
         for bound, is_upper in ((phi_lo, False), (phi_hi, True)):
             t_a, t_b = theta_piece(ka), theta_piece(kb)
@@ -267,12 +373,12 @@ def _solve_structured(p: GainProblem, best: _Best) -> int:
                     kb = kx
         if ka > kb:
             continue
-        _min_on_interval(p, best, ka, kb, B, wm, theta_piece, increasing)
+        _min_on_interval(p, best, ka, kb, B, wm, theta_piece, ref, k0, dn)
         iters += 2
     return iters
 
 
-def _bisect_theta(theta_piece, ka: float, kb: float, target: float) -> float:  # type: ignore[no-untyped-def]
+def _bisect_theta(theta_piece: Callable[[float], float], ka: float, kb: float, target: float) -> float:
     """Where the monotone θ(k) crosses target on [ka, kb] (rounding safety net)."""
     fa = theta_piece(ka) - target
     for _ in range(80):
@@ -285,18 +391,6 @@ def _bisect_theta(theta_piece, ka: float, kb: float, target: float) -> float:  #
     return 0.5 * (ka + kb)
 
 
-def _kw_lower(p: GainProblem, th: float, B: float, wm: float) -> float:
-    """Lowest k_w (unclamped) meeting |W| <= wm at heading θez = th; −inf if any k_w works."""
-    prev = p.theta_ez_prev
-    assert prev is not None
-    A = (th + prev - 2.0 * p.theta) / p.T0
-    if B > 0.0:
-        return (A - wm) / B
-    if B < 0.0:
-        return (A + wm) / B
-    return -math.inf
-
-
 def _min_on_interval(
     p: GainProblem,
     best: _Best,
@@ -304,43 +398,58 @@ def _min_on_interval(
     kb: float,
     B: float,
     wm: float,
-    theta_piece,  # type: ignore[no-untyped-def]
-    increasing: bool,
+    theta_piece: Callable[[float], float],
+    ref: float,
+    k0: float,
+    dn: float,
 ) -> None:
-    """Minimise k_v² + max(k_min, l(k_v))² on a W- and V-feasible interval [ka, kb]."""
+    """Minimise k_v² + max(k_min, l(k_v))² on a W- and V-feasible interval [ka, kb], where l is
+    the lowest k_w meeting |W| <= wm (monotone in k_v on the piece)."""
     kmin = p.k_min
+    first = p.theta_ez_prev is None
 
-    def l_of(k: float) -> float:
-        return _kw_lower(p, theta_piece(k), B, wm)
+    def l_of(k: float) -> float:  # the structure's l (smooth, for the search only)
+        return _kw_bounds(p, theta_piece(k), wm)[0]
 
     k_mid = 0.5 * (ka + kb)
+    found = [False]
 
     def cand(k: float) -> None:
-        # A point at the edge of the feasible interval can fall outside it by rounding when θez
-        # turns fast with k_v (b near the origin); step towards the interior until it holds.
-        if _consider(best, p, k, max(kmin, min(l_of(k), p.k_max))):
-            return
-        for frac in (1e-12, 1e-10, 1e-8, 1e-6, 1e-4, 1e-2):
+        # k_w from the law's own θez at k (_lowest_kw), checked by evaluating the law. A point
+        # at the edge of the feasible interval can fall outside it by rounding when θez turns
+        # fast with k_v (b near the origin); step towards the interior until it holds.
+        for frac in (0.0, 1e-12, 1e-10, 1e-8, 1e-6, 1e-4, 1e-2):
             kk = k + frac * (k_mid - k)
-            if _consider(best, p, kk, max(kmin, min(l_of(kk), p.k_max))):
+            kw = _lowest_kw(p, kk, wm)
+            if kw is not None:
+                _take(best, kk, kw)
+                found[0] = True
                 return
 
     la = l_of(ka)
     cand(ka)
-    if B == 0.0 or la <= kmin:
+    if not found[0]:
+        # A sliver thinner than the nudges: its middle in θ, mapped back to k_v in closed form.
+        th_m = 0.5 * (theta_piece(ka) + theta_piece(kb))
+        km = _kv_at_angle(p, th_m)
+        if km is not None and ka <= km <= kb:
+            cand(km)
+        cand(k_mid)
+    if la <= kmin:
         return  # f is k_v² + k_min² from ka on when l is below k_min: ka is optimal
-    # l(k) is monotone; it decreases with k_v iff dθ/dk_v and B have opposite signs.
-    l_decreasing = (increasing and B < 0.0) or ((not increasing) and B > 0.0)
-    if not l_decreasing:
+    lb = l_of(kb)
+    if not lb < la:
         return  # both terms grow with k_v: ka is optimal
     # Tradeoff on [ka, ke]: ke is where l falls to k_min (beyond it f only grows).
-    lb = l_of(kb)
     ke = kb
     if lb < kmin:
-        prev = p.theta_ez_prev
-        assert prev is not None
-        # l = k_min  <=>  A = B k_min ± wm  <=>  θ = T0 (B k_min ± wm) − prev + 2θ_n
-        th_c = p.T0 * (B * kmin + (wm if B > 0.0 else -wm)) - prev + 2.0 * p.theta
+        if first:
+            # l = k_min  <=>  |θ − θ_0| = (T0 wm / 2) / (1 − k_min), on this piece's side of θ_0
+            side = 1.0 if theta_piece(k_mid) >= ref else -1.0
+            th_c = ref + side * (0.5 * p.T0 * wm) / (1.0 - kmin)
+        else:
+            # l = k_min  <=>  A = B k_min ± wm  <=>  θ = T0 (B k_min ± wm) − prev + 2θ_n
+            th_c = p.T0 * (B * kmin + (wm if B > 0.0 else -wm)) - ref + 2.0 * p.theta
         kx = _kv_at_angle(p, th_c)
         if kx is None or not (ka <= kx <= kb):
             kx = _bisect_theta(theta_piece, ka, kb, th_c)
@@ -351,26 +460,43 @@ def _min_on_interval(
         lk = l_of(k)
         return k * k + lk * lk
 
-    # g is smooth; scan for its local minima, then refine each by golden section.
+    # g is smooth but θez can turn fast (b near the origin): scan uniformly in k_v, uniformly
+    # in θez, and geometrically in the distance from k0 (where b is closest to the origin).
     m = 12
-    h = (ke - ka) / m
-    if h <= 0.0:
+    step = (ke - ka) / m
+    if step <= 0.0:
         return
-    ks = [ka + i * h for i in range(m + 1)]
-    gs = [g(k) for k in ks]
+    ks = {ka + i * step for i in range(m)} | {ke}
+    t_a, t_e = theta_piece(ka), theta_piece(ke)
     for i in range(1, m):
+        kt = _kv_at_angle(p, t_a + (t_e - t_a) * i / m)
+        if kt is not None and ka < kt < ke:
+            ks.add(kt)
+    for side in (-1.0, 1.0):
+        far = (ke - k0) if side > 0 else (k0 - ka)
+        if far <= 0.0:
+            continue
+        near = max(far * 1e-12, 1e-300)
+        ratio = (far / near) ** (1.0 / m)
+        dist = near
+        for _ in range(m):
+            kk = k0 + side * dist
+            if ka < kk < ke:
+                ks.add(kk)
+            dist *= ratio
+    pts = sorted(ks)
+    gs = [g(k) for k in pts]
+    for i in range(1, len(pts) - 1):
         if gs[i] <= gs[i - 1] and gs[i] <= gs[i + 1]:
-            k_star = _golden(g, ks[i - 1], ks[i + 1])
-            cand(k_star)
-    # Endpoint-adjacent minima are covered by ka/ke; also try the best scan point itself.
-    i_best = min(range(m + 1), key=gs.__getitem__)
-    cand(ks[i_best])
+            cand(_golden(g, pts[i - 1], pts[i + 1]))
+    i_best = min(range(len(pts)), key=gs.__getitem__)
+    cand(pts[i_best])
 
 
 _INVPHI = (math.sqrt(5.0) - 1.0) / 2.0
 
 
-def _golden(f, a: float, b: float, tol: float = 1e-13) -> float:  # type: ignore[no-untyped-def]
+def _golden(f: Callable[[float], float], a: float, b: float, tol: float = 1e-13) -> float:
     """Golden-section minimum of a unimodal f on [a, b]."""
     c = b - _INVPHI * (b - a)
     d = a + _INVPHI * (b - a)
@@ -387,75 +513,16 @@ def _golden(f, a: float, b: float, tol: float = 1e-13) -> float:  # type: ignore
     return 0.5 * (a + b)
 
 
-def _kw_best_for(p: GainProblem, k_v: float) -> float | None:
-    """Lowest feasible k_w for this k_v (generic: works at n = 0 too), or None."""
-    vm, wm = p.v_max * _MARGIN, p.w_max * _MARGIN
-    bx, by = p.c_x + k_v * p.d_x, p.c_y + k_v * p.d_y
-    if math.hypot(bx, by) > vm:
-        return None
-    th = theta_ez_of(p, k_v)
-    prev = th if p.theta_ez_prev is None else p.theta_ez_prev
-    A = (th + prev - 2.0 * p.theta) / p.T0
-    B = (2.0 / p.T0) * (prev - p.theta)
-    lo, hi = _kw_interval(p, A, B, wm)
-    return lo if lo <= hi else None
-
-
-def _scan_first_sample(p: GainProblem, best: _Best, m: int = 4000) -> int:
-    """Dense scan of k_v plus refinement at feasibility edges (used once per run, at n = 0)."""
-    h = (p.k_max - p.k_min) / m
-    ks = [p.k_min + i * h for i in range(m)] + [p.k_max]  # k_min + m·h may round past k_max
-    ok = [_kw_best_for(p, k) is not None for k in ks]
-    cands: list[float] = []
-    for i, k in enumerate(ks):
-        if ok[i]:
-            cands.append(k)
-        if i > 0 and ok[i] != ok[i - 1]:
-            # refine the edge of feasibility by bisection
-            lo, hi = (ks[i - 1], k) if ok[i] else (k, ks[i - 1])  # lo infeasible, hi feasible
-            for _ in range(60):
-                mid = 0.5 * (lo + hi)
-                if _kw_best_for(p, mid) is None:
-                    lo = mid
-                else:
-                    hi = mid
-            cands.append(hi)
-    if not cands:
-        return m + 1
-    fs = []
-    for k in cands:
-        kw = _kw_best_for(p, k)
-        assert kw is not None
-        fs.append((k * k + kw * kw, k))
-    f0, k0 = min(fs)
-
-    def f(k: float) -> float:
-        kw = _kw_best_for(p, k)
-        return math.inf if kw is None else k * k + kw * kw
-
-    k_star = _golden(f, max(p.k_min, k0 - h), min(p.k_max, k0 + h))
-    for k in (k0, k_star):
-        kw = _kw_best_for(p, k)
-        if kw is not None:
-            _consider(best, p, k, kw)
-    return m + 1
-
-
-def violation(p: GainProblem, k_v: float, k_w: float) -> float:
-    """max(|V|/V_max, |W|/W_max): <= 1 means feasible."""
-    v, w, _ = evaluate(p, k_v, k_w)
-    return max(v / p.v_max, abs(w) / p.w_max)
-
-
 def solve_fallback(p: GainProblem, kind: Literal["least_violation", "k_max"]) -> GainSolution:
-    """Gains for an infeasible sample (DESIGN §2): always marked ``feasible=False``.
+    """Gains for an infeasible sample (DESIGN §2), with the law's own verdict in ``feasible``.
 
     ``least_violation`` minimises max(|V|/V_max, |W|/W_max) over the box (k_v by a scan and
-    golden refinement; for each k_v the best k_w is in closed form), then takes the lowest k_w
-    that keeps that violation; ``k_max`` puts both gains at the upper bound.
+    golden refinement; for each k_v the k_w minimising |W| is in closed form), then breaks ties
+    by the module's rule: prefer a point meeting the other limit, then the lowest objective.
+    ``k_max`` puts both gains at the upper bound.
     """
     if kind == "k_max":
-        return _solution(p, p.k_max, p.k_max, False, 0)
+        return _solution(p, p.k_max, p.k_max, 0)
 
     def kw_min_w(k_v: float) -> float:
         th = theta_ez_of(p, k_v)
@@ -479,9 +546,17 @@ def solve_fallback(p: GainProblem, kind: Literal["least_violation", "k_max"]) ->
         k_r = _golden(g, max(p.k_min, k_v - h), min(p.k_max, k_v + h), tol=1e-12)
         if g(k_r) < gs[i0]:
             k_v = k_r
+        # θez can turn within a cell when b passes near the origin: look there too.
+        k_v = _refine_near_origin(p, g, k_v)
     target = g(k_v)
-    # Lowest k_w with the same violation: |W| is affine in k_w, so bisect from k_min.
+    v_term = math.hypot(p.c_x + k_v * p.d_x, p.c_y + k_v * p.d_y) / p.v_max
     k_w_opt = kw_min_w(k_v)
+    if v_term >= target:
+        # V sets the violation: prefer a k_w that meets the W limit, the lowest such.
+        kw = _lowest_kw(p, k_v, p.w_max * _MARGIN, with_v=False)
+        if kw is not None:
+            return _solution(p, k_v, kw, m + 1)
+    # Lowest k_w with the same violation: |W| is affine in k_w, so bisect from k_min.
     lo, hi = p.k_min, k_w_opt
     if violation(p, k_v, lo) > target:
         for _ in range(60):
@@ -493,7 +568,35 @@ def solve_fallback(p: GainProblem, kind: Literal["least_violation", "k_max"]) ->
         k_w = hi
     else:
         k_w = lo
-    return _solution(p, k_v, k_w, False, m + 1)
+    return _solution(p, k_v, k_w, m + 1)
+
+
+def _refine_near_origin(p: GainProblem, g: Callable[[float], float], k_v: float) -> float:
+    """A better k_v for the violation g near k0, where b passes closest to the origin and θez
+    turns fastest (a dip narrower than the scan's cells); k_v itself when none is better."""
+    dd = p.d_x * p.d_x + p.d_y * p.d_y
+    if dd == 0.0:
+        return k_v
+    k0 = -(p.c_x * p.d_x + p.c_y * p.d_y) / dd
+    if not p.k_min < k0 < p.k_max:
+        return k_v
+    g_best = g(k_v)
+    pts = [k0]
+    for side in (-1.0, 1.0):
+        far = (p.k_max - k0) if side > 0 else (k0 - p.k_min)
+        dist = far * 1e-12
+        while dist < far:
+            pts.append(k0 + side * dist)
+            dist *= 10.0
+    pts.sort()
+    gs = [g(k) for k in pts]
+    i = min(range(len(pts)), key=gs.__getitem__)
+    if gs[i] < g_best * (1.0 - 1e-12):
+        lo, hi = pts[max(0, i - 1)], pts[min(len(pts) - 1, i + 1)]
+        k_r = _golden(g, lo, hi, tol=1e-15)
+        k_c = k_r if g(k_r) < gs[i] else pts[i]
+        return k_c
+    return k_v
 
 
 def solve_slsqp(
@@ -508,7 +611,12 @@ def solve_slsqp(
     tightened by 1e-9 (relative) because SLSQP ends on a binding constraint to within about
     1e-10, on either side. With ``multistart`` extra starts on a grid of the box, the best
     feasible local optimum is kept. A result counts as feasible when it meets both true
-    limits on evaluation.
+    limits on evaluation (:func:`meets_limits`).
+
+    When no start gives a feasible point, SLSQP is retried from the fixed :data:`COLD_STARTS`.
+    If those fail too, the verdict is checked by :func:`solve_exact`: when it exhibits a
+    feasible point the result is ``solver_failure=True`` (the fallback gains are returned, as a
+    failed solve gives them), otherwise the sample is infeasible.
     """
     import numpy as np
     from scipy.optimize import minimize
@@ -533,33 +641,43 @@ def solve_slsqp(
         {"type": "ineq", "fun": cons_w_lo},
     ]
     bounds = [(p.k_min, p.k_max), (p.k_min, p.k_max)]
+    best: tuple[float, float, float] | None = None
+    iters = 0
+
+    def run(starts: list[tuple[float, float]]) -> None:
+        nonlocal best, iters
+        for s in starts:
+            res = minimize(
+                lambda k: float(k[0] * k[0] + k[1] * k[1]),
+                np.array(s, dtype=float),
+                jac=lambda k: 2.0 * k,
+                method="SLSQP",
+                bounds=bounds,
+                constraints=constraints,
+                options={"ftol": 1e-12, "maxiter": 100},
+            )
+            iters += int(getattr(res, "nit", 0))  # no .nit when k_min == k_max fixes both gains
+            kv = min(p.k_max, max(p.k_min, float(res.x[0])))
+            kw = min(p.k_max, max(p.k_min, float(res.x[1])))
+            if _ok(p, kv, kw):
+                f = kv * kv + kw * kw
+                if best is None or f < best[0]:
+                    best = (f, kv, kw)
+
     starts = [warm if warm is not None else (p.k_max, p.k_max)]
     if multistart:
         g = max(2, int(math.ceil(math.sqrt(multistart))))
         lin = [p.k_min + (p.k_max - p.k_min) * i / (g - 1) for i in range(g)]
         grid = [(a, b) for a in lin for b in lin]
         starts += grid[:multistart]
-    best: tuple[float, float, float] | None = None
-    iters = 0
-    for s in starts:
-        res = minimize(
-            lambda k: float(k[0] * k[0] + k[1] * k[1]),
-            np.array(s, dtype=float),
-            jac=lambda k: 2.0 * k,
-            method="SLSQP",
-            bounds=bounds,
-            constraints=constraints,
-            options={"ftol": 1e-12, "maxiter": 100},
-        )
-        iters += int(getattr(res, "nit", 0))  # no .nit when k_min == k_max fixes both gains
-        kv = min(p.k_max, max(p.k_min, float(res.x[0])))
-        kw = min(p.k_max, max(p.k_min, float(res.x[1])))
-        v, w, _ = evaluate(p, kv, kw)
-        if v <= p.v_max and abs(w) <= p.w_max:
-            f = kv * kv + kw * kw
-            if best is None or f < best[0]:
-                best = (f, kv, kw)
+    run(starts)
     if best is None:
-        sol = solve_fallback(p, fallback)
-        return GainSolution(sol.k_v, sol.k_w, sol.v, sol.w, sol.theta_ez, False, iters)
-    return _solution(p, best[1], best[2], True, iters)
+        span = p.k_max - p.k_min
+        cold = [(p.k_min + fv * span, p.k_min + fw * span) for fv, fw in COLD_STARTS]
+        run([s for s in dict.fromkeys(cold) if s not in starts])
+    if best is not None:
+        return _solution(p, best[1], best[2], iters)
+    # No start found a feasible point: only a certificate may call the sample infeasible.
+    exact = solve_exact(p)
+    sol = exact if not exact.feasible and fallback == "least_violation" else solve_fallback(p, fallback)
+    return GainSolution(sol.k_v, sol.k_w, sol.v, sol.w, sol.theta_ez, sol.feasible, iters, exact.feasible)

@@ -164,7 +164,11 @@ CONTROL_FIELDS: _FieldTable = (
     ("feasible", "feasible", "boolean", "the gain NLP had a feasible point"),
     ("clipped", "clipped", "boolean", "the command was clipped to the limits"),
     ("iterations", "iterations", "integer", "solver iterations at this sample"),
+    ("solver_failure", "solver_failure", "boolean",
+     "the solver found no feasible point although the exact solver exhibits one (not infeasible)"),
 )
+# Fields added after the first logs were written, with the value a log without them means.
+_ADDED_FIELDS: dict[str, Any] = {"solver_failure": False}
 TRACKING_ERROR_FIELDS: _FieldTable = (
     ("e_x", "e_x", "number", "x_ref - x, m"),
     ("e_y", "e_y", "number", "y_ref - y, m"),
@@ -659,7 +663,7 @@ class TraceLogWriter:
         trail_pose = _Template.of(_pose_slots(""))
         robot_path = _Template.of({"timestamp": _STAMP_SLOTS, "frame_id": WORLD_FRAME, "poses": _slot("poses")})
         path_id, log_id = ids[ROBOT_PATH], ids[LOG]
-        counts = {"infeasible": 0, "clipped": 0}
+        counts = {"infeasible": 0, "clipped": 0, "solver_failures": 0}
         was_clipped = False
         for start in range(0, n_total, _BLOCK):
             stop = min(start + _BLOCK, n_total)
@@ -696,6 +700,13 @@ class TraceLogWriter:
                     path_msg = robot_path.format(poses=poses, sec=texts["sec"][i], nsec=texts["nsec"][i])
                     batch.append((path_id, t_ns, n, path_msg))
                 feasible, clipped = values["feasible"][i], values["clipped"][i]
+                if values["solver_failure"][i]:
+                    counts["solver_failures"] += 1
+                    batch.append((log_id, t_ns, n, _dumps(_log(_stamp(t_ns), 3, ch.prefix, (
+                        f"solver failure at t = {values['t'][i]:.6g} s: {exp.controller.variant} found no "
+                        f"feasible (k_v, k_w) although the exact solver exhibits one; fallback gains used, "
+                        f"k_v = {values['k_v'][i]:.6g}, k_w = {values['k_w'][i]:.6g}"
+                    )))))
                 if not feasible or clipped:
                     t, v_cmd, w_cmd = values["t"][i], values["v_cmd"][i], values["w_cmd"][i]
                     if not feasible:
@@ -716,7 +727,7 @@ class TraceLogWriter:
                 if n == last:
                     batch.append((log_id, t_ns, n, _dumps(_log(_stamp(t_ns), 2, ch.prefix, (
                         f"end: {n_total} samples, {counts['infeasible']} infeasible, "
-                        f"{counts['clipped']} clipped"
+                        f"{counts['clipped']} clipped, {counts['solver_failures']} solver failures"
                     )))))
                 yield t_ns, index, batch
 
@@ -890,7 +901,7 @@ def read_trace(path: str | Path, prefix: str = "") -> Trace:
                     raise LogError(f"{path}: {channel.topic} has sample {n}, outside 0..{n_total - 1}")
                 body = json.loads(message.data)
                 for fname, attr, _t, _d in _READ_BACK[topic]:
-                    arrays[attr][n] = body[fname]
+                    arrays[attr][n] = body[fname] if fname in body else _ADDED_FIELDS[fname]
                 seen[topic][n] = True
         except TrapctlError:
             raise

@@ -50,7 +50,8 @@ def compute_metrics(trace: Trace, *, steady_window: float = 30.0) -> dict[str, A
     Keys: ise (eq. 28, m²·s), iae (T0·Σ‖e‖, m·s), rmse (m), ``enter_<band>_s`` and
     ``settle_<band>_s`` for the bands 0.05 m and 0.01 m (s, None if never), steady_state_max_error
     (max ‖e‖ over the last ``steady_window`` s, m), max_abs_v, max_abs_w (applied), samples,
-    samples_at_limit, clipped_samples, infeasible_samples; max_abs_v_robot / max_abs_w_robot (the
+    samples_at_limit, clipped_samples, infeasible_samples (no feasible gains exist),
+    solver_failures (the solver found none although they exist); max_abs_v_robot / max_abs_w_robot (the
     robot's achieved velocities) and the reference's admissibility (``reference_*``).
     """
     exp = trace.experiment
@@ -86,6 +87,8 @@ def compute_metrics(trace: Trace, *, steady_window: float = 30.0) -> dict[str, A
     out["samples_at_limit"] = int(np.count_nonzero(at_limit))
     out["clipped_samples"] = int(np.count_nonzero(trace.clipped))
     out["infeasible_samples"] = int(np.count_nonzero(~trace.feasible))
+    # The solver missed a feasible point the exact solver exhibits (SLSQP): not infeasibility.
+    out["solver_failures"] = int(np.count_nonzero(trace.solver_failure))
     adm = reference_admissibility(trace)
     out["reference_max_v"] = adm.max_v
     out["reference_max_abs_w"] = adm.max_abs_w

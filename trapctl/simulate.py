@@ -57,7 +57,7 @@ def simulate(experiment: Experiment, *, progress: Progress | None = None, every:
     cols: dict[str, list] = {k: [] for k in (
         "x", "y", "theta", "x_meas", "y_meas", "theta_meas", "v_cmd", "w_cmd", "v", "w",
         "v_robot", "w_robot", "k_v", "k_w", "theta_ez", "feasible", "clipped", "iterations",
-        "solve_time",
+        "solve_time", "solver_failure",
     )}
     ap = {k: lst.append for k, lst in cols.items()}
     for n in range(N + 1):
@@ -78,6 +78,7 @@ def simulate(experiment: Experiment, *, progress: Progress | None = None, every:
         ap["k_v"](cmd.k_v); ap["k_w"](cmd.k_w); ap["theta_ez"](cmd.theta_ez)
         ap["feasible"](cmd.feasible); ap["clipped"](v != cmd.v or w != cmd.w)
         ap["iterations"](cmd.iterations); ap["solve_time"](cmd.solve_time)
+        ap["solver_failure"](cmd.solver_failure)
         if n < N:
             plant.step(v, w)
         if progress is not None and (n % every == 0 or n == N):
@@ -87,6 +88,7 @@ def simulate(experiment: Experiment, *, progress: Progress | None = None, every:
     arr["feasible"] = np.asarray(cols["feasible"], dtype=bool)
     arr["clipped"] = np.asarray(cols["clipped"], dtype=bool)
     arr["iterations"] = np.asarray(cols["iterations"], dtype=np.int64)
+    arr["solver_failure"] = np.asarray(cols["solver_failure"], dtype=bool)
     return Trace(
         experiment=experiment,
         t=ref.t[: N + 1].copy(),

@@ -39,6 +39,8 @@ class Trace:
     clipped : the command was clipped to the limits
     iterations : solver iterations at n (0 when no solver runs)
     solve_time : wall-clock seconds spent choosing the gains (not reproducible; never logged)
+    solver_failure : the solver found no feasible point although the NLP has one (certified by
+        the exact solver; SLSQP only): counted apart from infeasible samples
     """
 
     experiment: Experiment
@@ -67,6 +69,7 @@ class Trace:
     clipped: BoolArray
     iterations: IntArray
     solve_time: FloatArray
+    solver_failure: BoolArray
 
     def __len__(self) -> int:
         return int(self.t.shape[0])

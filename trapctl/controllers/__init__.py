@@ -24,7 +24,9 @@ class Command:
 
     ``k_v``, ``k_w``: gains used (0.0 where the law has none); ``theta_ez``: the heading the
     law steers to (θez,n+1 for the trapezoidal family), rad; ``feasible``: the gain NLP had a
-    feasible point; ``iterations``: solver iterations; ``solve_time``: wall seconds choosing gains.
+    feasible point; ``iterations``: solver iterations; ``solve_time``: wall seconds choosing gains;
+    ``solver_failure``: the solver found no feasible point although the NLP has one (certified by
+    the exact solver), so the sample is not counted as infeasible.
     """
 
     v: float
@@ -35,6 +37,7 @@ class Command:
     feasible: bool = True
     iterations: int = 0
     solve_time: float = 0.0
+    solver_failure: bool = False
 
 
 class Controller(Protocol):

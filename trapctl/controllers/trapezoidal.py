@@ -96,7 +96,9 @@ class TrapezoidalController:
                 sol = solve_slsqp(p, self._warm, self._multistart, self._fallback)
             dt = time.perf_counter() - t0
             self._warm = (sol.k_v, sol.k_w)
-            cmd = Command(sol.v, sol.w, sol.k_v, sol.k_w, sol.theta_ez, sol.feasible, sol.iterations, dt)
+            # feasible: the NLP has a feasible point (a solver failure is not an infeasible sample)
+            cmd = Command(sol.v, sol.w, sol.k_v, sol.k_w, sol.theta_ez, sol.feasible or sol.solver_failure,
+                          sol.iterations, dt, sol.solver_failure)
         self._theta_ez_prev = cmd.theta_ez
         return cmd
 
