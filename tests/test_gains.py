@@ -182,3 +182,123 @@ def test_evaluate_matches_grid_formula() -> None:
         V, W = grid_eval(p, np.array([kv]), np.array([kw]))
         assert v == pytest.approx(float(V[0]), rel=1e-13, abs=1e-13)
         assert w == pytest.approx(float(W[0, 0]), rel=1e-12, abs=1e-11)
+
+
+# --- issue 10: the defects, each as a regression --------------------------------------------
+
+
+def test_near_origin_optimum_is_not_missed() -> None:
+    """Defect 1: b(k_v) passes ~1e-5 from the origin, where θez turns by almost π within a
+    sliver of k_v. The old solver placed k_w there with one formula for θez and checked it with
+    another, rejected every candidate and returned objective 1.8686 (the 2,000² grid's best
+    too: it cannot see the sliver); the sliver holds 1.7712, exhibited and checked here by an
+    independent evaluation of the law."""
+    from test_gains_properties import check, law, tolerances
+
+    p = GainProblem(36.46963569737406, 10.56815334900539, -38.710201666832766, -11.217423580351973,
+                    -0.8109148777455963, -0.7020546526315576, 0.1, 0.55, 9.857421111210337, 0.94, 0.999)
+    check(p)  # never worse than the grid, and its point meets the limits
+    sol = solve_exact(p)
+    assert sol.feasible and sol.k_v**2 + sol.k_w**2 < 1.78
+    tol_v, tol_w = tolerances(p)
+    V, W, _ = law(p, np.array([sol.k_v]), np.array([sol.k_w]))
+    assert V[0] <= p.v_max + tol_v and abs(W[0, 0]) <= p.w_max + tol_w
+
+
+def test_feasible_means_meets_both_limits_on_every_path() -> None:
+    """Defect 2: the least-violation point of a feasible problem meets both limits, and says so."""
+    rng = np.random.default_rng(5)
+    for p in random_problems(rng, 200):
+        for sol in (solve_exact(p), solve_fallback(p, "least_violation"), solve_fallback(p, "k_max")):
+            V, W = grid_eval(p, np.array([sol.k_v]), np.array([sol.k_w]))
+            meets = bool(V[0] <= p.v_max and abs(W[0, 0]) <= p.w_max)
+            assert sol.feasible == meets, (p, sol)
+        if solve_exact(p).feasible:
+            assert solve_fallback(p, "least_violation").feasible  # violation <= 1 exists
+
+
+def test_least_violation_prefers_meeting_the_other_limit() -> None:
+    """Defect 4: V sets the violation (|b| >= 3.6 > V_max over the whole box); among the gains
+    of least violation the one meeting |W| <= W_max with the lowest objective is chosen (the
+    old rule took k_w = k_min and sent |W| = 0.62 > W_max)."""
+    p = GainProblem(2.7, -0.15, 0.96, 0.95, 0.0, 0.16, 0.1, 0.55, 0.5, 0.94, 0.999)
+    kv = np.linspace(p.k_min, p.k_max, 2001)
+    kw = np.linspace(p.k_min, p.k_max, 20001)
+    V, _ = grid_eval(p, kv, kw[:1])
+    _, W = grid_eval(p, kv[:1], kw)  # the row k_v = k_min
+    assert V.min() > p.v_max  # infeasible, V-dominated everywhere
+    sol = solve_fallback(p, "least_violation")
+    assert not sol.feasible and solve_exact(p) == sol
+    # least max-violation: V's minimum over the box (at k_min, where |b| is least)
+    assert sol.k_v == p.k_min and sol.v / p.v_max == pytest.approx(V.min() / p.v_max, rel=1e-12)
+    # meets the W limit, at the lowest k_w that does (the grid's, to its resolution)
+    assert abs(sol.w) <= p.w_max
+    ok_row = np.abs(W[0]) <= p.w_max
+    assert ok_row.any() and not np.abs(grid_eval(p, kv[:1], kw[:1])[1][0, 0]) <= p.w_max
+    assert sol.k_w == pytest.approx(float(kw[np.argmax(ok_row)]), abs=2 * (kw[1] - kw[0]))
+
+
+def meets(p: GainProblem, sol) -> bool:  # type: ignore[no-untyped-def]
+    V, W = grid_eval(p, np.array([sol.k_v]), np.array([sol.k_w]))
+    return bool(V[0] <= p.v_max and abs(W[0, 0]) <= p.w_max)
+
+
+def test_slsqp_failure_is_reported_not_counted_infeasible() -> None:
+    """A sliver SLSQP cannot find (b passes 5e-8 from the origin): the exact solver exhibits a
+    feasible point, so the result is a solver failure, not an infeasible sample."""
+    p = GainProblem(1.236061349279012, -3.243941901676267, -1.2517138636809455, 3.2850204978684028,
+                    3.217467057171548, 3.272383133919549, 0.1, 0.55, 0.13250828207589208, 0.94, 0.999)
+    ex = solve_exact(p)
+    assert ex.feasible and meets(p, ex)
+    sq = solve_slsqp(p, warm=None)
+    assert sq.solver_failure
+    assert sq.feasible == meets(p, sq)
+    # a truly infeasible sample (a square corner) is not a solver failure
+    corner = GainProblem(6.0, 6.0, 0.0, 0.0, 0.0, 0.0, 0.1, 0.55, 0.5, 0.94, 0.999)
+    sq = solve_slsqp(corner, warm=None)
+    assert not sq.feasible and not sq.solver_failure
+
+
+def _exact_vs_slsqp_run(scenario: str, model: str, duration: float, warm_only: bool = False) -> tuple[int, int, int]:
+    """Every sample of a C1 SLSQP run against the exact solver on the same problem; returns
+    (samples feasible for both, infeasible samples, samples the cold starts rescued)."""
+    tr = simulate(paper_experiment(scenario, model=model, duration=duration,
+                                   controller={"variant": "c1", "solver": "slsqp"}))
+    assert not tr.solver_failure.any(), f"{scenario}/{model}: SLSQP failures at {np.flatnonzero(tr.solver_failure)}"
+    both = rescued = 0
+    for n, p in enumerate(problems_from_trace(tr)):
+        ex = solve_exact(p)
+        if warm_only and ex.feasible:
+            warm = None if n == 0 else (float(tr.k_v[n - 1]), float(tr.k_w[n - 1]))
+            if solve_slsqp(p, warm, cold_starts=False).solver_failure:
+                rescued += 1  # the run itself solved it: only the cold starts can have
+        assert bool(tr.feasible[n]) == ex.feasible, f"{scenario}/{model} n={n}: slsqp {tr.feasible[n]}, exact {ex.feasible}"
+        if ex.feasible:
+            both += 1
+            f_sq = float(tr.k_v[n] ** 2 + tr.k_w[n] ** 2)
+            f_ex = ex.k_v**2 + ex.k_w**2
+            assert f_ex <= f_sq + 1e-9, f"{scenario}/{model} n={n}: exact worse"
+            assert abs(f_sq - f_ex) <= 1e-6, f"{scenario}/{model} n={n}: slsqp {f_sq!r} vs exact {f_ex!r}"
+    return both, int(np.count_nonzero(~tr.feasible)), rescued
+
+
+def test_slsqp_agrees_with_exact_on_the_square_corners() -> None:
+    """Defect 3: on the square, warm-only SLSQP counted 104 infeasible samples against 18 for
+    exact (90 s, kinematic). With the cold starts every verdict and optimum agrees."""
+    both, infeasible, _ = _exact_vs_slsqp_run("square", "kinematic", 20.0)
+    assert both > 100 and infeasible >= 2
+
+
+def test_slsqp_cold_starts_rescue_the_circles_start() -> None:
+    """On the r = 1.5 m circle (pioneer3at), warm-only SLSQP found no feasible point at n = 1
+    from the previous sample's gains, and the old code called the sample infeasible; the cold
+    starts find the optimum."""
+    both, infeasible, rescued = _exact_vs_slsqp_run("circle-r1.5", "pioneer3at", 2.0, warm_only=True)
+    assert both == 20 and infeasible == 0 and rescued >= 1  # problems_from_trace: n = 0 .. N − 1
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("model", ["kinematic", "pioneer3at"])
+@pytest.mark.parametrize("scenario", list(PAPER_SCENARIOS))
+def test_slsqp_agrees_with_exact_on_every_paper_sample(scenario: str, model: str) -> None:
+    _exact_vs_slsqp_run(scenario, model, 90.0)

@@ -469,3 +469,77 @@ def test_log_info_scans_a_log_without_summary_section(tmp_path: Path) -> None:
     info = mcaplog.log_info(path)
     assert info["topics"] == {"/a": {"schema": "s", "messages": 3}}
     assert (info["messages"], info["start_ns"], info["end_ns"]) == (3, 0, 20)
+
+
+# --- solver failures (issue 10): logged, read back, and absent from older logs -----------------
+
+
+def _solver_failure_trace() -> Trace:
+    """A real C1 run with a few samples marked as solver failures."""
+    import dataclasses
+
+    from trapctl.simulate import simulate
+
+    exp = parse_spec({"name": "sf", "duration": 2.0, "controller": {"variant": "c1"}})
+    tr = simulate(exp)
+    flags = np.zeros(len(tr), dtype=bool)
+    flags[[3, 4, 11]] = True
+    return dataclasses.replace(tr, solver_failure=flags)
+
+
+def test_solver_failures_recomputed_from_the_log_equal_summary_json(tmp_path: Path) -> None:
+    from trapctl.runs import LOG_FILE, SUMMARY_FILE, build_summary, write_run
+
+    tr = _solver_failure_trace()
+    summary = write_run(tmp_path, tr)
+    assert summary["solver_failures"] == 3
+    stored = json.loads((tmp_path / SUMMARY_FILE).read_text("utf-8"))
+    back = mcaplog.read_trace(tmp_path / LOG_FILE)
+    assert same_bits(back.solver_failure, tr.solver_failure)
+    assert build_summary(back) == stored  # what `trapctl inspect` compares
+    events = [json.loads(m.data)["message"] for _s, _c, m in messages(tmp_path / LOG_FILE, topics=["/log"])]
+    assert sum(e.startswith("solver failure at t = ") for e in events) == 3
+    assert events[-1].endswith(", 3 solver failures")
+
+
+def test_a_log_without_the_solver_failure_field_reads_as_no_failure(tmp_path: Path) -> None:
+    """Logs written before the field existed: rebuilt here with the mcap library alone, the
+    /control schema and messages without ``solver_failure``."""
+    from mcap.writer import CompressionType, Writer
+
+    tr = _solver_failure_trace()
+    new = tmp_path / "new.mcap"
+    mcaplog.write_trace(tr, new)
+    old = tmp_path / "old.mcap"
+    with open(new, "rb") as f_in, open(old, "wb") as f_out:
+        reader = make_reader(f_in)
+        w = Writer(f_out, compression=CompressionType.ZSTD)
+        w.start()
+        schema_ids: dict[int, int] = {}
+        channel_ids: dict[int, int] = {}
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
+            if schema.id not in schema_ids:
+                data = json.loads(schema.data)
+                if schema.name == "trapctl.Control":
+                    del data["properties"]["solver_failure"]
+                    data["required"].remove("solver_failure")
+                schema_ids[schema.id] = w.register_schema(schema.name, schema.encoding, json.dumps(data).encode())
+            if channel.id not in channel_ids:
+                channel_ids[channel.id] = w.register_channel(channel.topic, channel.message_encoding,
+                                                             schema_ids[schema.id], dict(channel.metadata))
+            body = message.data
+            if channel.topic == "/control":
+                obj = json.loads(body)
+                del obj["solver_failure"]
+                body = json.dumps(obj).encode()
+            w.add_message(channel_ids[channel.id], message.log_time, body, message.publish_time, message.sequence)
+        for record in reader.iter_metadata():
+            w.add_metadata(record.name, dict(record.metadata))
+        w.finish()
+    with open(old, "rb") as f:
+        assert all("solver_failure" not in json.loads(m.data) for _s, _c, m in make_reader(f).iter_messages(topics=["/control"]))
+    back = mcaplog.read_trace(old)
+    assert not back.solver_failure.any()
+    for name in TRACE_ARRAYS:
+        if name not in ("solver_failure", "solve_time"):
+            assert same_bits(getattr(back, name), getattr(tr, name)), name

@@ -604,6 +604,7 @@ def solve_slsqp(
     warm: tuple[float, float] | None = None,
     multistart: int = 0,
     fallback: Literal["least_violation", "k_max"] = "least_violation",
+    cold_starts: bool = True,
 ) -> GainSolution:
     """scipy.optimize SLSQP on the same NLP (the paper used MATLAB fmincon), warm-started.
 
@@ -613,7 +614,8 @@ def solve_slsqp(
     feasible local optimum is kept. A result counts as feasible when it meets both true
     limits on evaluation (:func:`meets_limits`).
 
-    When no start gives a feasible point, SLSQP is retried from the fixed :data:`COLD_STARTS`.
+    When no start gives a feasible point, SLSQP is retried from the fixed :data:`COLD_STARTS`
+    (``cold_starts=False`` skips them: the warm-only solver, for comparison).
     If those fail too, the verdict is checked by :func:`solve_exact`: when it exhibits a
     feasible point the result is ``solver_failure=True`` (the fallback gains are returned, as a
     failed solve gives them), otherwise the sample is infeasible.
@@ -671,7 +673,7 @@ def solve_slsqp(
         grid = [(a, b) for a in lin for b in lin]
         starts += grid[:multistart]
     run(starts)
-    if best is None:
+    if best is None and cold_starts:
         span = p.k_max - p.k_min
         cold = [(p.k_min + fv * span, p.k_min + fw * span) for fv, fw in COLD_STARTS]
         run([s for s in dict.fromkeys(cold) if s not in starts])
