@@ -72,6 +72,7 @@ def main() -> int:
     runs = record(args.duration)
     rows = {"active": {"exact": [], "slsqp": []}, "inactive": {"exact": [], "slsqp": []}}
     worse = []
+    failures = 0
     n_total = 0
     for name, probs in runs:
         warm = None
@@ -81,11 +82,12 @@ def main() -> int:
             te, ex = time_call(lambda: solve_exact(p), args.repeat)
             ts, sq = time_call(lambda: solve_slsqp(p, warm), 1)  # warm start: previous solution
             warm = (sq.k_v, sq.k_w)
+            failures += sq.solver_failure
             rows[kind]["exact"].append(te)
             rows[kind]["slsqp"].append(ts)
             f_ex, f_sq = ex.k_v**2 + ex.k_w**2, sq.k_v**2 + sq.k_w**2
-            if ex.feasible and (not sq.feasible or f_sq > f_ex + 1e-9):
-                worse.append((name, n, f_ex, f_sq if sq.feasible else None))
+            if ex.feasible and (sq.solver_failure or not sq.feasible or f_sq > f_ex + 1e-9):
+                worse.append((name, n, f_ex, None if sq.solver_failure or not sq.feasible else f_sq))
             if sq.feasible and not ex.feasible:
                 raise SystemExit(f"{name} n={n}: SLSQP feasible where exact is not — a bug")
             if ex.feasible and sq.feasible and f_ex > f_sq + 1e-9:
@@ -116,6 +118,8 @@ def main() -> int:
             print(f"  {label}: " + ", ".join(f"{k} {v}" for k, v in sorted(by_run.items())))
     for w in local[:10]:
         print(f"    {w[0]} n={w[1]}: exact {w[2]:.9f}, slsqp {w[3]:.9f} (+{w[3] - w[2]:.3g})")
+    print(f"SLSQP solver failures (no feasible point from the warm and cold starts, where exact has one): {failures}")
+    out["slsqp_solver_failures"] = failures
     out["slsqp_worse"] = [list(w) for w in worse]
     out["slsqp_no_feasible_point"] = len(no_point)
     out["slsqp_worse_local_optimum"] = len(local)

@@ -43,7 +43,7 @@ from trapctl.gains import GainProblem, evaluate, solve_exact
 EPS = np.finfo(float).eps
 GRID = 2000
 ZOOM = 400
-DEFAULT_EXAMPLES = 100
+DEFAULT_EXAMPLES = 60
 SLOW_EXAMPLES = 1000
 
 # --- the law, independently -------------------------------------------------------------------

@@ -138,10 +138,13 @@ def evaluate(p: GainProblem, k_v: float, k_w: float) -> tuple[float, float, floa
     bx = p.c_x + k_v * p.d_x
     by = p.c_y + k_v * p.d_y
     th = theta_ez_of(p, k_v)
+    return math.hypot(bx, by), _w_of(p, th, k_w), th
+
+
+def _w_of(p: GainProblem, th: float, k_w: float) -> float:
+    """W_n+1 of eq. (12) at θez,n+1 = th: the one formula, for :func:`evaluate` and the search."""
     prev = th if p.theta_ez_prev is None else p.theta_ez_prev
-    v = math.hypot(bx, by)
-    w = (2.0 / p.T0) * (th - k_w * (prev - p.theta) - p.theta) - (th - prev) / p.T0
-    return v, w, th
+    return (2.0 / p.T0) * (th - k_w * (prev - p.theta) - p.theta) - (th - prev) / p.T0
 
 
 def meets_limits(p: GainProblem, v: float, w: float) -> bool:
@@ -183,7 +186,7 @@ def _lowest_kw(p: GainProblem, k_v: float, wm: float, *, with_v: bool = True) ->
     bisection with the same test. None means no k_w works at this k_v. ``with_v=False``
     checks the W limit alone (the least-violation tie-break)."""
     if with_v and math.hypot(p.c_x + k_v * p.d_x, p.c_y + k_v * p.d_y) > p.v_max:
-        return None
+        return None  # V depends on k_v alone: the law's V, as evaluate computes it
     th = theta_ez_of(p, k_v)
     lo, hi = _kw_bounds(p, th, wm)
     lo, hi = max(p.k_min, lo), min(p.k_max, hi)
@@ -193,9 +196,8 @@ def _lowest_kw(p: GainProblem, k_v: float, wm: float, *, with_v: bool = True) ->
         if lo > hi:
             return None
 
-    def ok(k_w: float) -> bool:
-        v, w, _ = evaluate(p, k_v, k_w)
-        return (v <= p.v_max or not with_v) and abs(w) <= p.w_max
+    def ok(k_w: float) -> bool:  # evaluate(p, k_v, k_w) meets the limits (V checked above)
+        return abs(_w_of(p, th, k_w)) <= p.w_max
 
     if ok(lo):
         return lo
@@ -251,6 +253,7 @@ class _Best:
     f: float = math.inf
     k_v: float = math.nan
     k_w: float = math.nan
+    close: bool = False  # a search with the margin may have missed a point at the true limits
 
 
 def _take(best: _Best, k_v: float, k_w: float) -> None:
@@ -278,9 +281,9 @@ def solve_exact(p: GainProblem) -> GainSolution:
         return GainSolution(p.k_min, p.k_min, v, w, th, True, 1)
     best = _Best()
     iters = _search(p, best, _MARGIN)
-    if best.f == math.inf:
-        # A feasible set thinner than the margin (a V circle tangent to b(k_v), limits so small
-        # that rounding is larger than the margin): search again at the true limits.
+    if best.f == math.inf and best.close:
+        # A feasible set thinner than the margin (limits so small that rounding is larger than
+        # the margin, a window missed by a hair): search again at the true limits.
         iters += _search(p, best, 1.0)
     if best.f < math.inf:
         return _solution(p, best.k_v, best.k_w, iters)
@@ -306,6 +309,7 @@ def _search(p: GainProblem, best: _Best, margin: float) -> int:
         kw = _lowest_kw(p, a, wm)
         if kw is not None:
             _take(best, a, kw)
+        best.close = True
         return 1
     # arg b(k) = arg d + atan2(h, s(k)) with s affine and increasing in k, h constant: a
     # continuous, monotone angle along the whole line (h != 0); the unwrapped θez differs
@@ -361,6 +365,9 @@ def _search(p: GainProblem, best: _Best, margin: float) -> int:
             viol_a = t_a > bound if is_upper else t_a < bound
             viol_b = t_b > bound if is_upper else t_b < bound
             if viol_a and viol_b:
+                # missed: by a hair (the margin, or θez's rounding near the origin)?
+                if min(abs(t_a - bound), abs(t_b - bound)) <= 1e-7 * (1.0 + abs(bound)):
+                    best.close = True
                 ka, kb = 1.0, 0.0
                 break
             if viol_a or viol_b:
@@ -373,7 +380,10 @@ def _search(p: GainProblem, best: _Best, margin: float) -> int:
                     kb = kx
         if ka > kb:
             continue
-        _min_on_interval(p, best, ka, kb, B, wm, theta_piece, ref, k0, dn)
+        before = best.f
+        _min_on_interval(p, best, ka, kb, B, wm, theta_piece, ref, k0, abs(h) / dn)
+        if best.f == before == math.inf:
+            best.close = True  # a window the law did not confirm
         iters += 2
     return iters
 
@@ -401,10 +411,11 @@ def _min_on_interval(
     theta_piece: Callable[[float], float],
     ref: float,
     k0: float,
-    dn: float,
+    core: float,
 ) -> None:
     """Minimise k_v² + max(k_min, l(k_v))² on a W- and V-feasible interval [ka, kb], where l is
-    the lowest k_w meeting |W| <= wm (monotone in k_v on the piece)."""
+    the lowest k_w meeting |W| <= wm (monotone in k_v on the piece). b(k_v) passes closest to
+    the origin at k0, where θez turns by ~π over k0 ± core."""
     kmin = p.k_min
     first = p.theta_ez_prev is None
 
@@ -455,6 +466,7 @@ def _min_on_interval(
             kx = _bisect_theta(theta_piece, ka, kb, th_c)
         ke = kx
     cand(ke)
+    _polish_end(p, best, ke, kb, wm)
 
     def g(k: float) -> float:  # objective on [ka, ke]: l >= k_min there
         lk = l_of(k)
@@ -467,23 +479,15 @@ def _min_on_interval(
     if step <= 0.0:
         return
     ks = {ka + i * step for i in range(m)} | {ke}
-    t_a, t_e = theta_piece(ka), theta_piece(ke)
-    for i in range(1, m):
-        kt = _kv_at_angle(p, t_a + (t_e - t_a) * i / m)
-        if kt is not None and ka < kt < ke:
-            ks.add(kt)
-    for side in (-1.0, 1.0):
-        far = (ke - k0) if side > 0 else (k0 - ka)
-        if far <= 0.0:
-            continue
-        near = max(far * 1e-12, 1e-300)
-        ratio = (far / near) ** (1.0 / m)
-        dist = near
-        for _ in range(m):
-            kk = k0 + side * dist
-            if ka < kk < ke:
-                ks.add(kk)
-            dist *= ratio
+    # θez turns by most of its range within ±core of k0; when that is finer than the cells,
+    # add points uniform in θez and geometric in |k_v − k0| from core/4 outwards.
+    if core < step and ka - step < k0 < ke + step:
+        t_a, t_e = theta_piece(ka), theta_piece(ke)
+        for i in range(1, m):
+            kt = _kv_at_angle(p, t_a + (t_e - t_a) * i / m)
+            if kt is not None and ka < kt < ke:
+                ks.add(kt)
+        ks |= _geometric_around(k0, ka, ke, max(0.25 * core, 1e-12 * (ke - ka)), m)
     pts = sorted(ks)
     gs = [g(k) for k in pts]
     for i in range(1, len(pts) - 1):
@@ -491,6 +495,59 @@ def _min_on_interval(
             cand(_golden(g, pts[i - 1], pts[i + 1]))
     i_best = min(range(len(pts)), key=gs.__getitem__)
     cand(pts[i_best])
+
+
+def _geometric_around(k0: float, ka: float, ke: float, near: float, m: int) -> set[float]:
+    """Points of (ka, ke) at distances from k0 in geometric progression, m + 1 per side of k0,
+    from ``near`` (or the interval's nearest point) to its far end."""
+    out: set[float] = set()
+    for side in (-1.0, 1.0):
+        if side > 0:
+            d_lo, d_hi = max(near, ka - k0), ke - k0
+        else:
+            d_lo, d_hi = max(near, k0 - ke), k0 - ka
+        if d_hi <= d_lo:
+            continue
+        ratio = (d_hi / d_lo) ** (1.0 / m)
+        dist = d_lo
+        for _ in range(m + 1):
+            kk = k0 + side * dist
+            if ka < kk < ke:
+                out.add(kk)
+            dist *= ratio
+    return out
+
+
+def _polish_end(p: GainProblem, best: _Best, ke: float, kb: float, wm: float) -> None:
+    """The first k_v from ke on (within [ke, kb]) at which the law's own lowest k_w is k_min.
+
+    ke is where l(k_v) falls to k_min in closed form; when b is near the origin, θez turns so
+    fast that one ulp of k_v moves l by more than rounding, and the law's k_w at ke can sit
+    above k_min. Past ke the objective k_v² + k_min² grows by ulps only, so step up by
+    doubling ulps until the law gives k_min, then bisect back to the first such k_v."""
+    kw = _lowest_kw(p, ke, wm)
+    if kw is None or kw - p.k_min <= 1e-12:
+        return  # at k_min up to rounding: nothing to gain
+    ulp = math.ulp(ke)
+    lo, hi = 0, 1
+    while True:
+        kk = ke + hi * ulp
+        if kk > kb:
+            return
+        kw = _lowest_kw(p, kk, wm)
+        if kw is not None and kw <= p.k_min:
+            break
+        if hi >= 1 << 24:
+            return
+        lo, hi = hi, hi * 2
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        kw = _lowest_kw(p, ke + mid * ulp, wm)
+        if kw is not None and kw <= p.k_min:
+            hi = mid
+        else:
+            lo = mid
+    _take(best, ke + hi * ulp, p.k_min)
 
 
 _INVPHI = (math.sqrt(5.0) - 1.0) / 2.0
@@ -578,8 +635,9 @@ def _refine_near_origin(p: GainProblem, g: Callable[[float], float], k_v: float)
     if dd == 0.0:
         return k_v
     k0 = -(p.c_x * p.d_x + p.c_y * p.d_y) / dd
-    if not p.k_min < k0 < p.k_max:
-        return k_v
+    core = abs(p.c_x * p.d_y - p.c_y * p.d_x) / dd  # θez turns by ~π over k0 ± core
+    if not p.k_min < k0 < p.k_max or core >= (p.k_max - p.k_min) / 64:
+        return k_v  # no fast turn inside, or one the scan's cells resolve
     g_best = g(k_v)
     pts = [k0]
     for side in (-1.0, 1.0):
