@@ -248,10 +248,7 @@ def section_changes(run: dict[str, Any], startup: dict[str, Any]) -> str:
     help_cost = startup["rich_help_cost_s"]
     out += [f"- **`trapctl/cli.py`, `typer.Typer(..., rich_markup_mode=None)`:** plain Click help instead of rich panels "
             f"saves {help_cost * 1e3:.0f} ms of `trapctl --help` (measured with `TYPER_USE_RICH=0`). Not needed for the "
-            "0.3 s goal; a look-and-feel decision.",
-            "- **`trapctl/gains.py`, `_scan_first_sample` (m = 4,000):** the one dense n = 0 scan per run is a few ms, "
-            "a visible share of a fast kinematic run; a coarser scan (the edges are bisected and the best point "
-            "golden-refined anyway) would remove most of it, with the brute-force global-optimum tests kept green.", ""]
+            "0.3 s goal; a look-and-feel decision.", ""]
     return "\n".join(out)
 
 
