@@ -302,3 +302,22 @@ def test_slsqp_cold_starts_rescue_the_circles_start() -> None:
 @pytest.mark.parametrize("scenario", list(PAPER_SCENARIOS))
 def test_slsqp_agrees_with_exact_on_every_paper_sample(scenario: str, model: str) -> None:
     _exact_vs_slsqp_run(scenario, model, 90.0)
+
+
+def test_least_violation_w_dominated_tie_prefers_meeting_v() -> None:
+    """Defect 4, the other side: b(k_v) lies on a line through the origin, so θez and the W
+    violation are the same for every k_v; W sets the violation. Among those ties the gains meet
+    |V| <= V_max (from k_v = 0.8 on) at the lowest objective: k_v = 0.8, not k_min."""
+    p = GainProblem(-0.36, -0.48, 0.3, 0.4, 0.0, -1.0, 0.1, 0.2, 0.5, 0.5, 0.99)
+    kv = np.linspace(p.k_min, p.k_max, 4001)
+    kw = np.linspace(p.k_min, p.k_max, 4001)
+    V, W = grid_eval(p, kv, kw)
+    viol = np.maximum(V[:, None] / p.v_max, np.abs(W) / p.w_max)
+    least = float(viol.min())
+    assert least > 1.0  # infeasible
+    sol = solve_fallback(p, "least_violation")
+    assert not sol.feasible and solve_exact(p) == sol
+    assert max(sol.v / p.v_max, abs(sol.w) / p.w_max) <= least * (1 + 1e-9)
+    assert sol.v <= p.v_max  # meets the other limit
+    ties_meeting_v = kv[(viol.min(axis=1) <= least * (1 + 1e-9)) & (V <= p.v_max)]
+    assert sol.k_v == pytest.approx(float(ties_meeting_v.min()), abs=2 * (kv[1] - kv[0]))

@@ -613,6 +613,16 @@ def solve_fallback(p: GainProblem, kind: Literal["least_violation", "k_max"]) ->
         kw = _lowest_kw(p, k_v, p.w_max * _MARGIN, with_v=False)
         if kw is not None:
             return _solution(p, k_v, kw, m + 1)
+    elif v_term > 1.0:
+        # W sets it and V misses its limit: if the violation is flat in k_v (θez constant, b on
+        # a line through the origin), the nearest k_v meeting the V limit ties: prefer it.
+        a, b = _v_interval(p, p.v_max * _MARGIN)
+        if a <= b:
+            k_alt = a if k_v < a else b
+            v_alt = math.hypot(p.c_x + k_alt * p.d_x, p.c_y + k_alt * p.d_y)
+            if v_alt <= p.v_max and g(k_alt) <= target * (1.0 + 1e-12):  # a tie, up to rounding
+                k_v = k_alt
+                k_w_opt = kw_min_w(k_v)
     # Lowest k_w with the same violation: |W| is affine in k_w, so bisect from k_min.
     lo, hi = p.k_min, k_w_opt
     if violation(p, k_v, lo) > target:
