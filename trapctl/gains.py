@@ -419,8 +419,13 @@ def _min_on_interval(
     kmin = p.k_min
     first = p.theta_ez_prev is None
 
-    def l_of(k: float) -> float:  # the structure's l (smooth, for the search only)
-        return _kw_bounds(p, theta_piece(k), wm)[0]
+    def l_of(k: float) -> float:
+        # l from the law's own θez (theta_ez_of); the piece's continuous angle only where the
+        # law's unwrapping lands on the other branch (at a piece's end on the branch cut).
+        th = theta_ez_of(p, k)
+        if abs(th - theta_piece(k)) > 1.0:
+            th = theta_piece(k)
+        return _kw_bounds(p, th, wm)[0]
 
     k_mid = 0.5 * (ka + kb)
     found = [False]
@@ -465,8 +470,10 @@ def _min_on_interval(
         if kx is None or not (ka <= kx <= kb):
             kx = _bisect_theta(theta_piece, ka, kb, th_c)
         ke = kx
-    cand(ke)
-    _polish_end(p, best, ke, kb, wm)
+        cand(ke)
+        _polish_end(p, best, ke, kb, wm)
+    else:
+        cand(ke)
 
     def g(k: float) -> float:  # objective on [ka, ke]: l >= k_min there
         lk = l_of(k)
