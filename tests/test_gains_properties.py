@@ -449,3 +449,24 @@ def test_exact_against_brute_force(family: str) -> None:
 @pytest.mark.parametrize("family", list(FAMILIES))
 def test_exact_against_brute_force_slow(family: str) -> None:
     _run(family, SLOW_EXAMPLES, full=True)
+
+
+# Problems the slow set found while the solver was written (each was once worse than the grid
+# or wrongly "infeasible"): b(k_v) within 1e-9 … 1e-7 of the origin, some with a box 6e-9 wide.
+KNOWN_HARD = [
+    GainProblem(-0.9400292480468749, -1e-08, 1.0, 0.0, -1.3207963267948966, -1.5707963267948966, 0.1, 0.55, 10.0,
+                0.94, 0.9401169921875),
+    GainProblem(-0.9400000598999999, 1e-07, 1.0, 0.0, 19.875, None, 0.1, 0.55, 1.0, 0.94, 0.9400000598999999),
+    GainProblem(-0.5078841666745804, 0.790982726259725, 0.5403023058681398, -0.8414709848078965, 0.0, None, 0.1,
+                0.55, 0.23713737056616552, 0.94, 0.94000000599),
+    GainProblem(-0.3628862599758031, 0.8671294957045192, 0.38604921372157586, -0.9224781865090107, 0.0, None, 0.1,
+                0.55, 0.23045993377341245, 0.94, 0.94000000599),
+    GainProblem(-0.5, 1e-05, 1.0, 0.0, 1.0, None, 0.1, 0.55, 1.0, 0.5, 0.74995),
+    GainProblem(-0.26930968194926197, 0.4212757947098164, 0.5403023058681398, -0.8414709848078965, 0.0, None, 0.1,
+                0.55, 0.01, 0.5, 0.74995),
+]
+
+
+@pytest.mark.parametrize("p", KNOWN_HARD, ids=range(len(KNOWN_HARD)))
+def test_known_hard_problems(p: GainProblem) -> None:
+    check(p, full=True)

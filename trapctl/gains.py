@@ -530,10 +530,10 @@ def _polish_end(p: GainProblem, best: _Best, ke: float, kb: float, wm: float) ->
 
     ke is where l(k_v) falls to k_min in closed form; when b is near the origin, θez turns so
     fast that one ulp of k_v moves l by more than rounding, and the law's k_w at ke can sit
-    above k_min. Past ke the objective k_v² + k_min² grows by ulps only, so step up by
+    above k_min (or, at the end of a sliver, ke can fall outside it). Past ke the objective k_v² + k_min² grows by ulps only, so step up by
     doubling ulps until the law gives k_min, then bisect back to the first such k_v."""
     kw = _lowest_kw(p, ke, wm)
-    if kw is None or kw - p.k_min <= 1e-12:
+    if kw is not None and kw - p.k_min <= 1e-12:
         return  # at k_min up to rounding: nothing to gain
     ulp = math.ulp(ke)
     lo, hi = 0, 1
