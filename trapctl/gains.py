@@ -475,8 +475,8 @@ def _min_on_interval(
     else:
         cand(ke)
 
-    def g(k: float) -> float:  # objective on [ka, ke]: l >= k_min there
-        lk = l_of(k)
+    def g(k: float) -> float:  # objective on [ka, ke] (l >= k_min there), smooth: the piece's
+        lk = _kw_bounds(p, theta_piece(k), wm)[0]  # angle; candidates go through the law
         return k * k + lk * lk
 
     # g is smooth but θez can turn fast (b near the origin): scan uniformly in k_v, uniformly
