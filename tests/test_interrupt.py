@@ -16,6 +16,7 @@ import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from typing import Any
 
 import pytest
 from typer.testing import CliRunner
@@ -32,6 +33,19 @@ trajectory: {type: circle, radius: 1.5, speed: 0.3}
 controller: {variant: c1}
 robot: {model: kinematic}
 """
+
+
+@pytest.fixture(autouse=True)
+def _sigint_reaches_the_children() -> Any:
+    """A shell starts background jobs (``pytest &``, ``nohup``) with SIGINT ignored, and the
+    children inherit that: Python then installs no KeyboardInterrupt handler and these tests'
+    Ctrl-C does nothing (each waits out its 60 s timeout). Restore the default for the runs."""
+    previous = signal.getsignal(signal.SIGINT)
+    if previous is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)  # exec() resets it to SIG_DFL
+    yield
+    if previous is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def env() -> dict[str, str]:
@@ -223,10 +237,10 @@ def test_ctrl_c_inside_exec_code_still_exits_130(tmp_path: Path) -> None:
     methods, so a Ctrl-C during any lazy import hits this (1 run in ~30 of the test above).
     Made deterministic here, through ``-m`` as ``python -m trapctl`` runs."""
     (tmp_path / "interrupted_trapctl.py").write_text(
-        "import trapctl.simulate, trapctl.cli\n"
+        "import trapctl.closedloop, trapctl.cli\n"
         "def interrupted(*a, **k):\n"
         "    exec('raise KeyboardInterrupt')\n"
-        "trapctl.simulate.simulate = interrupted\n"
+        "trapctl.closedloop.simulate = interrupted\n"
         "trapctl.cli.main()\n"
     )
     (tmp_path / "spec.yaml").write_text("duration: 1\nrobot: {model: kinematic}\n")

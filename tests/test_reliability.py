@@ -22,6 +22,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import types
 import typing
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
@@ -272,6 +273,12 @@ def bad_value(annotation: Any, metadata: tuple[Any, ...]) -> st.SearchStrategy[s
     """YAML text of a value the field must refuse, by its type."""
     annotation, metadata = unwrap(annotation, metadata)
     origin = typing.get_origin(annotation)
+    args = typing.get_args(annotation)
+    if origin in (typing.Union, types.UnionType) and type(None) in args:
+        # Optional (robot.dynamics: null means "the preset's"): the inner type's bad values
+        # but null, which is valid here.
+        (inner,) = [a for a in args if a is not type(None)]
+        return bad_value(inner, metadata).filter(lambda text: text.strip() not in ("null", "~"))
     if annotation in (int, float):
         return bad_number(annotation, metadata)
     if origin is Literal:
@@ -344,7 +351,9 @@ def bad_field_values(draw: st.DrawFn) -> BadSpec:
     spec = base_spec(leaf.tags)
     if draw(st.booleans()):
         return BadSpec(spec_text(set_path(spec, leaf.path, PLACEHOLDER), {PLACEHOLDER: bad}), (), (SPEC, leaf.dotted))
-    return BadSpec(spec_text(spec) if spec else b"name: x\n", ("--set", f"{leaf.dotted}={bad}"), (SPEC, leaf.dotted))
+    # Through --set, the error names the option, not the file (issue 9).
+    return BadSpec(spec_text(spec) if spec else b"name: x\n", ("--set", f"{leaf.dotted}={bad}"),
+                   (f"--set {leaf.dotted}=", leaf.dotted))
 
 
 @st.composite
@@ -580,9 +589,10 @@ SUBPROCESS_SAMPLE: list[tuple[str, bytes, list[str], list[str]]] = [
     ("binary", bytes(range(256)) * 4, [], ["spec.yaml", "UTF-8"]),
     ("huge", b"name: x\n" + b"#" * 1_500_000 + b"\n", [], ["spec.yaml", "too large"]),
     ("python tag", f"duration: !!python/object/apply:os.system ['touch {SENTINEL}']\n".encode(), [], ["spec.yaml:1", "python"]),
-    ("--set nan", b"name: x\n", ["--set", "limits.w_max=.NaN"], ["spec.yaml", "limits.w_max"]),
-    ("--set escape", b"name: x\n", ["--set", "name=../../outside"], ["spec.yaml", "name"]),
-    ("--seed negative", b"name: x\n", ["--seed", "-3"], ["spec.yaml", "seed"]),
+    # An error an option caused names the option, not the file (issue 9).
+    ("--set nan", b"name: x\n", ["--set", "limits.w_max=.NaN"], ["--set limits.w_max=.NaN: limits.w_max"]),
+    ("--set escape", b"name: x\n", ["--set", "name=../../outside"], ["--set name=../../outside: name"]),
+    ("--seed negative", b"name: x\n", ["--seed", "-3"], ["--seed -3: seed"]),
 ]
 
 
@@ -684,12 +694,12 @@ def test_the_message_stays_short_for_many_problems(tmp_path: Path) -> None:
 
 def test_an_internal_error_is_one_line_not_a_traceback(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     # The safety net of the CLI's one handler: a bug is still one line and exit code 1.
-    import trapctl.simulate
+    import trapctl.closedloop
 
     def broken(*args: object, **kwargs: object) -> None:
         raise ZeroDivisionError("float division by zero\n  in a place that should not divide")
 
-    monkeypatch.setattr(trapctl.simulate, "simulate", broken)
+    monkeypatch.setattr(trapctl.closedloop, "simulate", broken)
     r = invoke(["run", str(ROOT / "configs" / "circle.yaml"), "--set", "duration=1"], tmp_path)
     assert_one_line(r, 1, ["internal error", "ZeroDivisionError", "float division by zero", "report"])
     nothing_written(tmp_path)
@@ -913,7 +923,7 @@ def run_batch(variant: str, start: int, stop: int, max_duration: float, max_samp
     """
     from trapctl.mcaplog import read_trace, write_trace
     from trapctl.runs import build_summary
-    from trapctl.simulate import simulate
+    from trapctl.closedloop import simulate
 
     index = VARIANTS.index(variant)
     failures: list[str] = []
@@ -964,15 +974,26 @@ def run_scenarios(variant: str, count: int, max_duration: float, max_samples: in
             "redrawn": sum(p["redrawn"] for p in parts), "failures": [f for p in parts for f in p["failures"]]}
 
 
-# 10 000 experiments in the default run, split evenly over the variants (at least 1 000 each);
-# the slow test adds more, and longer runs. TRAPCTL_SCENARIOS=N scales the slow test to N short
+# 10 000 experiments in the slow set, split evenly over the variants (at least 1 000 each), and
+# the first 150 of each variant in the default run (the same generator, the same checks: the
+# property in a faster form; c1's NLP makes 1 000 of its experiments cost ~20 s on 2 cores).
+# The second slow test adds more, and longer runs. TRAPCTL_SCENARIOS=N scales it to N short
 # experiments per variant for a soak run (e.g. 100000 overnight).
 PER_VARIANT = max(1000, math.ceil(10_000 / len(VARIANTS)))
+FAST_PER_VARIANT = 150
 SLOW_PER_VARIANT = int(os.environ.get("TRAPCTL_SCENARIOS", "2000"))
 
 
 @pytest.mark.parametrize("variant", VARIANTS)
 def test_random_experiments_keep_the_limits_and_stay_finite(variant: str) -> None:
+    report = run_scenarios(variant, FAST_PER_VARIANT, max_duration=3.0, max_samples=60)
+    assert report["experiments"] == FAST_PER_VARIANT
+    assert report["failures"] == [], "\n".join(report["failures"])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_10000_random_experiments_keep_the_limits_and_stay_finite(variant: str) -> None:
     report = run_scenarios(variant, PER_VARIANT, max_duration=3.0, max_samples=60)
     assert report["experiments"] == PER_VARIANT
     assert report["failures"] == [], "\n".join(report["failures"])
@@ -1011,7 +1032,7 @@ def test_the_generator_covers_what_the_issue_lists() -> None:
 
 @pytest.mark.parametrize("k_bounds", [[0.32, 0.999999999], [0.3217020128753311, 0.999999999]])
 def test_c1_gains_stay_inside_the_box(k_bounds: list[float]) -> None:
-    from trapctl.simulate import simulate
+    from trapctl.closedloop import simulate
 
     # A reference 10x faster than v_max: every sample is infeasible and takes the fallback.
     exp = parse_spec({"duration": 1, "limits": {"v_max": 0.1}, "trajectory": {"type": "line", "speed": 1.0},
@@ -1022,7 +1043,7 @@ def test_c1_gains_stay_inside_the_box(k_bounds: list[float]) -> None:
 
 
 def test_c1_slsqp_with_equal_k_bounds() -> None:
-    from trapctl.simulate import simulate
+    from trapctl.closedloop import simulate
 
     exp = parse_spec({"duration": 1.0, "controller": {"variant": "c1", "solver": "slsqp", "k_bounds": [0.95, 0.95]},
                       "robot": {"model": "kinematic"}})
@@ -1236,19 +1257,21 @@ def run_measured(args: list[str], cwd: Path, timeout: float = 300) -> tuple[int,
     return p.returncode, p.stdout, p.stderr, rss
 
 
-def test_an_hour_of_circles_with_c1(tmp_path: Path) -> None:
+@pytest.mark.parametrize("minutes", [pytest.param(60, marks=pytest.mark.slow), 15])
+def test_an_hour_of_circles_with_c1(tmp_path: Path, minutes: int) -> None:
     """3 600 s, ~115 laps: θ passes ±π hundreds of times. No W spike, the error stays settled
-    (it does not creep up lap after lap), θ stays unwrapped, memory stays bounded."""
+    (it does not creep up lap after lap), θ stays unwrapped, memory stays bounded. The default
+    run checks the same on a quarter of an hour (~29 laps); the slow set, the hour."""
     from trapctl.mcaplog import read_trace
 
-    (tmp_path / SPEC).write_text(LONG)
+    (tmp_path / SPEC).write_text(LONG.replace("duration: 3600", f"duration: {minutes * 60}"))
     code, _out, err, rss = run_measured(["run", SPEC, "--out", "long", "-q"], tmp_path)
     assert code == 0, err
     assert rss < 250 * 2**20, f"peak RSS {rss / 2**20:.0f} MB"
     tr = read_trace(tmp_path / "long" / "run.mcap")
-    assert len(tr) == 36_001
+    assert len(tr) == minutes * 600 + 1
     laps = (tr.theta_ref[-1] - tr.theta_ref[0]) / (2 * math.pi)
-    assert laps > 100
+    assert laps > 100 * minutes / 60
     settled = tr.t >= 60.0
     # The circle needs W_ref = 0.2 rad/s: after settling, W follows it exactly — a wrap glitch
     # would be a spike of 2π/T0 ≈ 63 rad/s, clipped to the 0.5 rad/s limit.
@@ -1259,12 +1282,12 @@ def test_an_hour_of_circles_with_c1(tmp_path: Path) -> None:
     e = tr.e_norm
     first = e[(tr.t >= 60) & (tr.t < 600)].max()
     assert first < 1e-3
-    for start in range(600, 3600, 600):  # every later ten minutes: no worse than the first
-        window = e[(tr.t >= start) & (tr.t < start + 600)].max()
+    for start in range(600, minutes * 60, 300):  # every later five minutes: no worse than the first ten
+        window = e[(tr.t >= start) & (tr.t < start + 300)].max()
         assert window <= first * (1 + 1e-6) + 1e-12, (start, window, first)
     assert np.abs(tr.e_theta[settled]).max() < 1e-3
     # The heading is integrated, never wrapped: after ~115 laps it is ~720 rad, like θ_ref.
-    assert abs(tr.theta[-1] - tr.theta_ref[-1]) < 1e-3 and tr.theta_ref[-1] > 700
+    assert abs(tr.theta[-1] - tr.theta_ref[-1]) < 1e-3 and tr.theta_ref[-1] > 700 * minutes / 60
 
 
 # --- 6. no surprises from a spec -----------------------------------------------------------------

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, TypeVar
 
 import typer
+from typer.core import TyperArgument, TyperCommand, TyperGroup, TyperOption
 
 from trapctl import __version__
 from trapctl.errors import TrapctlError
@@ -32,10 +33,70 @@ EXIT_TERMINATED = 143  # 128 + SIGTERM
 EXIT_FAILED = 1
 EXIT_MISMATCH = 1
 
+class _Argument(TyperArgument):
+    """An argument shown by its metavar alone (``SPEC``), not with a type (``<path>``)."""
+
+    def display_type_rich(self, ctx: Any) -> str | None:
+        return None
+
+    def get_usage_pieces(self, ctx: Any) -> list[str]:
+        name = str(self.metavar) + ("…" if self.nargs != 1 else "")
+        return [name if self.required else f"[{name}]"]
+
+
+class _Command(TyperCommand):
+    """A command whose help reads like a Unix tool's: ``trapctl run [OPTIONS] SPEC``, options
+    with plain metavars (``PATH``, ``N``), flags with none, instead of Typer's ``{spec}``,
+    ``<bool>`` and ``<list[str]>``."""
+
+    def get_params(self, ctx: Any) -> list[Any]:
+        params = super().get_params(ctx)
+        for param in params:
+            _tidy(param, ctx)
+        return params
+
+
+def _tidy(param: Any, ctx: Any) -> None:
+    import re
+
+    if getattr(param, "help", None):  # rich reads "[default: x]" as markup and drops it: escape
+        param.help = re.sub(r"(?<!\\)\[", r"\\[", param.help)
+    if isinstance(param, TyperArgument):
+        if param.metavar is None:
+            param.metavar = str(param.name).upper()
+        if type(param) is TyperArgument:
+            param.__class__ = _Argument
+    elif isinstance(param, TyperOption) and param.metavar is None:
+        if param.is_flag or param.count:
+            param.metavar = ""  # a flag takes no value: show none
+        else:  # Typer's "<list[str]>" → "TEXT", "<int>" → "N", "<path>" → "PATH"
+            shown = getattr(param, "display_type", None)
+            label = str(shown(ctx) if shown else "value").strip("<>").removeprefix("list[").removesuffix("]")
+            param.metavar = {"str": "TEXT", "int": "N", "float": "X"}.get(label, label.upper())
+
+
+class _Group(TyperGroup):
+    """The ``trapctl`` group: every command it hands out (ours and any added later) gets the
+    help of :class:`_Command`."""
+
+    def get_command(self, ctx: Any, cmd_name: str) -> Any:
+        command = super().get_command(ctx, cmd_name)
+        if type(command) is TyperCommand:
+            command.__class__ = _Command
+        return command
+
+    def get_params(self, ctx: Any) -> list[Any]:
+        params = super().get_params(ctx)
+        for param in params:
+            _tidy(param, ctx)
+        return params
+
+
 app = typer.Typer(
     name="trapctl",
+    cls=_Group,
     no_args_is_help=True,
-    add_completion=False,
+    add_completion=True,
     pretty_exceptions_enable=False,
     context_settings={"help_option_names": ["-h", "--help"]},
 )
@@ -176,53 +237,74 @@ def _fmt(value: Any) -> str:
     return str(value)
 
 
-def _overrides(controller: str | None, seed: int | None, sets: list[str] | None) -> list[str]:
-    """--controller and --seed as --set overrides, so they are validated exactly like the file.
-    --controller comes first: ``--controller c2 --set controller.k_v=0.9`` works."""
-    out: list[str] = []
-    if controller is not None:
-        out.append("controller=" + json.dumps({"variant": controller}))  # JSON is YAML, safely quoted
+def _overrides(controller: str | None, seed: int | None, sets: list[str] | None) -> list[Any]:
+    """--controller and --seed as --set overrides, so they are validated exactly like the file,
+    each labelled with its option so that an error names it. --controller comes first:
+    ``--controller c2 --set controller.k_v=0.9`` works."""
+    out: list[Any] = []
+    if controller is not None:  # JSON is YAML, safely quoted
+        out.append((f"--controller {controller}", "controller.variant=" + json.dumps(controller)))
     if seed is not None:
-        out.append(f"seed={seed}")
-    return out + list(sets or [])
+        out.append((f"--seed {seed}", f"seed={seed}"))
+    return out + [(f"--set {s}", s) for s in sets or []]
 
 
 @app.command()
 @_handled
 def run(
-    spec: Annotated[Path, typer.Argument(help="YAML experiment spec.", show_default=False)],
+    spec: Annotated[Path, typer.Argument(metavar="SPEC", help="YAML experiment spec.", show_default=False)],
     controller: Annotated[
         str | None,
-        typer.Option("--controller", "-c", help="Replace the spec's controller with {variant: V}, e.g. c1, c2, c3, c4, euler or tanh."),
+        typer.Option("--controller", "-c", metavar="VARIANT", help="Switch the controller to variant c1, c2, c3, c4, euler or tanh (= --set controller.variant=V: its defaults, plus the spec's fields it shares)."),
     ] = None,
     out: Annotated[
         Path | None,
-        typer.Option("--out", "-o", help="Run folder to create \\[default: runs/<UTC time>-<name>-<controller>]."),
+        typer.Option("--out", "-o", metavar="DIR", help="Run folder to create \\[default: runs/<UTC time>-<name>-<controller>]."),
     ] = None,
     set_: Annotated[
         list[str] | None,
-        typer.Option("--set", "-s", help="Override a field: path.to.field=value (value in YAML); repeatable."),
+        typer.Option("--set", "-s", metavar="FIELD=VALUE", help="Override a field: path.to.field=value (value in YAML); repeatable."),
     ] = None,
-    seed: Annotated[int | None, typer.Option("--seed", help="Override the spec's seed.")] = None,
+    seed: Annotated[int | None, typer.Option("--seed", metavar="N", help="Override the spec's seed.")] = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar or table; print only the folder.")] = False,
     force: Annotated[bool, typer.Option("--force", "-f", help="Replace an existing --out run folder.")] = False,
+    live: Annotated[bool, typer.Option("--live", help="Serve the run to Foxglove over its WebSocket protocol while it runs (needs trapctl[live]).")] = False,
+    port: Annotated[int, typer.Option("--port", help="--live: TCP port (0 picks a free one).")] = 8765,
+    rate: Annotated[float, typer.Option("--rate", help="--live: simulated seconds per real second (0 = as fast as possible).")] = 1.0,
+    host: Annotated[str, typer.Option("--host", help="--live: address to bind; anything but loopback exposes the run to the network.")] = "127.0.0.1",
+    wait: Annotated[bool, typer.Option("--wait/--no-wait", help="--live: wait for a Foxglove client before streaming.")] = True,
 ) -> None:
     """Simulate a spec and write its run folder (spec.yaml, summary.json, run.mcap, timing.json).
 
+    With --live, Foxglove can watch the run as it happens: Open connection → Foxglove
+    WebSocket → ws://127.0.0.1:8765, then import the layout of `trapctl layout`.
+
     Example: trapctl run configs/circle.yaml --controller c2 --set duration=30
     """
-    from trapctl.runs import DEFAULT_ROOT, run_experiment
+    from trapctl.runs import DEFAULT_ROOT, override_tag, run_experiment
     from trapctl.spec import load_spec
 
-    experiment = load_spec(spec, _overrides(controller, seed, set_))
-    if quiet:
-        result = run_experiment(experiment, out=out, root=DEFAULT_ROOT, force=force)
+    if not live and (port, rate, host, wait) != (8765, 1.0, "127.0.0.1", True):
+        from trapctl.errors import SpecError
+
+        raise SpecError("--port, --rate, --host and --no-wait set up the live view; add --live")
+    overrides = _overrides(controller, seed, set_)
+    experiment = load_spec(spec, overrides)
+    tag = override_tag(overrides)  # the folder name says what --set/--seed changed
+    if quiet and not live:
+        result = run_experiment(experiment, out=out, root=DEFAULT_ROOT, force=force, tag=tag)
         typer.echo(str(result.path))
         return
     from rich.table import Table
 
     errors = _console(stderr=True)
-    if errors.is_terminal:  # a bar is noise in a log file or a pipe
+    if live:
+        result = _run_live(experiment, out=out, force=force, host=host, port=port, rate=rate, wait=wait,
+                           tag=tag)
+        if quiet:
+            typer.echo(str(result.path))
+            return
+    elif errors.is_terminal:  # a bar is noise in a log file or a pipe
         from rich.progress import (
             BarColumn,
             MofNCompleteColumn,
@@ -246,17 +328,18 @@ def run(
                 root=DEFAULT_ROOT,
                 force=force,
                 progress=lambda done, total: bar.update(task, completed=done, total=total),
+                tag=tag,
             )
     else:
-        result = run_experiment(experiment, out=out, root=DEFAULT_ROOT, force=force)
+        result = run_experiment(experiment, out=out, root=DEFAULT_ROOT, force=force, tag=tag)
     table = Table(title=f"{experiment.name} · {experiment.controller.variant}", title_justify="left")
     table.add_column("figure")
-    table.add_column("value", justify="right")
-    table.add_column("unit")
+    table.add_column("value", justify="right", no_wrap=True)
+    table.add_column("unit", no_wrap=True)
     for key, value in result.summary.items():
         table.add_row(key, _fmt(value), _unit(key))
     console = _console()
-    console.print(table)
+    _print_table(console, table)
     console.print(f"run folder: {result.path}", soft_wrap=True)
 
 
@@ -266,7 +349,7 @@ def run(
 @app.command()
 @_handled
 def validate(
-    specs: Annotated[list[Path], typer.Argument(help="YAML experiment specs.", show_default=False)],
+    specs: Annotated[list[Path], typer.Argument(metavar="SPEC", help="YAML experiment specs.", show_default=False)],
 ) -> None:
     """Check specs; print each resolved spec (every default filled in) or its errors.
 
@@ -320,9 +403,9 @@ def _same(a: Any, b: Any) -> bool:
 @_handled
 def inspect(
     target: Annotated[
-        Path, typer.Argument(help="A run folder or an .mcap log (a folder of runs: list them).", show_default=False)
+        Path, typer.Argument(metavar="TARGET", help="A run folder or an .mcap log (a folder of runs: list them).", show_default=False)
     ],
-    prefix: Annotated[str, typer.Option("--prefix", help="Topic prefix of the trace to read, e.g. /c1.")] = "",
+    prefix: Annotated[str, typer.Option("--prefix", metavar="PREFIX", help="Topic prefix of the trace to read, e.g. c1 or /c1 (default: every trace in the log).")] = "",
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON document instead of tables.")] = False,
 ) -> None:
     """Show a log's topics, counts, time range, and its summary recomputed from the log alone.
@@ -336,10 +419,12 @@ def inspect(
     Example: trapctl inspect runs/20250101-120000-circle-r1.5-c1
     """
     from trapctl.errors import LogError
-    from trapctl.mcaplog import SUMMARY_METADATA, log_info, read_metadata, read_trace
-    from trapctl.runs import LOG_FILE, PARTIAL_PREFIX, SUMMARY_FILE, build_summary
+    from trapctl.mcaplog import log_info, log_prefixes
+    from trapctl.runs import LOG_FILE, PARTIAL_PREFIX, SUMMARY_FILE
 
     log_path = target / LOG_FILE if target.is_dir() else target
+    if target.is_dir() and not log_path.exists() and (target / "compare.mcap").is_file():
+        log_path = target / "compare.mcap"  # a compare folder: its log, trace by trace
     summary_path = target / SUMMARY_FILE if target.is_dir() else target.with_name(SUMMARY_FILE)
     if target.is_dir() and target.name.startswith(PARTIAL_PREFIX):
         raise LogError(f"{target}: an unfinished run folder (the run was killed or is still "
@@ -348,6 +433,46 @@ def inspect(
         _list_runs(target, as_json)
         return
     info = log_info(log_path)
+    held = log_prefixes(log_path)
+    if prefix:
+        prefix = "/" + prefix.strip("/")  # --prefix c2, /c2 and /c2/ all mean /c2
+        if prefix not in held:
+            listed = ", ".join(p or "'' (a run's log)" for p in held) or "none"
+            raise LogError(f"--prefix {prefix}: {log_path} holds no trace under it; its prefixes: {listed}")
+        prefixes = [prefix]
+    else:
+        # A compare.mcap holds one trace per controller, each under its prefix: inspect each.
+        prefixes = [""] if "" in held or not held else held
+    reports = {p: _inspect_trace(log_path, summary_path, p) for p in prefixes}
+    mismatches = [f"{p} {k}".strip() for p, r in reports.items() for k in r["mismatches"]]
+    if as_json:
+        if len(reports) == 1:
+            doc = {"log": info, **next(iter(reports.values()))}
+        else:
+            doc = {"log": info, "prefixes": reports, "mismatches": mismatches}
+        typer.echo(json.dumps(doc, indent=2, sort_keys=True))
+    else:
+        console = _console()
+        _print_log(console, info)
+        if len(reports) > 1:
+            console.print(f"{len(reports)} traces, one per topic prefix: {', '.join(reports)} "
+                          f"(--prefix {prefixes[0].strip('/')} shows one)", soft_wrap=True)
+        for p, r in reports.items():
+            _print_figures(console, p, r)
+    if mismatches:
+        sources = sorted({r["stored_source"] for r in reports.values() if r["mismatches"]})
+        _err(f"error: {len(mismatches)} figure(s) differ between the log and {', '.join(sources)}: "
+             f"{', '.join(mismatches)}")
+        raise typer.Exit(EXIT_MISMATCH)
+
+
+def _inspect_trace(log_path: Path, summary_path: Path, prefix: str) -> dict[str, Any]:
+    """The summary of one trace of a log recomputed from the log alone, beside the stored one
+    (a run's summary.json, else the log's summary metadata for ``prefix``)."""
+    from trapctl.errors import LogError
+    from trapctl.mcaplog import SUMMARY_METADATA, read_metadata, read_trace
+    from trapctl.runs import build_summary
+
     recomputed = build_summary(read_trace(log_path, prefix))
     stored: dict[str, Any] | None
     if summary_path.is_file() and not prefix:
@@ -359,24 +484,15 @@ def inspect(
         if not isinstance(stored, dict):
             raise LogError(f"{summary_path}: not a JSON object")
     else:
-        source = f"{log_path} ({SUMMARY_METADATA} metadata)"
+        where = f"{SUMMARY_METADATA} metadata of {prefix}" if prefix else f"{SUMMARY_METADATA} metadata"
+        source = f"{log_path} ({where})"
         stored = read_metadata(log_path, SUMMARY_METADATA, prefix)
     keys = list(recomputed) + [k for k in (stored or {}) if k not in recomputed]
     mismatches = [
         k for k in keys
         if k not in _NOT_COMPARED and stored is not None and not _same(recomputed.get(k), stored.get(k))
     ]
-    if as_json:
-        typer.echo(json.dumps(
-            {"log": info, "recomputed": recomputed, "stored": stored, "stored_source": source,
-             "mismatches": mismatches},
-            indent=2, sort_keys=True,
-        ))
-    else:
-        _print_inspect(info, keys, recomputed, stored, source, mismatches)
-    if mismatches:
-        _err(f"error: {len(mismatches)} figure(s) differ between the log and {source}: {', '.join(mismatches)}")
-        raise typer.Exit(EXIT_MISMATCH)
+    return {"recomputed": recomputed, "stored": stored, "stored_source": source, "mismatches": mismatches}
 
 
 def _list_runs(folder: Path, as_json: bool) -> None:
@@ -403,7 +519,7 @@ def _list_runs(folder: Path, as_json: bool) -> None:
 @_handled
 def clean(
     runs_dir: Annotated[
-        Path, typer.Argument(help="The folder of run folders.", show_default=True)
+        Path, typer.Argument(metavar="RUNS_DIR", help="The folder of run folders.", show_default=True)
     ] = Path("runs"),
 ) -> None:
     """Remove the unfinished .partial-* folders that killed runs left; print each one removed.
@@ -426,13 +542,9 @@ def clean(
         typer.echo(f"nothing to clean in {runs_dir}")
 
 
-def _print_inspect(
-    info: dict[str, Any], keys: list[str], recomputed: dict[str, Any],
-    stored: dict[str, Any] | None, source: str, mismatches: list[str],
-) -> None:
+def _print_log(console: Console, info: dict[str, Any]) -> None:
     from rich.table import Table
 
-    console = _console()
     console.print(f"log: {info['path']}  ({info['library']})", soft_wrap=True)
     console.print(
         f"time: {info['start_ns'] / 1e9:g} s … {info['end_ns'] / 1e9:g} s "
@@ -441,41 +553,136 @@ def _print_inspect(
     topics = Table(title="topics", title_justify="left")
     topics.add_column("topic")
     topics.add_column("schema")
-    topics.add_column("messages", justify="right")
+    topics.add_column("messages", justify="right", no_wrap=True)
     for topic, entry in info["topics"].items():
         topics.add_row(topic, entry["schema"], str(entry["messages"]))
-    console.print(topics)
-    figures = Table(title=f"summary: recomputed from the log vs {source}", title_justify="left")
+    _print_table(console, topics)
+
+
+def _print_figures(console: Console, prefix: str, report: dict[str, Any]) -> None:
+    from rich.table import Table
+
+    recomputed, stored = report["recomputed"], report["stored"]
+    keys = list(recomputed) + [k for k in (stored or {}) if k not in recomputed]
+    head = f"{prefix}: summary" if prefix else "summary"
+    figures = Table(title=f"{head}: recomputed from the log vs {report['stored_source']}", title_justify="left")
     figures.add_column("figure")
-    figures.add_column("from log", justify="right")
-    figures.add_column("stored", justify="right")
-    figures.add_column("")
+    figures.add_column("from log", justify="right", no_wrap=True)
+    figures.add_column("stored", justify="right", no_wrap=True)
+    figures.add_column("", no_wrap=True)
     for key in keys:
-        mark = "—" if stored is None or key in _NOT_COMPARED else ("DIFFERS" if key in mismatches else "ok")
+        mark = "—" if stored is None or key in _NOT_COMPARED else ("DIFFERS" if key in report["mismatches"] else "ok")
         figures.add_row(key, _fmt(recomputed.get(key)), _fmt((stored or {}).get(key)), mark)
-    console.print(figures)
+    _print_table(console, figures)
 
 
 # --- compare, plot ---------------------------------------------------------------------
 
 
-def _print_rows(rows: list[dict[str, Any]], title: str) -> None:
+_FORMAT_OPTION = typer.Option(
+    "--format", metavar="png|svg|pdf", help="Figure file format.", show_default=True
+)
+_DPI_OPTION = typer.Option(
+    "--dpi", metavar="N", help="Resolution of the figures, dots per inch \\[default: 120].", show_default=False
+)
+
+
+def _figure_options(fig_format: str, dpi: float | None) -> tuple[str, float | None]:
+    """--format and --dpi, checked before any work starts."""
+    from trapctl.errors import SpecError
+
+    fmt = fig_format.strip().lower().lstrip(".")
+    if fmt not in ("png", "svg", "pdf"):
+        raise SpecError(f"--format {fig_format}: expected png, svg or pdf")
+    if dpi is not None and not (math.isfinite(dpi) and 10 <= dpi <= 2400):
+        raise SpecError(f"--dpi {dpi:g}: expected a resolution between 10 and 2400 dots per inch")
+    return fmt, dpi
+
+
+def _whole_width(table: Any) -> None:
+    """Make every no-wrap column of ``table`` at least as wide as its widest line (header
+    included), so rich can only wrap or fold the text columns, never cut a number to ``2.7…``."""
+    from rich.cells import cell_len
+
+    for column in table.columns:
+        if column.no_wrap:
+            texts = [str(column.header), *(str(c) for c in column.cells)]
+            column.min_width = max(cell_len(line) for t in texts for line in (t.splitlines() or [""]))
+        else:
+            column.overflow = "fold"
+
+
+def _needed_width(table: Any, console: Console) -> int:
+    """The narrowest width at which ``table`` prints with every cell whole (after
+    :func:`_whole_width`): the no-wrap columns at full width, text at its longest word."""
+    from rich.measure import Measurement
+
+    return Measurement.get(console, console.options.update_width(100_000), table).minimum
+
+
+def _print_table(console: Console, table: Any) -> None:
+    """Print ``table`` with no cell ever cut: where the console is too narrow for even its
+    narrowest layout, print it at the width it needs (the terminal wraps the long lines)
+    rather than with ``…`` in place of digits."""
+    _whole_width(table)
+    need = _needed_width(table, console)
+    if need > console.width:
+        width = console.width
+        console.width = need
+        try:
+            console.print(table)
+        finally:
+            console.width = width
+    else:
+        console.print(table)
+
+
+def _two_line_header(head: str, unit: str) -> str:
+    # "steady max ‖e‖" over "m" is 14 columns wide; "steady" / "max ‖e‖" / "m" is 7.
+    words = head.split()
+    if len(words) > 1:
+        cut = min(range(1, len(words)), key=lambda i: max(len(" ".join(words[:i])), len(" ".join(words[i:]))))
+        head = " ".join(words[:cut]) + "\n" + " ".join(words[cut:])
+    return f"{head}\n{unit}" if unit else head
+
+
+def _rows_table(rows: list[dict[str, Any]], title: str, columns: list[tuple[str, str, str]]) -> Any:
+    from rich import box
     from rich.table import Table
 
-    from trapctl.compare import COLUMNS
-
-    table = Table(title=title, title_justify="left")
-    table.add_column("rank", justify="right")
-    table.add_column("controller")
-    for _key, head, unit in COLUMNS:
-        table.add_column(f"{head}\n{unit}", justify="right")
+    # No vertical rules: three spaces between columns leave room for every number at 80.
+    table = Table(title=title, title_justify="left", box=box.SIMPLE_HEAD, show_edge=False,
+                  pad_edge=False)
+    table.add_column("rank", justify="right", no_wrap=True)
+    table.add_column("controller", no_wrap=True)
+    for key, head, unit in columns:
+        table.add_column(_two_line_header(head, unit or _unit(key)), justify="right", no_wrap=True)
     for r in rows:
-        table.add_row(str(r["rank"]), r["controller"],
-                      *(f"{r[k]:.4g}" if isinstance(r[k], float) else _fmt(r[k]) for k, _, _ in COLUMNS))
+        table.add_row(str(r["rank"]), str(r["controller"]),
+                      *(f"{r.get(k):.4g}" if isinstance(r.get(k), float) else _fmt(r.get(k)) for k, _, _ in columns))
+    return table
+
+
+def _print_rows(rows: list[dict[str, Any]], title: str, columns: str | None = None, wide: bool = False) -> None:
+    """The ranked comparison table. By default the columns of DEFAULT_COLUMNS, dropping the
+    last ones (and saying so) where the terminal is too narrow for them whole; ``--wide`` and
+    ``--columns`` show what was asked, at the width it needs."""
+    from trapctl.compare import select_columns
+
+    chosen = select_columns(rows, columns, wide)
     console = _console()
-    if not console.is_terminal:  # a pipe or a file: don't squeeze the table into 80 columns
-        console.width = 200
-    console.print(table)
+    table = _rows_table(rows, title, chosen)
+    hidden: list[str] = []
+    if columns is None and not wide:
+        _whole_width(table)
+        while len(chosen) > 1 and _needed_width(table, console) > console.width:
+            hidden.insert(0, chosen.pop()[1])
+            table = _rows_table(rows, title, chosen)
+            _whole_width(table)
+    _print_table(console, table)
+    if hidden:
+        console.print(f"not shown at {console.width} columns: {', '.join(hidden)} "
+                      f"(--wide or --columns shows them; comparison.md has every column)")
 
 
 @app.command()
@@ -483,26 +690,35 @@ def _print_rows(rows: list[dict[str, Any]], title: str) -> None:
 def compare(
     targets: Annotated[
         list[Path],
-        typer.Argument(help="One YAML spec (run every controller on it), or finished run folders.", show_default=False),
+        typer.Argument(metavar="SPEC | RUN_DIR", help="One YAML spec (run every controller on it), or finished run folders.", show_default=False),
     ],
     controllers: Annotated[
         str,
-        typer.Option("--controllers", help="Comma-separated variants to run on the spec (default: the paper's C1-C4)."),
+        typer.Option("--controllers", metavar="V,V,…", help="Comma-separated variants to run on the spec (default: the paper's C1-C4)."),
     ] = "c1,c2,c3,c4",
     out: Annotated[
         Path | None,
-        typer.Option("--out", "-o", help="Compare folder to create \\[default: runs/<UTC time>-<name>-compare]."),
+        typer.Option("--out", "-o", metavar="DIR", help="Compare folder to create \\[default: runs/<UTC time>-<name>-compare]."),
     ] = None,
     set_: Annotated[
         list[str] | None,
-        typer.Option("--set", "-s", help="Override a field of the spec: path.to.field=value; repeatable."),
+        typer.Option("--set", "-s", metavar="FIELD=VALUE", help="Override a field of the spec: path.to.field=value; repeatable."),
     ] = None,
-    seed: Annotated[int | None, typer.Option("--seed", help="Override the spec's seed.")] = None,
+    seed: Annotated[int | None, typer.Option("--seed", metavar="N", help="Override the spec's seed.")] = None,
     force: Annotated[
         bool, typer.Option("--force", "-f", help="Replace an existing --out; compare runs of different scenarios.")
     ] = False,
-    plots: Annotated[bool, typer.Option("--plots/--no-plots", help="Write the figures (PNG).")] = True,
+    plots: Annotated[bool, typer.Option("--plots/--no-plots", help="Write the figures.")] = True,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Print only the folder.")] = False,
+    fig_format: Annotated[str, _FORMAT_OPTION] = "png",
+    dpi: Annotated[float | None, _DPI_OPTION] = None,
+    wide: Annotated[bool, typer.Option("--wide", help="Show every column of the table, however wide.")] = False,
+    columns: Annotated[
+        str | None,
+        typer.Option("--columns", metavar="A,B,…",
+                     help="Columns to show after rank and controller, e.g. ise,iae,rmse,max_v "
+                          "(any figure of summary.json) \\[default: ise,iae,settle,steady,clipped,infeasible]."),
+    ] = None,
 ) -> None:
     """Compare controllers on one scenario: ranked table (ISE eq. 28 and the rest) and figures.
 
@@ -514,16 +730,23 @@ def compare(
     Example: trapctl compare configs/eight.yaml --controllers c1,c2,c3,c4,euler,tanh
     Example: trapctl compare runs/A runs/B
     """
-    from trapctl.compare import compare_runs, run_comparison
+    from trapctl.compare import compare_runs, figure_names, run_comparison, select_columns
     from trapctl.errors import SpecError
+
+    fig_format, dpi = _figure_options(fig_format, dpi)
+    if columns is not None:  # a bad --columns must fail before anything runs or is written
+        select_columns([dict.fromkeys(figure_names())], columns, wide)
 
     specs = [t for t in targets if t.suffix in (".yaml", ".yml") or t.is_file() and t.suffix != ".mcap"]
     if specs and len(targets) > 1:
         raise SpecError("compare: give either one spec or run folders, not both")
     if specs:
+        from trapctl.runs import override_tag
         from trapctl.spec import load_spec
 
-        experiment = load_spec(specs[0], _overrides(None, seed, set_))
+        overrides = _overrides(None, seed, set_)
+        experiment = load_spec(specs[0], overrides)
+        tag = override_tag(overrides)
         variants = [v.strip() for v in controllers.split(",") if v.strip()]
         known = set(_variants())
         unknown = [v for v in variants if v not in known]
@@ -540,19 +763,21 @@ def compare(
                 result = run_comparison(
                     experiment, variants, out=out, force=force, figures=plots,
                     progress=lambda v, d, t: bar.update(tasks[v], completed=d, total=t),
+                    fig_format=fig_format, dpi=dpi, tag=tag,
                 )
         else:
-            result = run_comparison(experiment, variants, out=out, force=force, figures=plots)
+            result = run_comparison(experiment, variants, out=out, force=force, figures=plots,
+                                    fig_format=fig_format, dpi=dpi, tag=tag)
         title = f"{experiment.name}: {len(variants)} controllers, ranked by ISE"
     else:
         if set_ or seed is not None:
             raise SpecError("compare: --set and --seed apply to a spec, not to finished runs")
-        result = compare_runs(targets, out=out, force=force, figures=plots)
-        title = f"{len(targets)} runs (from their logs), ranked by ISE"
+        result = compare_runs(targets, out=out, force=force, figures=plots, fig_format=fig_format, dpi=dpi)
+        title = f"{len(result.rows)} runs (from their logs), ranked by ISE"
     if quiet:
         typer.echo(str(result.path))
         return
-    _print_rows(result.rows, title)
+    _print_rows(result.rows, title, columns, wide)
     _console().print(f"compare folder: {result.path}", soft_wrap=True)
 
 
@@ -565,26 +790,275 @@ def _variants() -> list[str]:
 @app.command()
 @_handled
 def plot(
-    run_dir: Annotated[Path, typer.Argument(help="A finished run folder.", show_default=False)],
-    out: Annotated[Path | None, typer.Option("--out", "-o", help="Folder for the PNGs [default: the run folder].")] = None,
+    run_dir: Annotated[Path, typer.Argument(metavar="RUN_DIR", help="A finished run folder.", show_default=False)],
+    out: Annotated[Path | None, typer.Option("--out", "-o", metavar="DIR", help="Folder for the figures \\[default: the run folder].")] = None,
+    fig_format: Annotated[str, _FORMAT_OPTION] = "png",
+    dpi: Annotated[float | None, _DPI_OPTION] = None,
 ) -> None:
-    """Draw a run's figures (paths, errors, V and W, gains) from its log, as PNG files.
+    """Draw a run's figures (paths, errors, V and W, gains) from its log.
 
-    Example: trapctl plot runs/20250101-120000-circle-r1.5-c1
+    Example: trapctl plot runs/20250101-120000-circle-r1.5-c1 --format pdf
     """
     from trapctl.compare import load_runs
     from trapctl.plots import plot_run
 
+    fig_format, dpi = _figure_options(fig_format, dpi)
     trace = next(iter(load_runs([run_dir]).values()))
-    for path in plot_run(trace, out or run_dir):
+    for path in plot_run(trace, out or run_dir, fmt=fig_format, dpi=dpi):
         typer.echo(str(path))
+
+
+# --- live view and layout (issue 13) ------------------------------------------------------
+
+
+def _run_live(experiment: Any, *, out: Path | None, force: bool, host: str, port: int, rate: float, wait: bool,
+              tag: str = "") -> Any:
+    """``run --live``: serve the run over the Foxglove WebSocket protocol, then place its folder."""
+    from trapctl.runs import DEFAULT_ROOT, LOG_FILE, run_experiment
+    from trapctl.viewers.live import LiveView, check_live_options, is_loopback
+
+    check_live_options(host, port, rate)
+    if not is_loopback(host):
+        _err(f"warning: --host {host} serves the live view beyond this machine, without "
+             f"authentication: anyone who can reach the port can watch the run")
+    errors = _console(stderr=True)
+    bar: Any = None
+    task: Any = None
+
+    def on_event(kind: str, info: dict[str, Any]) -> None:
+        nonlocal bar, task
+        if kind == "serving":
+            _err(f"live: serving {info['url']}")
+        elif kind == "waiting":
+            _err(f"live: waiting for a Foxglove client at {info['url']} (Open connection → "
+                 f"Foxglove WebSocket; --no-wait streams at once)")
+        elif kind == "streaming":
+            pace = "as fast as possible" if rate == 0 else f"at {rate:g}× real time"
+            _err(f"live: streaming {info['messages']} messages {pace}")
+            if errors.is_terminal:
+                from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+                bar = Progress(TextColumn("live"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                               console=errors, transient=True)
+                bar.start()
+                task = bar.add_task("live", total=info["messages"])
+        elif kind == "progress" and bar is not None:
+            bar.update(task, completed=info["done"], total=info["total"])
+
+    try:
+        with LiveView(host=host, port=port, rate=rate, wait=wait, on_event=on_event) as view:
+            view.check_port()
+            return run_experiment(experiment, out=out, root=DEFAULT_ROOT, force=force, tag=tag,
+                                  before_place=lambda folder: view.serve_log(folder / LOG_FILE))
+    finally:
+        if bar is not None:
+            bar.stop()
+
+
+# --- layout (issue 13) ----------------------------------------------------------------------
+
+
+@app.command()
+@_handled
+def layout(
+    prefixes: Annotated[
+        str | None,
+        typer.Option("--prefixes", "-p", help="Controller prefixes of a comparison log, e.g. c1,c2 (default: a run log)."),
+    ] = None,
+    out: Annotated[Path | None, typer.Option("--out", "-o", help="File to write [default: print to stdout].")] = None,
+    from_log: Annotated[
+        Path | None,
+        typer.Option("--from", help="Take prefixes and limits from this run folder, compare folder or .mcap log."),
+    ] = None,
+    v_max: Annotated[float | None, typer.Option("--v-max", help="V limit drawn at ±v_max, m/s [default: 0.55].")] = None,
+    w_max: Annotated[float | None, typer.Option("--w-max", help="W limit drawn at ±w_max, rad/s [default: 0.5].")] = None,
+) -> None:
+    """Write the Foxglove layout for trapctl logs (Foxglove: Layouts → Import from file…).
+
+    A 3D panel in frame world, plots of V and W with the limits, the gains, the errors, and
+    the log. Without options it is the layout shipped with the package.
+
+    Example: trapctl layout --from runs/20250101-120000-circle-c1 --out circle.layout.json
+    """
+    from trapctl.errors import SpecError
+    from trapctl.viewers.layout import (
+        DEFAULT_V_MAX,
+        DEFAULT_W_MAX,
+        build_layout,
+        layout_text,
+        log_layout_inputs,
+        parse_prefixes,
+    )
+
+    for name, value in (("--v-max", v_max), ("--w-max", w_max)):
+        if value is not None and not (math.isfinite(value) and value > 0):
+            raise SpecError(f"{name} {value!r}: expected a limit > 0")
+    names = parse_prefixes(prefixes)
+    v_limits: list[float] = [DEFAULT_V_MAX]
+    w_limits: list[float] = [DEFAULT_W_MAX]
+    if from_log is not None:
+        log_path = from_log
+        if from_log.is_dir():
+            log_path = next((from_log / n for n in ("run.mcap", "compare.mcap") if (from_log / n).is_file()), from_log / "run.mcap")
+        found, v_limits, w_limits = log_layout_inputs(log_path)
+        if prefixes is None:
+            names = found
+    layout_doc = build_layout(names, v_max=[v_max] if v_max else v_limits, w_max=[w_max] if w_max else w_limits)
+    text = layout_text(layout_doc)
+    if out is None:
+        typer.echo(text, nl=False)
+        return
+    _write_atomic(out, text)
+    typer.echo(str(out))
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary sibling: never a half-written file."""
+    import os
+    import tempfile
+
+    from trapctl.errors import OutputError
+
+    if path.is_dir():
+        raise OutputError(f"{path}: is a directory; give a file name such as trapctl.layout.json")
+    tmp = None
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent if str(path.parent) else ".")
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+        tmp = None
+    except OSError as exc:
+        raise OutputError(f"{path}: cannot write ({exc.strerror or exc})") from None
+    finally:
+        if tmp is not None:
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
+
+
+# --- reproduce ----------------------------------------------------------------------------
+
+
+@app.command()
+@_handled
+def reproduce(
+    out: Annotated[
+        Path | None,
+        typer.Option("--out", "-o", help="Folder to create (refused if it exists) \\[default: reproduce/<UTC time>]."),
+    ] = None,
+    plant: Annotated[
+        str, typer.Option("--plant", help="kinematic, pioneer3at or both.")
+    ] = "both",
+    format_: Annotated[
+        str, typer.Option("--format", help="md (report.md) or html (report.md and a self-contained report.html).")
+    ] = "md",
+    set_: Annotated[
+        list[str] | None,
+        typer.Option("--set", "-s", help="Override a field of every §V experiment (limits.v_max=0.6) or of one "
+                     "controller (c1.fallback=k_max, c3.k_x=2); repeatable."),
+    ] = None,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Print only the folder.")] = False,
+) -> None:
+    """Rerun the paper's experiments and judge each of its claims: reproduced, partly or not.
+
+    Runs §V.A (circles r = 1.5, 2, 2.5 m), §V.B (square) and §V.C (the eight, C1-C4 plus euler
+    and tanh) with C1 and C2 on each plant, and the appendix's convergence check (kinematic,
+    ZOH); writes the run folders, the figures named after the paper's (Figs. 2-11, 14-17),
+    results.json and report.md (report.html with --format html).
+
+    Example: trapctl reproduce --plant both --format html
+    """
+    from trapctl.errors import SpecError
+    from trapctl.reproduce import PLANTS, reproduce as run_reproduce
+
+    choice = plant.strip().lower()
+    if choice not in (*PLANTS, "both"):
+        raise SpecError(f"--plant {plant!r}: expected kinematic, pioneer3at or both")
+    if format_ not in ("md", "html"):
+        raise SpecError(f"--format {format_!r}: expected md or html")
+    plants = PLANTS if choice == "both" else (choice,)
+    kwargs: dict[str, Any] = {"out": out, "plants": plants, "fmt": format_, "overrides": list(set_ or [])}
+    errors = _console(stderr=True)
+    if errors.is_terminal and not quiet:
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+        with Progress(TextColumn("reproduce"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                      TextColumn("{task.description}"), console=errors, transient=True) as bar:
+            task = bar.add_task("", total=None)
+            result = run_reproduce(
+                **kwargs, progress=lambda what, d, t: bar.update(task, description=what, completed=d, total=t)
+            )
+    else:
+        result = run_reproduce(**kwargs)
+    if quiet:
+        typer.echo(str(result.path))
+        return
+    from rich.table import Table
+
+    res = result.results
+    table = Table(title="The paper's claims in simulation", title_justify="left")
+    table.add_column("claim")
+    table.add_column("where")
+    for p in res["plants"]:
+        table.add_column(p)
+    table.add_column("overall")
+    for c in res["claims"]:
+        table.add_row(f"{c['number']}. {c['id']}", c["where"],
+                      *(c["results"][p]["verdict"] if p in c["results"] else "—" for p in res["plants"]),
+                      c["verdict"])
+    console = _console()
+    if not console.is_terminal:
+        console.width = 160
+    console.print(table)
+    console.print(f"report: {result.files[-1]}", soft_wrap=True)
+    console.print(f"folder: {result.path}", soft_wrap=True)
+
+
+def _usage_line(exc: Any) -> str:
+    """A Click usage error as one line: ``error: trapctl run: No such option: --bogus; see
+    trapctl run --help`` (Click and Typer print three lines and a box)."""
+    import re
+
+    ctx = getattr(exc, "ctx", None)
+    command = ctx.command_path.partition(" ")[2] if ctx is not None else ""
+    where = f"{command}: " if command else ""
+    see = f"; see `{ctx.command_path} --help`" if ctx is not None else ""
+    # Typer checks option values with pydantic: say "expected a whole number", not its wording.
+    message = re.sub(r"Input should be a valid (integer|number)\b[^;]*",
+                     lambda m: "expected a whole number" if m[1] == "integer" else "expected a number",
+                     exc.format_message())
+    return f"error: {where}{message.rstrip('.')}{see}"
 
 
 def main() -> None:
     """Console-script entry point (``trapctl``)."""
+    import sys
+
+    # Click's exceptions, wherever this Typer takes Click from (its own copy since 0.22).
+    click_errors = sys.modules[typer.BadParameter.__module__]
+    ClickException, UsageError = click_errors.ClickException, click_errors.UsageError
+    NoArgsIsHelpError = getattr(click_errors, "NoArgsIsHelpError", ())
+
     code: Any = 0
     try:
-        app(prog_name="trapctl")
+        # Not standalone: Click's usage errors come here, to be said in one line like ours.
+        code = app(prog_name="trapctl", standalone_mode=False) or 0
+    except NoArgsIsHelpError as exc:  # bare `trapctl`: the help, as before
+        typer.echo(exc.ctx.get_help())
+        code = 2
+    except UsageError as exc:
+        _err(_usage_line(exc))
+        code = exc.exit_code
+    except ClickException as exc:
+        _err(f"error: {exc.format_message()}")
+        code = exc.exit_code
+    except typer.Abort:
+        _err("aborted")
+        code = EXIT_FAILED
     except SystemExit as exc:
         code = exc.code
     except KeyboardInterrupt:  # outside a command (e.g. during start-up)

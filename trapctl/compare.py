@@ -34,7 +34,10 @@ if TYPE_CHECKING:
 __all__ = [
     "PAPER_CONTROLLERS",
     "COLUMNS",
+    "DEFAULT_COLUMNS",
     "Comparison",
+    "select_columns",
+    "figure_names",
     "comparison_rows",
     "run_comparison",
     "compare_runs",
@@ -58,6 +61,23 @@ COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("clipped_samples", "clipped", "samples"),
     ("infeasible_samples", "infeasible", "samples"),
 )
+
+# What the terminal shows by default: the figures that rank and qualify a controller, narrow
+# enough for an 80-column terminal with every number whole (``--wide``: all of COLUMNS).
+DEFAULT_COLUMNS: tuple[str, ...] = (
+    "ise", "iae", "settle_50mm_s", "steady_state_max_error", "clipped_samples", "infeasible_samples",
+)
+# Short names accepted by ``--columns`` besides the metric keys themselves.
+COLUMN_ALIASES: dict[str, str] = {
+    "settle": "settle_50mm_s",
+    "settle5": "settle_50mm_s",
+    "settle1": "settle_10mm_s",
+    "steady": "steady_state_max_error",
+    "max_v": "max_abs_v",
+    "max_w": "max_abs_w",
+    "clipped": "clipped_samples",
+    "infeasible": "infeasible_samples",
+}
 
 COMPARE_LOG = "compare.mcap"
 Progress = Callable[[str, int, int], None]
@@ -105,6 +125,49 @@ def comparison_rows(traces: dict[str, Trace]) -> list[dict[str, Any]]:
     return rows
 
 
+def figure_names() -> list[str]:
+    """Every figure a comparison row holds (the keys of compute_metrics), in order; taken from
+    a one-sample run, so the list can never drift from the metrics."""
+    from trapctl.closedloop import simulate
+    from trapctl.metrics import compute_metrics
+    from trapctl.spec import parse_spec
+
+    return list(compute_metrics(simulate(parse_spec({"duration": 0.1, "robot": {"model": "kinematic"}}))))
+
+
+def select_columns(
+    rows: Sequence[dict[str, Any]], columns: str | None = None, wide: bool = False
+) -> list[tuple[str, str, str]]:
+    """The (key, header, unit) columns of the table after rank and controller.
+
+    ``columns``: a comma-separated list of metric keys or short names (``ise,iae,settle``);
+    ``wide``: every column of :data:`COLUMNS`; neither: :data:`DEFAULT_COLUMNS`.
+    Unknown names raise a :class:`SpecError` naming ``--columns`` with the closest name.
+    """
+    known = {k: (k, h, u) for k, h, u in COLUMNS}
+    if columns is None:
+        keys = [k for k, _, _ in COLUMNS] if wide else list(DEFAULT_COLUMNS)
+        return [known[k] for k in keys]
+    available = [k for k in (rows[0] if rows else known) if k not in ("rank", "controller")]
+    out = []
+    for name in (c.strip() for c in columns.split(",")):
+        if not name:
+            continue
+        key = COLUMN_ALIASES.get(name, name)
+        if key not in available:
+            import difflib
+
+            names = sorted(set(available) | set(COLUMN_ALIASES))
+            close = difflib.get_close_matches(name, names, n=1)
+            hint = f"did you mean {close[0]!r}? " if close else ""
+            raise SpecError(f"--columns {name}: no such column; {hint}"
+                            f"choose from {', '.join(sorted(COLUMN_ALIASES))} or a figure of summary.json")
+        out.append(known.get(key, (key, key, "")))
+    if not out:
+        raise SpecError("--columns: give at least one column, e.g. --columns ise,iae,settle")
+    return out
+
+
 def _fmt(value: Any) -> str:
     if value is None:
         return "—"
@@ -115,12 +178,19 @@ def _fmt(value: Any) -> str:
     return f"{value:.4g}"
 
 
+def md_cell(text: str) -> str:
+    """Text safe inside a Markdown (GFM) table cell: a bare ``|`` would end the cell, so
+    ``|V|`` is written ``\\|V\\|``; a line break would end the row."""
+    return " ".join(str(text).replace("\\", "\\\\").replace("|", "\\|").split())
+
+
 def table_markdown(rows: Sequence[dict[str, Any]], title: str) -> str:
-    """The comparison as a Markdown table (the one ``compare`` prints)."""
+    """The comparison as a Markdown table, every column of :data:`COLUMNS`."""
     head = ["rank", "controller"] + [f"{h} ({u})" for _, h, u in COLUMNS]
-    lines = [f"# {title}", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    lines = [f"# {md_cell(title)}", "", "| " + " | ".join(map(md_cell, head)) + " |",
+             "|" + "---|" * len(head)]
     for r in rows:
-        cells = [str(r["rank"]), str(r["controller"])] + [_fmt(r[k]) for k, _, _ in COLUMNS]
+        cells = [md_cell(str(r["rank"])), md_cell(str(r["controller"]))] + [_fmt(r[k]) for k, _, _ in COLUMNS]
         lines.append("| " + " | ".join(cells) + " |")
     lines.append("")
     lines.append("Ranked by ISE (eq. 28: T0·Σ over every sample from n = 0 of the squared "
@@ -154,31 +224,40 @@ def _write_tables(folder: Path, rows: list[dict[str, Any]], title: str, meta: di
     return out
 
 
-def _figures(folder: Path, traces: dict[str, Trace]) -> list[Path]:
+def _figures(folder: Path, traces: dict[str, Trace], fmt: str = "png", dpi: float | None = None) -> list[Path]:
     from trapctl.plots import plot_comparison
 
-    return list(plot_comparison(traces, folder))
+    return list(plot_comparison(traces, folder, fmt=fmt, dpi=dpi))
 
 
 def _write_log(folder: Path, traces: dict[str, Trace]) -> Path:
     from trapctl.mcaplog import TraceLogWriter
+    from trapctl.runs import build_summary
 
     path = folder / COMPARE_LOG
     with TraceLogWriter(path) as w:
-        w.add_many([(tr, f"/{label}") for label, tr in traces.items()])
+        # Each prefix with its summary, so `inspect compare.mcap --prefix c1` has a stored column.
+        w.add_many([(tr, f"/{label}") for label, tr in traces.items()],
+                   summaries=[build_summary(tr) for tr in traces.values()])
     return path
 
 
-def _new_folder(out: str | Path | None, root: str | Path, name: str, force: bool) -> tuple[Path, Path]:
-    """(final, temporary sibling) for a compare folder written atomically."""
+def _new_folder(
+    out: str | Path | None, root: str | Path, name: str, force: bool, made: dict[str, Any] | None = None,
+    tag: str = "",
+) -> tuple[Path, Path]:
+    """(final, temporary sibling) for a compare folder written atomically. ``made["tmp"]``
+    names the temporary folder before it exists, so that a Ctrl-C right after its mkdir
+    still finds it to remove. ``tag`` (from :func:`trapctl.runs.override_tag`) ends an
+    automatic name."""
     from trapctl.runs import PARTIAL_PREFIX
 
     if out is None:
         stamp = datetime.now(timezone.utc).strftime("%Y%m%d-%H%M%S")
-        final = Path(root) / f"{stamp}-{name}-compare"
+        final = Path(root) / f"{stamp}-{name}-compare{tag}"
         k = 2
         while final.exists():
-            final = Path(root) / f"{stamp}-{name}-compare-{k}"
+            final = Path(root) / f"{stamp}-{name}-compare{tag}-{k}"
             k += 1
     else:
         final = Path(out)
@@ -189,8 +268,12 @@ def _new_folder(out: str | Path | None, root: str | Path, name: str, force: bool
         import secrets
 
         tmp = final.parent / f"{PARTIAL_PREFIX}{name}-compare-{secrets.token_hex(4)}"
+        if made is not None:
+            made["tmp"] = tmp
         tmp.mkdir()
     except OSError as exc:
+        if made is not None:
+            made["tmp"] = None  # not made by us: nothing to remove
         raise OutputError(f"{final}: cannot create the compare folder ({exc.strerror or exc})") from None
     return final, tmp
 
@@ -217,10 +300,14 @@ def run_comparison(
     force: bool = False,
     progress: Progress | None = None,
     figures: bool = True,
+    fig_format: str = "png",
+    dpi: float | None = None,
+    tag: str = "",
 ) -> Comparison:
     """Run every controller in ``variants`` on ``experiment``'s scenario and write the compare folder.
 
-    ``progress(variant, done, total)`` reports each controller's simulation.
+    ``progress(variant, done, total)`` reports each controller's simulation. ``fig_format``
+    (png, svg, pdf) and ``dpi`` are the figures'; ``tag`` ends an automatic folder name.
     """
     from trapctl.runs import lock_partial, run_experiment
 
@@ -229,8 +316,9 @@ def run_comparison(
     if len(set(variants)) != len(variants):
         raise SpecError(f"--controllers: each variant once, got {','.join(variants)}")
     exps = {v: with_controller(experiment, v) for v in variants}
-    final, tmp = _new_folder(out, root, experiment.name, force)
+    made: dict[str, Any] = {}
     try:
+        final, tmp = _new_folder(out, root, experiment.name, force, made, tag)
         with lock_partial(tmp):  # `trapctl clean` leaves a compare that is still running alone
             traces: dict[str, Trace] = {}
             for v, exp in exps.items():
@@ -238,22 +326,24 @@ def run_comparison(
                 res = run_experiment(exp, out=tmp / v, progress=cb)
                 traces[v] = res.trace
             meta = {"scenario": experiment.name, "source": "spec", "controllers": list(variants)}
-            return _finish(tmp, final, force, traces, f"Comparison: {experiment.name}", meta, figures)
+            return _finish(tmp, final, force, traces, f"Comparison: {experiment.name}", meta, figures,
+                           fig_format, dpi)
     except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
+        if made.get("tmp") is not None:
+            shutil.rmtree(made["tmp"], ignore_errors=True)
         raise
 
 
 def _finish(
     tmp: Path, final: Path, force: bool, traces: dict[str, Trace], title: str,
-    meta: dict[str, Any], figures: bool,
+    meta: dict[str, Any], figures: bool, fig_format: str = "png", dpi: float | None = None,
 ) -> Comparison:
     """Write the table, compare.mcap and figures into ``tmp``, then move it to ``final``."""
     rows = comparison_rows(traces)
     files = _write_tables(tmp, rows, title, meta)
     files.append(_write_log(tmp, traces))
     if figures:
-        files += _figures(tmp, traces)
+        files += _figures(tmp, traces, fig_format, dpi)
     _place(tmp, final, force)
     files = [final / f.relative_to(tmp) for f in files]
     return Comparison(rows=rows, traces=traces, path=final, files=files)
@@ -264,21 +354,29 @@ def load_runs(run_dirs: Sequence[str | Path]) -> dict[str, Trace]:
     from trapctl.mcaplog import read_trace
     from trapctl.runs import LOG_FILE, PARTIAL_PREFIX
 
+    from trapctl.mcaplog import log_prefixes
+
     traces: dict[str, Trace] = {}
     for d in run_dirs:
         d = Path(d)
         if d.name.startswith(PARTIAL_PREFIX):
             raise LogError(f"{d}: an unfinished (partial) run folder; run `trapctl clean` to remove it")
         log = d / LOG_FILE if d.is_dir() else d
+        if d.is_dir() and not log.is_file() and (d / COMPARE_LOG).is_file():
+            log = d / COMPARE_LOG  # a compare folder: its runs, from its compare.mcap
         if not log.is_file():
-            raise LogError(f"{d}: no {LOG_FILE} here; give finished run folders")
-        tr = read_trace(log)
-        label = tr.experiment.controller.variant
-        base, k = label, 2
-        while label in traces:  # two runs of one variant: keep both, distinctly labelled
-            label = f"{base}-{k}"
-            k += 1
-        traces[label] = tr
+            raise LogError(f"{d}: no {LOG_FILE} or {COMPARE_LOG} here; give finished run or compare folders")
+        prefixes = log_prefixes(log)
+        if "" in prefixes or not prefixes:
+            prefixes = [""]  # a run's log (read_trace says what is wrong with a foreign one)
+        for prefix in prefixes:
+            tr = read_trace(log, prefix)
+            label = prefix.strip("/") or tr.experiment.controller.variant
+            base, k = label, 2
+            while label in traces:  # two runs of one variant: keep both, distinctly labelled
+                label = f"{base}-{k}"
+                k += 1
+            traces[label] = tr
     return traces
 
 
@@ -289,6 +387,8 @@ def compare_runs(
     root: str | Path = "runs",
     force: bool = False,
     figures: bool = True,
+    fig_format: str = "png",
+    dpi: float | None = None,
 ) -> Comparison:
     """The comparison of finished runs, from their logs; refuses different scenarios unless ``force``."""
     if len(run_dirs) < 1:
@@ -304,10 +404,13 @@ def compare_runs(
                 f"(they differ in {', '.join(diff)}); pass --force to compare them anyway"
             )
     name = next(iter(traces.values())).experiment.name
-    final, tmp = _new_folder(out, root, name, force)
+    made: dict[str, Any] = {}
     try:
+        final, tmp = _new_folder(out, root, name, force, made)
         meta = {"scenario": name, "source": "logs", "runs": [str(Path(d)) for d in run_dirs]}
-        return _finish(tmp, final, force, traces, f"Comparison: {name} (from logs)", meta, figures)
+        return _finish(tmp, final, force, traces, f"Comparison: {name} (from logs)", meta, figures,
+                       fig_format, dpi)
     except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
+        if made.get("tmp") is not None:
+            shutil.rmtree(made["tmp"], ignore_errors=True)
         raise
