@@ -478,7 +478,7 @@ def _solver_failure_trace() -> Trace:
     """A real C1 run with a few samples marked as solver failures."""
     import dataclasses
 
-    from trapctl.simulate import simulate
+    from trapctl.closedloop import simulate
 
     exp = parse_spec({"name": "sf", "duration": 2.0, "controller": {"variant": "c1"}})
     tr = simulate(exp)
