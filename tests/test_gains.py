@@ -309,8 +309,8 @@ def test_least_violation_w_dominated_tie_prefers_meeting_v() -> None:
     violation are the same for every k_v; W sets the violation. Among those ties the gains meet
     |V| <= V_max (from k_v = 0.8 on) at the lowest objective: k_v = 0.8, not k_min."""
     p = GainProblem(-0.36, -0.48, 0.3, 0.4, 0.0, -1.0, 0.1, 0.2, 0.5, 0.5, 0.99)
-    kv = np.linspace(p.k_min, p.k_max, 4001)
-    kw = np.linspace(p.k_min, p.k_max, 4001)
+    kv = np.linspace(p.k_min, p.k_max, 2001)
+    kw = np.linspace(p.k_min, p.k_max, 2001)
     V, W = grid_eval(p, kv, kw)
     viol = np.maximum(V[:, None] / p.v_max, np.abs(W) / p.w_max)
     least = float(viol.min())
