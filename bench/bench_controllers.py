@@ -66,7 +66,7 @@ def timed_run(exp: Any) -> tuple[float, np.ndarray, int, int, bool]:
         v, w = clip(cmd.v, vm), clip(cmd.w, wm)
         clipped += (v != cmd.v) or (w != cmd.w)
         raw_ok &= abs(cmd.v) <= vm and abs(cmd.w) <= wm
-        fails += not cmd.feasible
+        fails += (not cmd.feasible) or cmd.solver_failure
         e2 += (ref.x[n] - x) ** 2 + (ref.y[n] - y) ** 2
         if n < N:
             plant.step(v, w)
@@ -185,8 +185,8 @@ def section(d: dict[str, Any]) -> str:
            "controller `step` call, timed the same way for every controller, per-sample times pooled over the rounds. "
            "Gap: ISE / optimum − 1, where the optimum is the whole-run NLP on the plant's own model "
            "(`trapctl bound`): kinematic ZOH, or pioneer3at through its velocity loop; `gap kin.` is against the "
-           "kinematic reference figure (not a bound for pioneer3at). `not feasible`: samples whose Command is "
-           "not feasible: C1's infeasible samples (no gains meet the limits), a solver failure for nmpc / ltv-mpc.", "",
+           "kinematic reference figure (not a bound for pioneer3at). `infeasible or failed`: samples "
+           "marked infeasible (C1: no gains meet the limits) or a solver failure (a solve that did not converge).", "",
            "| goal | measured | target | |", "|---|---|---|---|"]
     out += [f"| {g['name']} | {g['value']} | {g['goal']} | {'met' if g['met'] else '**not met**'} |" for g in d["goals"]]
     out += ["", "Optima (IPOPT status converged on every one unless marked):", "",
@@ -196,7 +196,7 @@ def section(d: dict[str, Any]) -> str:
                    f"{o['model']} | {o['iterations']} | {o['solve_s']:.2f} | {o['kinematic_reference']:.4f} |")
     for plant in ("kinematic", "pioneer3at"):
         out += ["", f"**{plant}** plant", "",
-                "| scenario | controller | ISE (m²·s) | gap | gap kin. | median step (µs) | p95 step (µs) | clipped | not feasible |",
+                "| scenario | controller | ISE (m²·s) | gap | gap kin. | median step (µs) | p95 step (µs) | clipped | infeasible or failed |",
                 "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
         for r in d["rows"]:
             if r["plant"] != plant:

@@ -43,7 +43,7 @@ def test_zoh_jacobians_match_finite_differences():
 def test_short_run_within_limits_near_the_optimum_and_reports_solves(variant):
     e = paper_experiment("square", controller={"variant": variant}, duration=12.0)
     tr = simulate(e)
-    assert not tr.clipped.any() and tr.feasible.all()
+    assert not tr.clipped.any() and tr.feasible.all() and not tr.solver_failure.any()
     assert np.all(np.abs(tr.v_cmd) <= 0.55) and np.all(np.abs(tr.w_cmd) <= 0.5)
     assert (tr.iterations > 0).all() and (tr.solve_time > 0).all()
     opt = whole_run_optimum(e)
@@ -70,11 +70,12 @@ def test_nmpc_foh_model_on_a_foh_plant():
 def test_non_converged_solve_is_a_solver_failure_not_silent():
     e = paper_experiment("square", controller={"variant": "nmpc", "max_iter": 1}, duration=3.0)
     tr = simulate(e)
-    assert (~tr.feasible).sum() > 0  # counted (summary: infeasible_samples), never silent
+    assert tr.solver_failure.sum() > 0  # counted (summary: solver_failures), never silent
+    assert tr.feasible.all()  # a box-constrained MPC problem always has a feasible point
     assert np.all(np.abs(tr.v_cmd) <= 0.55) and np.all(np.abs(tr.w_cmd) <= 0.5)
     from trapctl.metrics import compute_metrics
 
-    assert compute_metrics(tr)["infeasible_samples"] == int((~tr.feasible).sum())
+    assert compute_metrics(tr)["solver_failures"] == int(tr.solver_failure.sum())
 
 
 def test_ltv_mpc_longer_horizon_is_no_worse_on_the_square():
@@ -89,5 +90,5 @@ def test_nmpc_defaults_within_one_percent_of_the_optimum(scenario):
     e = paper_experiment(scenario, controller={"variant": "nmpc"})
     tr = simulate(e)
     opt = whole_run_optimum(e)
-    assert tr.feasible.all() and not tr.clipped.any()
+    assert tr.feasible.all() and not tr.solver_failure.any() and not tr.clipped.any()
     assert ise(tr) <= 1.01 * opt.ise, (scenario, ise(tr), opt.ise)

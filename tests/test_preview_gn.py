@@ -108,7 +108,8 @@ def test_raw_command_within_limits_on_every_sample(scenario, model):
     tr = simulate(paper_experiment(scenario, controller=OURS, model=model, duration=30.0))
     assert not tr.clipped.any()
     assert np.all(np.abs(tr.v_cmd) <= 0.55) and np.all(np.abs(tr.w_cmd) <= 0.5)
-    assert tr.feasible.all() and np.all(np.isfinite(tr.v_cmd)) and np.all(np.isfinite(tr.w_cmd))
+    assert tr.feasible.all() and not tr.solver_failure.any()
+    assert np.all(np.isfinite(tr.v_cmd)) and np.all(np.isfinite(tr.w_cmd))
 
 
 def test_line_catch_up_is_the_closed_form_minimum():
@@ -173,7 +174,7 @@ def test_within_two_percent_of_the_optimum_and_beats_the_baselines(scenario):
     for model in ("kinematic", "pioneer3at"):
         tr = simulate(paper_experiment(scenario, controller=OURS, model=model))
         ours = ise(tr)
-        assert not tr.clipped.any() and tr.feasible.all()
+        assert not tr.clipped.any() and tr.feasible.all() and not tr.solver_failure.any()
         if model == "kinematic":
             opt = whole_run_optimum(paper_experiment(scenario))
             assert ours <= 1.02 * opt.ise, (scenario, ours, opt.ise)

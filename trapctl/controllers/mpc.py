@@ -21,8 +21,9 @@ predicts with the kinematic ZOH model.
   iteration). ``trust`` ρ adds ρ‖δU‖² so the step stays where the linearisation holds.
 
 A solve that does not converge (IPOPT's success flag, OSQP's status) is a solver failure: the
-sample is marked infeasible (counted in the summary, logged in the MCAP ``/log``), and the
-command applied is the previous plan's, shifted, which is inside the box. The command is
+sample's ``solver_failure`` is set (the summary's ``solver_failures`` counts them; the problem
+itself is always feasible, the box being non-empty), and the command applied is the previous
+plan's, shifted, which is inside the box. The command is
 projected on the box (a no-op for IPOPT with bound_relax_factor 0; for OSQP it removes its
 tolerance, ~1e-7), so the saturator of :mod:`trapctl.closedloop` never acts.
 ``iterations`` and ``solve_time`` report the solver's iterations and the wall time of the
@@ -203,7 +204,8 @@ class NMPC(_MPCBase):
         self._U = self._shift(Us)
         self._u_prev = np.array([v, w])
         dt = time.perf_counter() - t0
-        return Command(v, w, 0.0, 0.0, theta + w * self._T0, ok, int(st.get("iter_count", 0)), dt)
+        return Command(v, w, 0.0, 0.0, theta + w * self._T0, True, int(st.get("iter_count", 0)), dt,
+                       solver_failure=not ok)
 
 
 class LTVMPC(_MPCBase):
@@ -284,7 +286,7 @@ class LTVMPC(_MPCBase):
         v, w = self._box(float(U[0, 0]), float(U[1, 0]))
         self._U = self._shift(U)
         dt = time.perf_counter() - t0
-        return Command(v, w, 0.0, 0.0, theta + w * self._T0, ok_all, iters, dt)
+        return Command(v, w, 0.0, 0.0, theta + w * self._T0, True, iters, dt, solver_failure=not ok_all)
 
 
 def _osqp_new(osqp: Any) -> bool:
