@@ -417,3 +417,17 @@ def test_ctrl_c_just_after_the_compare_folder_is_made_leaves_nothing(
         run_comparison(paper_experiment("circle-r2", duration=1.0), ["c1"], out=tmp_path / "cmp", figures=False)
     monkeypatch.undo()
     assert list(tmp_path.iterdir()) == []
+
+
+def test_unknown_key_message_in_every_union_member_with_list_defaults():
+    """The did-you-mean lookup finds the block's model by its tag alone: a member whose other
+    defaults are lists (unhashable) or equal some tag must not crash or mislead it."""
+    from trapctl.errors import SpecError
+    from trapctl.spec import load_spec, union_tags
+
+    for block, (key, tags) in union_tags().items():
+        for tag in tags:
+            with pytest.raises(SpecError, match=r"unknown key") as info:
+                load_spec(ROOT / "configs" / "circle.yaml",
+                          [f"{block}.{key}={tag}", f"{block}.zzz_not_a_field=1"])
+            assert "internal" not in str(info.value)

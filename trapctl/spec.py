@@ -545,7 +545,10 @@ def _model_at(raw_loc: tuple[Any, ...]) -> type[BaseModel] | None:
             model = field.annotation
         elif members and items and isinstance(items[0], str):
             tag = items.pop(0)
-            found = [m for m in members if tag in {f.default for f in m.model_fields.values()}]
+            # The union's discriminator (type / variant / model) names the member; compare the
+            # tag with that field alone (other defaults may be lists, and may equal the tag).
+            tag_key = union_tags().get(key, ("",))[0]
+            found = [m for m in members if tag_key in m.model_fields and m.model_fields[tag_key].default == tag]
             if not found:
                 return None
             model = found[0]
