@@ -283,11 +283,14 @@ def run_comparison(
     fig_format: str = "png",
     dpi: float | None = None,
     tag: str = "",
+    bound: bool = False,
 ) -> Comparison:
     """Run every controller in ``variants`` on ``experiment``'s scenario and write the compare folder.
 
     ``progress(variant, done, total)`` reports each controller's simulation. ``fig_format``
     (png, svg, pdf) and ``dpi`` are the figures'; ``tag`` ends an automatic folder name.
+    ``bound``: add ``gap_to_optimum`` (ISE / whole-run optimum − 1) to every row
+    (:mod:`trapctl.optimum`).
     """
     from trapctl.folders import unlock
     from trapctl.runs import run_experiment
@@ -307,7 +310,7 @@ def run_comparison(
             traces[v] = res.trace
         meta = {"scenario": experiment.name, "source": "spec", "controllers": list(variants)}
         return _finish(tmp, lock, final, numbered, force, traces, f"Comparison: {experiment.name}", meta,
-                       figures, fig_format, dpi)
+                       figures, fig_format, dpi, bound)
     except BaseException:
         if made.get("tmp") is not None:
             shutil.rmtree(made["tmp"], ignore_errors=True)
@@ -319,15 +322,27 @@ def run_comparison(
 def _finish(
     tmp: Path, lock: int | None, final: Path, numbered: bool, force: bool, traces: dict[str, Trace],
     title: str, meta: dict[str, Any], figures: bool, fig_format: str = "png", dpi: float | None = None,
+    bound: bool = False,
 ) -> Comparison:
     """Write the table, compare.mcap and figures into ``tmp``, then move it to ``final``."""
     from trapctl.folders import place, still_there
 
     rows = comparison_rows(traces)
+    opt = None
+    if bound:  # issue 14: the gap to the whole-run optimum, one NLP per scenario (cached)
+        from trapctl.optimum import add_gap_to_optimum, cached_optimum
+
+        opt = cached_optimum(next(iter(traces.values())).experiment)
+        add_gap_to_optimum(rows, opt)
+        meta = {**meta, "optimum": opt.summary()}
     files = _write_tables(tmp, rows, title, meta)
     files.append(_write_log(tmp, traces))
     if figures:
         files += _figures(tmp, traces, fig_format, dpi)
+        if opt is not None:
+            from trapctl.optimum import plot_optimum_path
+
+            files.append(plot_optimum_path(traces, opt, tmp / f"optimum_path.{fig_format}", dpi=dpi))
     # Never report a folder as complete that is not: the folder filled must be the one created.
     still_there(tmp, lock, f"{final}: cannot create the compare folder")
     final = place(tmp, final, force=force, numbered=numbered, kind="compare")
@@ -376,6 +391,7 @@ def compare_runs(
     figures: bool = True,
     fig_format: str = "png",
     dpi: float | None = None,
+    bound: bool = False,
 ) -> Comparison:
     """The comparison of finished runs, from their logs.
 
@@ -402,7 +418,7 @@ def compare_runs(
         final, tmp, lock, numbered = _new_folder(out, root, name, force, made)
         meta = {"scenario": name, "source": "logs", "runs": [str(Path(d)) for d in run_dirs]}
         return _finish(tmp, lock, final, numbered, force, traces, f"Comparison: {name} (from logs)", meta,
-                       figures, fig_format, dpi)
+                       figures, fig_format, dpi, bound)
     except BaseException:
         if made.get("tmp") is not None:
             shutil.rmtree(made["tmp"], ignore_errors=True)

@@ -24,7 +24,8 @@ What counts as trapctl's is judged by the contents, never by a name alone:
   draws (:data:`trapctl.plots.RUN_FIGURES`, as PNG, SVG or PDF, written by matplotlib);
 - a compare folder holds ``comparison.json`` (a JSON object with ``scenario`` and ``rows``) and
   ``compare.mcap`` (MCAP with trapctl's spec metadata); besides them only ``comparison.csv``,
-  ``comparison.md``, the comparison figures, and one run folder per controller it lists.
+  ``comparison.md``, the comparison figures (``optimum_path`` too), and one run folder per
+  controller it lists.
 
 Anything else in the folder (a subfolder, a symbolic link, a file of another name, a file of
 the right name that trapctl did not write) makes the folder not replaceable.
@@ -215,6 +216,8 @@ def _figure_names(kind: Kind) -> set[str]:
     from trapctl.plots import COMPARISON_FIGURES, RUN_FIGURES
 
     stems = {Path(n).stem for n in (RUN_FIGURES if kind == "run" else COMPARISON_FIGURES)}
+    if kind == "compare":
+        stems.add("optimum_path")  # compare --bound (trapctl.optimum.plot_optimum_path)
     return {stem + suffix for stem in stems for suffix in _FIGURE_SUFFIXES}
 
 
