@@ -693,14 +693,32 @@ def runs_or_is_refused(spec: dict[str, Any], tmp: Path) -> str:
     return "ran"
 
 
+# Edges that run, but slowly (seconds per sample): checked in the slow set only.
+SLOW_EDGES = {("ltv-mpc", "horizon", 1000), ("ltv-mpc", "eps", 5e-324)}
+
+
+def _slow(setting: tuple[tuple[str, ...], dict[str, Any], str, Any]) -> bool:
+    _where, tag, name, value = setting
+    return isinstance(value, (int, float)) and (tag.get("variant"), name, value) in SLOW_EDGES
+
+
 def test_every_edge_of_every_bound_runs_or_is_refused(tmp_path: Path) -> None:
     """Fast form: each bound's two edges, one field at a time, on a 1 s run."""
     assert len(EDGES) > 100
     outcomes = {"ran": 0, "refused": 0}
     for setting in EDGES:
-        spec = spec_with([setting], {"name": "edge", "duration": 1.0, "sample_time": 0.1})
-        outcomes[runs_or_is_refused(spec, tmp_path)] += 1
+        if not _slow(setting):
+            spec = spec_with([setting], {"name": "edge", "duration": 1.0, "sample_time": 0.1})
+            outcomes[runs_or_is_refused(spec, tmp_path)] += 1
     assert outcomes["ran"] > 60 and outcomes["refused"] > 10, outcomes
+
+
+@pytest.mark.slow
+def test_the_slow_edges_run_or_are_refused(tmp_path: Path) -> None:
+    slow = [s for s in EDGES if _slow(s)]
+    assert len(slow) == len(SLOW_EDGES)
+    for setting in slow:
+        runs_or_is_refused(spec_with([setting], {"name": "edge", "duration": 0.3, "sample_time": 0.1}), tmp_path)
 
 
 PROPERTY = settings(deadline=None, derandomize=True, database=None, suppress_health_check=list(HealthCheck))
@@ -708,7 +726,7 @@ PROPERTY = settings(deadline=None, derandomize=True, database=None, suppress_hea
 
 @pytest.mark.slow
 @settings(PROPERTY, max_examples=150)
-@given(st.lists(st.sampled_from(EDGES), min_size=2, max_size=6),
+@given(st.lists(st.sampled_from([e for e in EDGES if not _slow(e)]), min_size=2, max_size=6),
        st.sampled_from([1.0, 10.0, 30.0]), st.sampled_from([0.1, 1.0]))
 def test_specs_with_many_fields_at_their_edges_run_or_are_refused(
     tmp_path_factory: pytest.TempPathFactory, settings_: list[Any], duration: float, sample_time: float

@@ -289,6 +289,10 @@ class TanhController(_Model):
 
 Horizon = Annotated[int, Field(ge=1, le=1000), NotBool]
 NonNegFloat = Annotated[float, Field(ge=0, allow_inf_nan=False), NotBool]
+# Bounds of issue 15 (whatever validates runs): weights up to 1e6, tolerances up to 1.
+Weight = _bounded(0.0, 1e6)
+PosWeight = _bounded(0.0, 1e6, gt=True)
+Tolerance = _bounded(0.0, 1.0, gt=True)
 
 
 class NMPCController(_Model):
@@ -302,14 +306,14 @@ class NMPCController(_Model):
 
     variant: Literal["nmpc"] = "nmpc"
     horizon: Horizon = Field(40, description="H, samples predicted (40 = 4 s at T0 = 0.1 s)")
-    q_position: PosFloat = Field(1.0, description="q, weight of the squared position error, 1/(m²·s)")
-    r_v: NonNegFloat = Field(1e-5, description="r_v, weight of V², s/m² (small: the limits do the work)")
-    r_w: NonNegFloat = Field(1e-5, description="r_w, weight of W², s/rad²")
+    q_position: PosWeight = Field(1.0, description="q, weight of the squared position error, 1/(m²·s)")
+    r_v: Weight = Field(1e-5, description="r_v, weight of V², s/m² (small: the limits do the work)")
+    r_w: Weight = Field(1e-5, description="r_w, weight of W², s/rad²")
     model: Literal["auto", "zoh", "foh"] = Field(
         "auto", description="prediction model: auto = the kinematic plant's hold (zoh for pioneer3at)"
     )
     max_iter: Annotated[int, Field(ge=1, le=10_000), NotBool] = Field(200, description="IPOPT iterations per sample")
-    tol: PosFloat = Field(1e-8, description="IPOPT tolerance")
+    tol: Tolerance = Field(1e-8, description="IPOPT tolerance")
 
 
 class LTVMPCController(_Model):
@@ -322,16 +326,16 @@ class LTVMPCController(_Model):
 
     variant: Literal["ltv-mpc"] = "ltv-mpc"
     horizon: Horizon = Field(40, description="H, samples predicted")
-    q_position: PosFloat = Field(1.0, description="q, weight of the squared position error, 1/(m²·s)")
-    r_v: NonNegFloat = Field(1e-5, description="r_v, weight of V², s/m²")
-    r_w: NonNegFloat = Field(1e-5, description="r_w, weight of W², s/rad²")
-    trust: NonNegFloat = Field(
+    q_position: PosWeight = Field(1.0, description="q, weight of the squared position error, 1/(m²·s)")
+    r_v: Weight = Field(1e-5, description="r_v, weight of V², s/m²")
+    r_w: Weight = Field(1e-5, description="r_w, weight of W², s/rad²")
+    trust: Weight = Field(
         1e-3, description="ρ, weight of the squared change from the linearisation point (keeps the QP where the model is valid)"
     )
     first_iterations: Annotated[int, Field(ge=1, le=100), NotBool] = Field(
         10, description="QP iterations at n = 0 (no previous plan to linearise along yet)"
     )
-    eps: PosFloat = Field(1e-7, description="OSQP absolute and relative tolerance")
+    eps: Tolerance = Field(1e-7, description="OSQP absolute and relative tolerance")
 
 
 # --- issue 14: ours (controllers/preview_gn.py) ---------------------------------------------
@@ -352,8 +356,8 @@ class PreviewGNController(_Model):
         (1, 1, 2, 4, 8, 12, 12), min_length=1, max_length=64, validate_default=True,
         description="samples per move block, nearest first (their sum is the preview H)",
     )
-    r: NonNegFloat = Field(1e-5, description="r, weight of ‖u‖² per sample, s·(m/s)⁻² (small: the limits do the work)")
-    trust: NonNegFloat = Field(1e-2, description="ρ, weight of the squared step ‖δ‖² (damps the step: keeps it where the model holds; 1e-2 also absorbs the pioneer3at velocity loop's lag)")
+    r: Weight = Field(1e-5, description="r, weight of ‖u‖² per sample, s·(m/s)⁻² (small: the limits do the work)")
+    trust: Weight = Field(1e-2, description="ρ, weight of the squared step ‖δ‖² (damps the step: keeps it where the model holds; 1e-2 also absorbs the pioneer3at velocity loop's lag)")
     first_iterations: Annotated[int, Field(ge=1, le=100), NotBool] = Field(
         10, description="Gauss–Newton steps at n = 0 (the plan starts from the reference's speeds)"
     )
@@ -369,7 +373,7 @@ Controller = Annotated[
 
 # --- robots --------------------------------------------------------------------------------
 
-Pose = tuple[Coord, Coord, Float]
+Pose = tuple[Coord, Coord, _bounded(-1e6, 1e6)]  # x, y within ±1e6 m; θ within ±1e6 rad
 
 
 class KinematicRobot(_Model):
