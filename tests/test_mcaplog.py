@@ -1,25 +1,36 @@
-"""Trace -> MCAP -> read back through the independent ``mcap`` reader (DESIGN §6)."""
+"""Trace -> MCAP -> read back through independent readers (DESIGN §6, issue 16).
+
+The file is read with the ``mcap`` reader library; the JSON topics with ``json`` and checked
+with ``jsonschema``; the protobuf topics decoded with ``google.protobuf`` from the
+FileDescriptorSet embedded in the file, with no trapctl code in between.
+"""
 
 from __future__ import annotations
 
 import io
 import json
 import math
-from importlib import resources
 from pathlib import Path
 from typing import Any, Iterator
 
 import jsonschema
 import numpy as np
 import pytest
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 from mcap.reader import make_reader
 from mcap.records import DataEnd
 from mcap.stream_reader import StreamReader
 
 from trapctl import mcaplog
-from trapctl.errors import LogError, RunError, SpecError
+from trapctl.errors import LogError, OutputError, RunError, SpecError
 from trapctl.spec import parse_spec
 from trapctl.trace import TRACE_ARRAYS, Trace
+
+DATA = Path(__file__).resolve().parent / "data"
+# A log written by trapctl before the Foxglove SDK (log format 1: every topic JSON), by the
+# landed writer of main at e5f9c2f: `trapctl run configs/square.yaml --set duration=3 --set
+# robot.model=kinematic`; its summary.json beside it.
+FORMAT_1_LOG = DATA / "log-format-1.mcap"
 
 # --- a synthetic trace: random but awkward numbers, so the JSON round trip is really tested --
 
@@ -58,6 +69,55 @@ def log_path(trace: Trace, tmp_path_factory: pytest.TempPathFactory) -> Path:
 def messages(path: Path, **kwargs: Any) -> Iterator[tuple[Any, Any, Any]]:
     with open(path, "rb") as f:
         yield from make_reader(f).iter_messages(**kwargs)
+
+
+_CLASSES: dict[bytes, Any] = {}
+
+
+def proto_class(schema: Any) -> Any:
+    """The message class of a protobuf schema, from its embedded FileDescriptorSet alone."""
+    key = schema.name.encode() + b"\0" + bytes(schema.data)
+    if key not in _CLASSES:
+        fds = descriptor_pb2.FileDescriptorSet.FromString(schema.data)
+        pool = descriptor_pool.DescriptorPool()
+        for proto in fds.file:
+            pool.Add(proto)
+        _CLASSES[key] = message_factory.GetMessageClass(pool.FindMessageTypeByName(schema.name))
+    return _CLASSES[key]
+
+
+def decode(schema: Any, channel: Any, message: Any) -> Any:
+    """A JSON message as a dict, a protobuf one as a dict of its fields (ListFields: the fields
+    set; a Timestamp/Duration as {"sec", "nsec"} like the JSON types)."""
+    if channel.message_encoding == "json":
+        return json.loads(message.data, parse_constant=lambda c: pytest.fail(f"non-JSON number {c}"))
+    assert channel.message_encoding == "protobuf" and schema.encoding == "protobuf", channel.topic
+    msg = proto_class(schema).FromString(message.data)
+    return proto_dict(msg)
+
+
+def proto_dict(msg: Any) -> Any:
+    if msg.DESCRIPTOR.full_name in ("google.protobuf.Timestamp", "google.protobuf.Duration"):
+        return {"sec": msg.seconds, "nsec": msg.nanos}
+    out: dict[str, Any] = {}
+    for fd in msg.DESCRIPTOR.fields:
+        value = getattr(msg, fd.name)
+        if fd.message_type is not None:
+            if fd.is_repeated:
+                out[fd.name] = [proto_dict(v) for v in value]
+            elif msg.HasField(fd.name):
+                out[fd.name] = proto_dict(value)
+            else:
+                out[fd.name] = None
+        else:
+            out[fd.name] = list(value) if fd.is_repeated else value
+    return out
+
+
+def bodies(path: Path, **kwargs: Any) -> Iterator[tuple[Any, Any, Any, Any]]:
+    """(schema, channel, message, decoded body) of every message."""
+    for schema, channel, message in messages(path, **kwargs):
+        yield schema, channel, message, decode(schema, channel, message)
 
 
 def walk(node: Any, key: str | None = None) -> Iterator[tuple[str | None, Any]]:
@@ -107,8 +167,7 @@ def test_per_sample_values_equal_the_trace_through_the_mcap_reader(trace: Trace,
     }
     got: dict[str, dict[str, list[Any]]] = {t: {k: [] for k in f} for t, f in expect.items()}
     poses: dict[str, list[tuple[float, float, float]]] = {"/robot/pose": [], "/reference/pose": []}
-    for _schema, channel, message in messages(log_path):
-        body = json.loads(message.data)
+    for _schema, channel, _message, body in bodies(log_path):
         if channel.topic in got:
             for k in got[channel.topic]:
                 got[channel.topic][k].append(body[k])
@@ -124,7 +183,9 @@ def test_per_sample_values_equal_the_trace_through_the_mcap_reader(trace: Trace,
     for topic, (xs, ys, ths) in (("/robot/pose", (trace.x, trace.y, trace.theta)),
                                  ("/reference/pose", (trace.x_ref, trace.y_ref, trace.theta_ref))):
         arr = np.array(poses[topic])
-        assert same_bits(arr[:, 0], xs) and same_bits(arr[:, 1], ys)
+        # Exact doubles; only the sign of a zero is lost (proto3 omits a field equal to 0.0 and
+        # -0.0 == 0.0): the Trace's own values are in /robot/state, exact to the bit.
+        assert np.array_equal(arr[:, 0], xs) and np.array_equal(arr[:, 1], ys)
         d = np.angle(np.exp(1j * (arr[:, 2] - ths)))  # the quaternion carries the yaw mod 2 pi
         assert np.max(np.abs(d)) < 1e-9
 
@@ -145,55 +206,55 @@ def test_trace_from_simulate_round_trips(tmp_path: Path) -> None:
 
 
 def test_every_message_is_valid_against_its_embedded_schema(log_path: Path) -> None:
+    """JSON against its JSON Schema; protobuf parses with its embedded descriptors and
+    re-encodes to the same bytes (no unknown or mis-typed field)."""
     validators: dict[int, Any] = {}
-    count = 0
+    count = {"json": 0, "protobuf": 0}
     for schema, channel, message in messages(log_path):
-        assert schema is not None and schema.encoding == "jsonschema"
-        assert channel.message_encoding == "json"
-        if schema.id not in validators:
-            doc = json.loads(schema.data)
-            jsonschema.Draft202012Validator.check_schema(doc)
-            validators[schema.id] = jsonschema.Draft202012Validator(doc)
-        body = json.loads(message.data, parse_constant=lambda c: pytest.fail(f"non-JSON number {c}"))
-        validators[schema.id].validate(body)
-        count += 1
-    assert count > 0
+        assert schema is not None
+        if schema.name.startswith("foxglove."):
+            assert (schema.encoding, channel.message_encoding) == ("protobuf", "protobuf"), channel.topic
+            msg = proto_class(schema).FromString(message.data)
+            assert msg.SerializeToString() == message.data, channel.topic
+        else:
+            assert (schema.encoding, channel.message_encoding) == ("jsonschema", "json"), channel.topic
+            if schema.id not in validators:
+                doc = json.loads(schema.data)
+                jsonschema.Draft202012Validator.check_schema(doc)
+                validators[schema.id] = jsonschema.Draft202012Validator(doc)
+            body = json.loads(message.data, parse_constant=lambda c: pytest.fail(f"non-JSON number {c}"))
+            validators[schema.id].validate(body)
+        count[channel.message_encoding] += 1
+    assert count["json"] > 0 and count["protobuf"] > 0
 
 
-# sha256 of the canonical JSON (sorted keys, compact) of each schema as exported by the npm
-# package @foxglove/schemas 2.1.0 (require("@foxglove/schemas/jsonschema")), which publishes
-# foxglove-sdk's schemas/jsonschema: computed from that package, not from our files.
-PUBLISHED_SHA256 = {
-    "foxglove.FrameTransform": "e9331aba167664d64dac642dda9f9a5463466535b86850a63aa21521bcdef624",
-    "foxglove.PoseInFrame": "8227437ab31b5385c315241dd2cae73f22f9f32e751c004a009e0abcaefa254f",
-    "foxglove.PosesInFrame": "2284dddb0d276c039e378ed21d77e71af68b32c3317aeee791c9265cc3e0e492",
-    "foxglove.SceneUpdate": "441ff6e3d0e6413eb0bb5cc1bedab904a3289c4f30c0263d1f2120cb45fa2adb",
-    "foxglove.Log": "8cede2e9efa8089529bcc67f1526c63e63112fe9b2c32de58a9a1d43de3bc8e0",
-}
-
-
-def test_foxglove_schemas_embedded_under_exact_names_as_published(log_path: Path) -> None:
-    """The well-known types carry Foxglove's published schemas unchanged, under their exact names."""
-    import hashlib
+def test_foxglove_schemas_are_the_sdks_under_their_exact_names(log_path: Path) -> None:
+    """The well-known types carry the SDK's own protobuf descriptors, under the names Foxglove
+    and Rerun recognise; no hand-copied JSON schema is left in the package."""
+    import foxglove.messages as fm
+    from importlib import resources
 
     with open(log_path, "rb") as f:
         summary = make_reader(f).get_summary()
     assert summary is not None
-    embedded = {s.name: json.loads(s.data) for s in summary.schemas.values()}
-    assert set(PUBLISHED_SHA256) == set(mcaplog.FOXGLOVE_SCHEMAS)
-    for name, digest in PUBLISHED_SHA256.items():
-        shipped = json.loads((resources.files("trapctl") / "schemas" / f"{name}.json").read_text("utf-8"))
-        canonical = json.dumps(embedded[name], sort_keys=True, separators=(",", ":")).encode()
-        assert hashlib.sha256(canonical).hexdigest() == digest, name
-        assert embedded[name] == shipped and shipped["title"] == name
+    embedded = {s.name: s for s in summary.schemas.values()}
+    assert set(mcaplog.FOXGLOVE_SCHEMAS) == {
+        "foxglove.FrameTransforms", "foxglove.PoseInFrame", "foxglove.PosesInFrame",
+        "foxglove.SceneUpdate", "foxglove.Log"}
+    for name in mcaplog.FOXGLOVE_SCHEMAS:
+        sdk = getattr(fm, name.split(".")[1]).get_schema()
+        assert (embedded[name].encoding, bytes(embedded[name].data)) == (sdk.encoding, sdk.data), name
+        files = descriptor_pb2.FileDescriptorSet.FromString(embedded[name].data).file
+        assert any(f.package == "foxglove" and name.split(".")[1] in [m.name for m in f.message_type] for f in files)
     for topic, name in mcaplog.TOPIC_SCHEMAS.items():
         assert name in embedded, topic
+    assert not (resources.files("trapctl") / "schemas").is_dir()
 
 
 def test_foxglove_messages_carry_the_fields_foxglove_checks(log_path: Path) -> None:
     by_topic: dict[str, list[dict[str, Any]]] = {}
-    for _s, channel, message in messages(log_path):
-        by_topic.setdefault(channel.topic, []).append(json.loads(message.data))
+    for _s, channel, _m, body in bodies(log_path):
+        by_topic.setdefault(channel.topic, []).append(body)
     (path_update,) = by_topic["/reference/path"]
     (entity,) = path_update["entities"]
     (line,) = entity["lines"]
@@ -220,22 +281,27 @@ def test_custom_schemas_are_plain_objects_without_ref() -> None:
 def test_times_are_integer_sample_nanoseconds_and_every_timestamp_matches(trace: Trace, log_path: Path) -> None:
     t0_ns = round(trace.experiment.sample_time * 1e9)
     last = -1
-    for _s, channel, message in messages(log_path, log_time_order=False):
+    per_sample: dict[str, list[int]] = {}
+    for _s, channel, message, body in bodies(log_path, log_time_order=False):
         assert message.publish_time == message.log_time
-        assert message.log_time == message.sequence * t0_ns
+        assert message.log_time % t0_ns == 0  # on a sample
         assert message.log_time >= last  # the file itself is in time order
         last = message.log_time
-        stamps = [v for k, v in walk(json.loads(message.data)) if k == "timestamp"]
+        per_sample.setdefault(channel.topic, []).append(message.log_time // t0_ns)
+        stamps = [v for k, v in walk(body) if k == "timestamp"]
         assert stamps, channel.topic
         for st in stamps:
             assert st["sec"] * 1_000_000_000 + st["nsec"] == message.log_time, channel.topic
     assert last == (len(trace) - 1) * t0_ns
+    every = list(range(len(trace)))
+    for topic in ("/tf", "/robot/pose", "/reference/pose", "/robot/state", "/reference/state", "/control", "/tracking/error"):
+        assert per_sample[topic] == every, topic  # one message per sample, each at its own time
 
 
 def test_quaternions_have_unit_norm(log_path: Path) -> None:
     n = 0
-    for _s, _c, message in messages(log_path):
-        for key, value in walk(json.loads(message.data)):
+    for _s, _c, _m, body in bodies(log_path):
+        for key, value in walk(body):
             if key in {"rotation", "orientation"}:
                 norm = math.sqrt(sum(value[c] ** 2 for c in "xyzw"))
                 assert abs(norm - 1.0) < 1e-12
@@ -243,22 +309,29 @@ def test_quaternions_have_unit_norm(log_path: Path) -> None:
     assert n > 0
 
 
-def test_every_frame_id_is_in_the_tf_tree(log_path: Path) -> None:
-    children: dict[str, str] = {}
+def test_tf_carries_both_frames_on_every_sample_and_every_frame_id_is_in_the_tree(trace: Trace, log_path: Path) -> None:
+    """One foxglove.FrameTransforms per sample with world -> base_link (the robot's pose) and
+    world -> reference (the reference's), at the sample's time."""
     used: set[str] = set()
-    for _s, channel, message in messages(log_path):
-        body = json.loads(message.data)
+    n = 0
+    for _s, channel, message, body in bodies(log_path):
         if channel.topic == "/tf":
-            children[body["child_frame_id"]] = body["parent_frame_id"]
+            pairs = [(tf["parent_frame_id"], tf["child_frame_id"]) for tf in body["transforms"]]
+            assert pairs == [("world", "base_link"), ("world", "reference")], message.log_time
+            robot, reference = body["transforms"]
+            assert (robot["translation"]["x"], robot["translation"]["y"]) == (trace.x[n], trace.y[n])
+            assert (reference["translation"]["x"], reference["translation"]["y"]) == (trace.x_ref[n], trace.y_ref[n])
+            yaw = 2.0 * math.atan2(robot["rotation"]["z"], robot["rotation"]["w"])
+            assert abs(math.remainder(yaw - trace.theta[n], 2 * math.pi)) < 1e-9
+            n += 1
         used.update(v for k, v in walk(body) if k == "frame_id")
-    assert set(children) == {"base_link", "reference"}
-    assert set(children.values()) == {"world"}
-    assert used <= set(children) | {"world"}
+    assert n == len(trace)
+    assert used <= {"world", "base_link", "reference"}
     assert {"world", "base_link"} <= used  # the path and poses in world, the robot body at base_link
 
 
 def test_log_events_for_infeasible_samples(trace: Trace, log_path: Path) -> None:
-    logs = [json.loads(m.data) for _s, c, m in messages(log_path) if c.topic == "/log"]
+    logs = [body for _s, c, _m, body in bodies(log_path) if c.topic == "/log"]
     warnings = [m for m in logs if m["level"] == 3 and m["message"].startswith("infeasible")]
     assert len(warnings) == int(np.count_nonzero(~trace.feasible))
     assert len(logs) <= len(trace) + 2  # modest: never more than one per sample plus start/end
@@ -284,6 +357,7 @@ def test_metadata_attachment_crc_and_compression(trace: Trace, log_path: Path) -
         meta = {m.name: m.metadata for m in reader.iter_metadata()}
         attachments = list(reader.iter_attachments())
         summary = reader.get_summary()
+    assert meta["trapctl.log_format"] == {"version": "2", "writer": '"trapctl/0.1.0"', "trapctl.topic_prefix": ""}
     assert json.loads(meta["trapctl.spec"]["trajectory.radius"]) == trace.experiment.trajectory.radius
     assert meta["trapctl.summary"]["ise"] == "1.25" and meta["trapctl.summary"]["settle_s"] == "null"
     assert meta["trapctl.spec"]["trapctl.topic_prefix"] == ""
@@ -302,10 +376,11 @@ def test_log_info(trace: Trace, log_path: Path) -> None:
     info = mcaplog.log_info(log_path)
     n = len(trace)
     assert info["topics"]["/control"] == {"schema": "trapctl.Control", "messages": n}
-    assert info["topics"]["/tf"]["messages"] == 2 * n
+    assert info["topics"]["/tf"] == {"schema": "foxglove.FrameTransforms", "messages": n}
+    assert info["log_format"] == 2
     assert info["start_ns"] == 0 and info["end_ns"] == (n - 1) * 100_000_000
     assert info["messages"] == sum(t["messages"] for t in info["topics"].values())
-    assert set(info["metadata"]) == {"trapctl.spec", "trapctl.summary"}
+    assert set(info["metadata"]) == {"trapctl.log_format", "trapctl.spec", "trapctl.summary"}
     assert info["attachments"] == ["spec.yaml"]
 
 
@@ -324,11 +399,11 @@ def test_several_traces_under_prefixes_in_one_file(tmp_path: Path) -> None:
         assert same_bits(back.x, trace.x) and same_bits(back.k_w, trace.k_w)
     frames: set[str] = set()
     last = -1
-    for _s, channel, message in messages(path, log_time_order=False):
+    for _s, channel, message, body in bodies(path, log_time_order=False):
         assert message.log_time >= last  # merged in time order
         last = message.log_time
         if channel.topic.endswith("/tf"):
-            frames.add(json.loads(message.data)["child_frame_id"])
+            frames.update(tf["child_frame_id"] for tf in body["transforms"])
     assert frames == {"c1/base_link", "c1/reference", "c2/base_link", "c2/reference"}
     assert mcaplog.read_metadata(path, "trapctl.summary", "/c1") == {"ise": 1.0}
     assert mcaplog.read_metadata(path, "trapctl.summary", "/c2") is None
@@ -399,10 +474,10 @@ def test_robot_path_stays_bounded_and_spans_the_whole_run(tmp_path: Path) -> Non
     cap = mcaplog._TRAIL_MAX_POSES
     sizes, counts = [], []
     final: list[int] = []
-    for _s, _c, message in messages(path, topics=["/robot/path"]):
-        poses = json.loads(message.data)["poses"]
+    for _s, _c, message, body in bodies(path, topics=["/robot/path"]):
+        poses = body["poses"]
         samples = [sample_of[(p["position"]["x"], p["position"]["y"])] for p in poses]
-        assert samples[0] == 0 and samples[-1] == message.sequence  # from the start to the robot
+        assert samples[0] == 0 and samples[-1] == message.log_time // 100_000_000  # from the start to the robot
         gaps = np.diff(samples).tolist()
         if gaps:  # evenly spaced, then at most one such gap to the robot's current pose
             assert len(set(gaps[:-1])) <= 1 and gaps[-1] <= gaps[0]
@@ -467,3 +542,73 @@ def test_log_info_scans_a_log_without_summary_section(tmp_path: Path) -> None:
     info = mcaplog.log_info(path)
     assert info["topics"] == {"/a": {"schema": "s", "messages": 3}}
     assert (info["messages"], info["start_ns"], info["end_ns"]) == (3, 0, 20)
+
+
+# --- log formats: the logs of the previous writer stay readable (issue 16) ----------------------
+
+
+def test_a_format_1_log_reads_back_as_the_simulation_of_its_own_spec() -> None:
+    """The JSON-only log of the previous writer: the Trace read back equals, bit for bit, a
+    fresh simulation of the spec the log carries (the simulation is deterministic)."""
+    from trapctl.simulate import simulate
+
+    assert mcaplog.log_format(FORMAT_1_LOG) == 1
+    info = mcaplog.log_info(FORMAT_1_LOG)
+    assert info["log_format"] == 1 and info["topics"]["/tf"]["schema"] == "foxglove.FrameTransform"
+    back = mcaplog.read_trace(FORMAT_1_LOG)
+    fresh = simulate(back.experiment)
+    assert len(back) == len(fresh) == 31
+    for name in TRACE_ARRAYS:
+        if name != "solve_time":
+            assert same_bits(getattr(back, name), getattr(fresh, name)), name
+
+
+def test_read_messages_gives_the_same_shapes_in_both_formats(tmp_path: Path) -> None:
+    """trapctl's own decoder (read_messages): a format-2 pose decodes to the same fields as the
+    format-1 JSON, and to the values an independent decode of the same file gives."""
+    from trapctl.simulate import simulate
+
+    old = {t: body for t, _lt, body in mcaplog.read_messages(FORMAT_1_LOG, topics=["/robot/pose"])}
+    path = mcaplog.write_trace(simulate(mcaplog.read_trace(FORMAT_1_LOG).experiment), tmp_path / "new.mcap")
+    new = list(mcaplog.read_messages(path))
+    by_topic = {t: body for t, _lt, body in new}
+    assert set(by_topic["/robot/pose"]) == set(old["/robot/pose"]) == {"timestamp", "frame_id", "pose"}
+    assert set(by_topic["/robot/pose"]["pose"]["orientation"]) == {"x", "y", "z", "w"}
+    independent = [decode(s, c, m) for s, c, m in messages(path)]
+    assert [body for _t, _lt, body in new] == independent
+    assert [lt for _t, lt, _b in new] == [m.log_time for _s, _c, m in messages(path)]
+
+
+def test_a_log_from_a_newer_trapctl_is_refused_with_the_fix(tmp_path: Path) -> None:
+    from mcap.writer import Writer
+
+    path = tmp_path / "future.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start()
+        w.add_metadata("trapctl.log_format", {"version": "99", "trapctl.topic_prefix": ""})
+        w.finish()
+    with pytest.raises(LogError, match=r"future.mcap: log format 99, newer than this trapctl reads \(up to 2\); upgrade"):
+        mcaplog.read_trace(path)
+    with pytest.raises(LogError, match="log format 99"):
+        mcaplog.log_info(path)
+
+
+class FailingStream(io.BytesIO):
+    """A stream whose writes fail past ``limit`` bytes, like a full disk."""
+
+    def __init__(self, limit: int) -> None:
+        super().__init__()
+        self.limit = limit
+
+    def write(self, data: Any) -> int:
+        if self.tell() + len(data) > self.limit:
+            raise OSError(28, "No space left on device")
+        return super().write(data)
+
+
+@pytest.mark.parametrize("limit", [10, 5_000, 40_000])
+def test_a_failing_write_is_an_output_error_in_the_os_words(trace: Trace, limit: int) -> None:
+    with pytest.raises(OutputError, match=r"log stream: cannot write the log \(No space left on device\)"):
+        with mcaplog.TraceLogWriter(FailingStream(limit)) as log:
+            log.add(trace)

@@ -1,20 +1,31 @@
-"""Trace ⇄ MCAP (DESIGN §6): a Foxglove-ready log that any MCAP reader can decode.
+"""Trace ⇄ MCAP (DESIGN §6): a log that Foxglove, Rerun and any MCAP reader can decode.
 
-Every message is JSON (``message_encoding="json"``) described by a JSON Schema
-(``schema encoding="jsonschema"``). The well-known Foxglove types are embedded under their
-exact names from Foxglove's published definitions (``trapctl/schemas/foxglove.*.json``), so
-the 3D panel recognises them; the trapctl types are plain ``"type": "object"`` schemas
-without ``$ref``, so the plot panel can draw every field.
+The log is written by the Foxglove SDK (``foxglove-sdk``: its Rust MCAP writer, its typed
+channels). Log format 2 (metadata record ``trapctl.log_format``, ``version`` 2):
+
+- the Foxglove well-known types (``foxglove.FrameTransforms``, ``foxglove.PoseInFrame``,
+  ``foxglove.PosesInFrame``, ``foxglove.SceneUpdate``, ``foxglove.Log``) are protobuf, with
+  the SDK's FileDescriptorSet embedded as each schema (``encoding="protobuf"``): Foxglove's 3D
+  panel and Rerun's ``foxglove`` decoder both recognise them by name;
+- our own types (``trapctl.*``) are JSON (``message_encoding="json"``) with a plain
+  ``"type": "object"`` JSON Schema without ``$ref``, so Foxglove's plot panel draws every
+  field by name.
+
+Format 1 (the logs of trapctl before format 2, no ``trapctl.log_format`` record) had every
+topic in JSON, ``/tf`` as two ``foxglove.FrameTransform`` messages per sample, and the sample
+index as the message ``sequence``. The readers here read both (:func:`log_format`).
 
 Rules that make the file reproducible and easy to replay:
 
 - times are integer nanoseconds computed from the sample index, ``n * T0_ns`` with
   ``T0_ns = round(T0 * 1e9)``, never accumulated; ``log_time == publish_time`` is the sample's
   simulated time and every ``timestamp`` field equals it (the 3D panel looks transforms up by
-  ``timestamp``); the message ``sequence`` is the sample index n;
-- numbers are plain JSON numbers (``allow_nan=False``, Python floats only, compact separators,
-  sorted keys), so the same Trace gives the same bytes;
-- no wall-clock time anywhere (attachment ``create_time`` and ``log_time`` are 0).
+  ``timestamp``); a reader finds a message's sample as ``log_time // T0_ns`` (the SDK numbers
+  ``sequence`` per channel from 1);
+- JSON numbers are plain (``allow_nan=False``, Python floats only, compact separators, sorted
+  keys), protobuf doubles are exact, so the same Trace gives the same bytes;
+- no wall-clock time anywhere (attachment ``create_time`` and ``log_time`` are 0), and zstd
+  runs on the writing thread, so the bytes never depend on the machine.
 
 Topics (each under an optional prefix such as ``/c1``, so several controllers can replay side
 by side from one file) are listed in :data:`TOPIC_SCHEMAS`. The robot frame is
@@ -31,7 +42,6 @@ import re
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cache
-from importlib import resources
 from pathlib import Path
 from types import TracebackType
 from typing import IO, Any
@@ -60,10 +70,14 @@ __all__ = [
     "SPEC_METADATA",
     "SUMMARY_METADATA",
     "PREFIX_KEY",
+    "LOG_FORMAT_METADATA",
+    "LOG_FORMAT",
+    "log_format",
     "TraceLogWriter",
     "write_trace",
     "read_trace",
     "read_metadata",
+    "read_messages",
     "log_info",
     "schema_for",
     "frame_names",
@@ -84,12 +98,12 @@ CONTROL = "/control"
 TRACKING_ERROR = "/tracking/error"
 LOG = "/log"
 
-FRAME_TRANSFORM = "foxglove.FrameTransform"
+FRAME_TRANSFORMS = "foxglove.FrameTransforms"
 POSE_IN_FRAME = "foxglove.PoseInFrame"
 POSES_IN_FRAME = "foxglove.PosesInFrame"
 SCENE_UPDATE = "foxglove.SceneUpdate"
 FOXGLOVE_LOG = "foxglove.Log"
-FOXGLOVE_SCHEMAS = (FRAME_TRANSFORM, POSE_IN_FRAME, POSES_IN_FRAME, SCENE_UPDATE, FOXGLOVE_LOG)
+FOXGLOVE_SCHEMAS = (FRAME_TRANSFORMS, POSE_IN_FRAME, POSES_IN_FRAME, SCENE_UPDATE, FOXGLOVE_LOG)
 
 ROBOT_STATE_SCHEMA = "trapctl.RobotState"
 REFERENCE_STATE_SCHEMA = "trapctl.ReferenceState"
@@ -97,7 +111,7 @@ CONTROL_SCHEMA = "trapctl.Control"
 TRACKING_ERROR_SCHEMA = "trapctl.TrackingError"
 
 TOPIC_SCHEMAS: dict[str, str] = {
-    TF: FRAME_TRANSFORM,
+    TF: FRAME_TRANSFORMS,
     ROBOT_POSE: POSE_IN_FRAME,
     REFERENCE_POSE: POSE_IN_FRAME,
     REFERENCE_PATH: SCENE_UPDATE,
@@ -115,7 +129,10 @@ WORLD_FRAME = "world"
 SPEC_METADATA = "trapctl.spec"
 SUMMARY_METADATA = "trapctl.summary"
 PREFIX_KEY = "trapctl.topic_prefix"  # in every trapctl metadata record: which prefix it describes
-MESSAGE_ENCODING = "json"
+LOG_FORMAT_METADATA = "trapctl.log_format"  # {"version": LOG_FORMAT, "writer": "trapctl/x.y.z"}
+LOG_FORMAT = 2
+"""The log format this version writes (see the module docstring); 1 = no such record."""
+MESSAGE_ENCODING = "json"  # our own topics; the Foxglove types are protobuf (the SDK's encoding)
 SCHEMA_ENCODING = "jsonschema"
 PROFILE = ""  # not a ROS log: no profile
 
@@ -209,13 +226,11 @@ def _custom_schema(name: str, description: str, table: _FieldTable) -> dict[str,
 
 @cache
 def schema_for(name: str) -> dict[str, Any]:
-    """The JSON Schema embedded in the log under ``name`` (a Foxglove or trapctl type)."""
+    """The JSON Schema embedded in the log under ``name`` (a trapctl type; the Foxglove types
+    are protobuf, their schemas come from the SDK)."""
     if name in _CUSTOM:
         _topic, desc, table = _CUSTOM[name]
         return _custom_schema(name, desc, table)
-    if name in FOXGLOVE_SCHEMAS:
-        text = (resources.files("trapctl") / "schemas" / f"{name}.json").read_text("utf-8")
-        return json.loads(text)
     raise KeyError(name)
 
 
@@ -233,28 +248,6 @@ def ns_of(sample_time: float) -> int:
     if t0_ns <= 0:
         raise SpecError(f"sample_time {sample_time!r} s is below 1 ns; the log cannot time it")
     return t0_ns
-
-
-def _stamp(t_ns: int) -> dict[str, int]:
-    return {"sec": t_ns // 1_000_000_000, "nsec": t_ns % 1_000_000_000}
-
-
-def _position(x: Any, y: Any) -> dict[str, Any]:
-    return {"x": x, "y": y, "z": 0.0}
-
-
-def _quaternion(z: Any, w: Any) -> dict[str, Any]:
-    # Planar robot: rotation about z only.
-    return {"x": 0.0, "y": 0.0, "z": z, "w": w}
-
-
-def _yaw_quaternion(theta: float) -> dict[str, Any]:
-    # Unit norm to rounding for any (unwrapped) theta.
-    return _quaternion(math.sin(0.5 * theta), math.cos(0.5 * theta))
-
-
-def _pose(x: float, y: float, theta: float) -> dict[str, Any]:
-    return {"position": _position(x, y), "orientation": _yaw_quaternion(theta)}
 
 
 def _check_prefix(prefix: str) -> str:
@@ -308,14 +301,21 @@ def _plain(value: Any) -> Any:
     return value
 
 
-# --- per-sample messages as templates ---------------------------------------------------------
+# --- per-sample messages ------------------------------------------------------------------------
 #
-# A run logs ~8 messages per sample. Building nested dicts for each and calling json.dumps was
-# most of a run's time, so every per-sample message is a template instead: the message's
-# payload, built as it would be but with _slot(name) for each per-sample value, is encoded
-# once by _dumps (so key order and constant parts are exactly _dumps's), and each sample
-# fills the slots with the JSON text of its values. A float's text is repr, which is what
-# json writes; it is computed once per sample and shared by every message that carries it.
+# Two kinds of message per sample:
+#
+# - the Foxglove well-known types (/tf, /robot/pose, /reference/pose, and /robot/path,
+#   /reference/path, /robot/body, /log) are the SDK's own message classes
+#   (``foxglove.messages``), logged on its typed channels, which encode them in protobuf in
+#   Rust; one position and one quaternion object per pose serve /tf and the pose topics;
+# - our own types (/control, /robot/state, /reference/state, /tracking/error) are JSON with a
+#   JSON Schema on the SDK's generic channel. Building dicts and calling json.dumps for each
+#   was most of a run's time, so each is a template instead: the payload, built as it would be
+#   but with _slot(name) for each per-sample value, is encoded once by _dumps (so key order and
+#   constant parts are exactly _dumps's), and each sample fills the slots with the JSON text of
+#   its values. A float's text is repr, which is what json writes; it is computed once per
+#   sample and shared by every message that carries it.
 
 
 def _slot(name: str) -> str:
@@ -344,43 +344,15 @@ class _Template:
 
         return cls(_SLOT_RE.sub(hole, _dumps(payload).replace("%", "%%")), tuple(names))
 
-    def fill(self, texts: Mapping[str, Sequence[str]]) -> list[str]:
-        """One message per sample from columns of JSON text, by slot name."""
+    def fill(self, texts: Mapping[str, Sequence[str]]) -> list[bytes]:
+        """One message (UTF-8 JSON) per sample from columns of JSON text, by slot name."""
         text = self.text
-        return [text % values for values in zip(*(texts[name] for name in self.slots))]
-
-    def at(self, texts: Mapping[str, Sequence[str]], i: int) -> str:
-        """The message of sample ``i`` of the columns."""
-        return self.text % tuple(texts[name][i] for name in self.slots)
-
-    def format(self, **texts: str) -> str:
-        return self.text % tuple(texts[name] for name in self.slots)
+        return [(text % values).encode("utf-8") for values in zip(*(texts[name] for name in self.slots))]
 
 
-def _pose_slots(suffix: str) -> dict[str, Any]:
-    """A pose template: position ``x{suffix}``, ``y{suffix}`` and yaw quaternion ``qz{suffix}``,
-    ``qw{suffix}`` (see :func:`_sample_texts`)."""
-    return {
-        "position": _position(_slot("x" + suffix), _slot("y" + suffix)),
-        "orientation": _quaternion(_slot("qz" + suffix), _slot("qw" + suffix)),
-    }
-
-
-def _sample_templates(ch: _Channels) -> list[tuple[str, _Template]]:
-    """The messages of every sample, in log order: /tf (robot, reference), the two poses and
-    the four trapctl.* records."""
-    robot, reference = _pose_slots(""), _pose_slots("_ref")
+def _sample_templates() -> list[tuple[str, _Template]]:
+    """The JSON messages of every sample, in log order: the four trapctl.* records."""
     payloads: list[tuple[str, dict[str, Any]]] = []
-    for child, pose in ((ch.robot_frame, robot), (ch.reference_frame, reference)):
-        payloads.append((TF, {
-            "timestamp": _STAMP_SLOTS,
-            "parent_frame_id": WORLD_FRAME,
-            "child_frame_id": child,
-            "translation": pose["position"],
-            "rotation": pose["orientation"],
-        }))
-    payloads.append((ROBOT_POSE, {"timestamp": _STAMP_SLOTS, "frame_id": WORLD_FRAME, "pose": robot}))
-    payloads.append((REFERENCE_POSE, {"timestamp": _STAMP_SLOTS, "frame_id": WORLD_FRAME, "pose": reference}))
     for topic, _desc, table in _CUSTOM.values():
         body: dict[str, Any] = {"timestamp": _STAMP_SLOTS}
         for fname, attr, _t, _d in table:
@@ -401,9 +373,9 @@ def _logged_columns(trace: Trace) -> dict[str, np.ndarray]:
 
 
 def _check_finite(trace: Trace, columns: Mapping[str, np.ndarray], prefix: str) -> None:
-    """``allow_nan=False`` for the templated messages, checked once per trace: the first
-    non-finite value (by sample, then by topic and field) is refused, naming the sample, its
-    time and the field."""
+    """``allow_nan=False`` for the templated messages (and the poses, which carry the same
+    values), checked once per trace: the first non-finite value (by sample, then by topic and
+    field) is refused, naming the sample, its time and the field."""
     first: tuple[int, str, str, float] | None = None
     for topic, _desc, table in _CUSTOM.values():
         for fname, attr, _t, _d in table:
@@ -436,9 +408,8 @@ def _sample_texts(
     block: Mapping[str, np.ndarray], values: Mapping[str, list[Any]], t_ns: Sequence[int]
 ) -> dict[str, list[str]]:
     """The slots of a block of samples as columns of JSON text: every logged column by Trace
-    attribute (``block``, and the same as Python scalars in ``values``), the stamp (``sec``,
-    ``nsec``) and the yaw quaternions (``qz``, ``qw`` of the robot, ``qz_ref``, ``qw_ref`` of
-    the reference)."""
+    attribute (``block``, and the same as Python scalars in ``values``) and the stamp
+    (``sec``, ``nsec``)."""
     texts: dict[str, list[str]] = {}
     # Formatting floats is most of the encoding: a column equal bit for bit to another (the
     # measured pose of a noise-free run, the applied command while unclipped) shares its text,
@@ -456,12 +427,15 @@ def _sample_texts(
         texts[name] = by_bits[key]
     texts["sec"] = [str(t // 1_000_000_000) for t in t_ns]
     texts["nsec"] = [str(t % 1_000_000_000) for t in t_ns]
-    sin, cos = math.sin, math.cos
-    for suffix in ("", "_ref"):
-        half = [0.5 * theta for theta in values["theta" + suffix]]  # as _yaw_quaternion
-        texts["qz" + suffix] = [repr(sin(h)) for h in half]
-        texts["qw" + suffix] = [repr(cos(h)) for h in half]
     return texts
+
+
+def _yaw_halves(theta: list[float]) -> tuple[list[float], list[float]]:
+    """(sin θ/2, cos θ/2) of each heading: the z and w of its yaw quaternion (a rotation about
+    z only, the robot is planar; unit norm to rounding for any unwrapped θ)."""
+    sin, cos = math.sin, math.cos
+    half = [0.5 * th for th in theta]
+    return [sin(h) for h in half], [cos(h) for h in half]
 
 
 # --- the writer -------------------------------------------------------------------------
@@ -472,27 +446,59 @@ class _Channels:
     """The channels and per-run state of one trace inside the log."""
 
     prefix: str
-    ids: dict[str, int]
+    channels: dict[str, Any]  # topic (before the prefix) -> SDK channel
     robot_frame: str
     reference_frame: str
-    trail: list[str] = field(default_factory=list)  # /robot/path: the JSON text of each pose
+    trail: list[Any] = field(default_factory=list)  # /robot/path: a foxglove Pose per kept sample
     trail_stride: int = 1
 
 
-_Message = tuple[int, int, int, str]  # (channel id, log time ns, sequence, JSON text)
+# (a channel's bound log method, SDK message object or JSON bytes): logged in this order at
+# the sample's time.
+_Message = tuple[Any, Any]
+
+
+class _Sink:
+    """The binary stream the SDK's MCAP writer writes to, keeping the first OSError a write
+    raised: the SDK reports a failed write as a generic error, and we want the OS's words (e.g.
+    ``No space left on device``). ``seek`` and ``tell`` (the writer asks for its position many
+    times per chunk) are the stream's own methods, with no Python frame in between."""
+
+    def __init__(self, stream: IO[bytes]) -> None:
+        self.stream = stream
+        self.error: OSError | None = None
+        self.seek = stream.seek
+        self.tell = stream.tell
+
+    def write(self, data: bytes) -> int:
+        try:
+            return self.stream.write(data)
+        except OSError as exc:
+            self.error = self.error or exc
+            raise
+
+    def flush(self) -> None:
+        try:
+            self.stream.flush()
+        except OSError as exc:
+            self.error = self.error or exc
+            raise
 
 
 class TraceLogWriter:
     """Writes one or more Traces into one MCAP file; use as a context manager.
 
-    ``finish()`` always runs on leaving the ``with`` block, even on an exception, because an
-    MCAP file without its footer cannot be indexed. Chunks are closed about once per
-    simulated second (``chunk_seconds``), a deterministic split that depends on no byte count
-    or clock.
+    The file is written by the Foxglove SDK's MCAP writer (``foxglove.open_mcap``) through
+    the SDK's channels, on a :class:`foxglove.Context` of its own (so nothing reaches another
+    sink of the process, such as a live server). ``finish()`` always runs on leaving the
+    ``with`` block, even on an exception, because an MCAP file without its footer cannot be
+    indexed. Chunks are closed about once per simulated second (``chunk_seconds``), a
+    deterministic split that depends on no byte count or clock; zstd runs on this thread
+    (``compression_threads=0``), so the bytes never depend on a thread count.
 
     Parameters
     ----------
-    output : path of the ``.mcap`` file to create (overwritten), or a binary stream.
+    output : path of the ``.mcap`` file to create (overwritten), or a seekable binary stream.
     chunk_seconds : simulated seconds per chunk, s (> 0).
 
     Examples
@@ -502,7 +508,8 @@ class TraceLogWriter:
     """
 
     def __init__(self, output: str | Path | IO[bytes], *, chunk_seconds: float = 1.0) -> None:
-        from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
+        import foxglove
+        from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
         if not chunk_seconds > 0:
             raise SpecError(f"chunk_seconds must be > 0, got {chunk_seconds!r}")
@@ -513,16 +520,18 @@ class TraceLogWriter:
             self._stream: IO[bytes] = open(self._path, "wb") if self._path else output  # type: ignore[assignment]
         except OSError as exc:
             raise OutputError(f"{self._path}: cannot write the log ({exc.strerror or exc})") from None
-        self._writer = Writer(
-            self._stream,
+        self._sink = _Sink(self._stream)
+        self._context = foxglove.Context()
+        options = MCAPWriteOptions(
+            compression=MCAPCompression.Zstd,
+            profile=PROFILE,
             chunk_size=4 * 1024 * 1024,  # a cap only; chunks normally close on simulated time
-            compression=CompressionType.ZSTD,
-            enable_data_crcs=True,
+            compression_threads=0,
         )
-        self._schemas: dict[str, int] = {}
         self._prefixes: set[str] = set()
         self._finished = False
-        self._guard(self._writer.start, PROFILE, f"trapctl/{__version__}; {LIBRARY_IDENTIFIER}")
+        self._writer = self._guard(foxglove.open_mcap, self._sink, context=self._context, writer_options=options)
+        self.add_metadata(LOG_FORMAT_METADATA, {"version": LOG_FORMAT, "writer": f"trapctl/{__version__}"})
 
     # context manager
     def __enter__(self) -> TraceLogWriter:
@@ -542,8 +551,15 @@ class TraceLogWriter:
     def _guard(self, fn: Any, *args: Any, **kwargs: Any) -> Any:
         try:
             return fn(*args, **kwargs)
+        except TrapctlError:
+            raise
         except OSError as exc:
             raise self._output_error(exc) from None
+        except RuntimeError as exc:  # the SDK's FoxgloveError (a RuntimeError): a write failed
+            if self._sink.error is not None:
+                raise self._output_error(self._sink.error) from None
+            where = self._path if self._path is not None else "log stream"
+            raise OutputError(f"{where}: cannot write the log ({exc})") from None
 
     def _output_error(self, exc: OSError) -> OutputError:
         where = self._path if self._path is not None else "log stream"
@@ -555,7 +571,9 @@ class TraceLogWriter:
             return
         self._finished = True
         try:
-            self._guard(self._writer.finish)
+            self._guard(self._writer.close)
+            if self._sink.error is not None:  # a write failed and the SDK went on without it
+                raise self._output_error(self._sink.error)
         finally:
             if self._own_stream:
                 # close() flushes the buffer, so on a full disk it fails too: an OutputError,
@@ -568,30 +586,43 @@ class TraceLogWriter:
         the topic prefix it describes."""
         flat = _flatten(data)
         flat[PREFIX_KEY] = prefix
-        self._guard(self._writer.add_metadata, name, dict(sorted(flat.items())))
+        self._guard(self._writer.write_metadata, name, dict(sorted(flat.items())))
 
     def add_attachment(self, name: str, media_type: str, data: bytes) -> None:
         """An attachment with zero times: wall-clock time would break byte-for-byte
         reproducibility."""
-        self._guard(self._writer.add_attachment, 0, 0, name, media_type, data)
-
-    def _schema_id(self, name: str) -> int:
-        if name not in self._schemas:
-            data = _dumps(schema_for(name)).encode("utf-8")
-            self._schemas[name] = self._guard(self._writer.register_schema, name, SCHEMA_ENCODING, data)
-        return self._schemas[name]
+        self._guard(self._writer.attach, log_time=0, create_time=0, name=name, media_type=media_type, data=data)
 
     def _register(self, prefix: str) -> _Channels:
+        import foxglove
+        from foxglove import channels as typed
+
         _check_prefix(prefix)
         if prefix in self._prefixes:
             raise SpecError(f"topic prefix {prefix!r} is already in this log; give each trace its own")
         self._prefixes.add(prefix)
-        ids = {
-            topic: self._guard(self._writer.register_channel, prefix + topic, MESSAGE_ENCODING, self._schema_id(schema))
-            for topic, schema in TOPIC_SCHEMAS.items()
+        ctx = self._context
+        kinds = {
+            FRAME_TRANSFORMS: typed.FrameTransformsChannel,
+            POSE_IN_FRAME: typed.PoseInFrameChannel,
+            POSES_IN_FRAME: typed.PosesInFrameChannel,
+            SCENE_UPDATE: typed.SceneUpdateChannel,
+            FOXGLOVE_LOG: typed.LogChannel,
         }
+        channels: dict[str, Any] = {}
+        for topic, schema in TOPIC_SCHEMAS.items():
+            if schema in kinds:
+                channels[topic] = kinds[schema](prefix + topic, context=ctx)
+            else:
+                data = _dumps(schema_for(schema)).encode("utf-8")
+                channels[topic] = foxglove.Channel(
+                    prefix + topic,
+                    schema=foxglove.Schema(name=schema, encoding=SCHEMA_ENCODING, data=data),
+                    message_encoding=MESSAGE_ENCODING,
+                    context=ctx,
+                )
         robot, reference = frame_names(prefix)
-        return _Channels(prefix=prefix, ids=ids, robot_frame=robot, reference_frame=reference)
+        return _Channels(prefix=prefix, channels=channels, robot_frame=robot, reference_frame=reference)
 
     # traces
     def add(self, trace: Trace, prefix: str = "", *, summary: dict[str, Any] | None = None) -> None:
@@ -617,7 +648,7 @@ class TraceLogWriter:
             streams.append(self._trace_messages(index, trace, chans))
         # heapq.merge keeps the merge streaming: one sample of each trace in memory at a time.
         merged = streams[0] if len(streams) == 1 else heapq.merge(*streams, key=lambda item: (item[0], item[1]))
-        add, flush, chunk_ns = self._writer.add_message, self._writer.flush, self._chunk_ns
+        flush, chunk_ns = self._writer.flush, self._chunk_ns
         next_flush = None
         try:  # the per-message loop is the hot path: one try around it rather than _guard per call
             for t_ns, _index, batch in merged:
@@ -626,10 +657,14 @@ class TraceLogWriter:
                 elif t_ns >= next_flush:
                     flush()
                     next_flush = (t_ns // chunk_ns + 1) * chunk_ns
-                for channel_id, log_time, sequence, text in batch:
-                    add(channel_id, log_time, text.encode("utf-8"), log_time, sequence)
-        except OSError as exc:
-            raise self._output_error(exc) from None
+                for log, message in batch:
+                    log(message, log_time=t_ns)
+        except TrapctlError:
+            raise
+        except (OSError, RuntimeError) as exc:  # RuntimeError: the SDK's FoxgloveError
+            self._guard(_reraise, exc)
+        if self._sink.error is not None:
+            raise self._output_error(self._sink.error)
         for (_trace, prefix), summary in zip(traces, summaries or [None] * len(traces), strict=True):
             if summary is not None:
                 self.add_metadata(SUMMARY_METADATA, summary, prefix)
@@ -646,6 +681,17 @@ class TraceLogWriter:
     def _trace_messages(
         self, index: int, trace: Trace, ch: _Channels
     ) -> Iterator[tuple[int, int, list[_Message]]]:
+        from foxglove.messages import (
+            FrameTransform,
+            FrameTransforms,
+            Pose,
+            PoseInFrame,
+            PosesInFrame,
+            Quaternion,
+            Timestamp,
+            Vector3,
+        )
+
         exp = trace.experiment
         t0_ns = ns_of(exp.sample_time)
         n_total = len(trace)
@@ -654,11 +700,11 @@ class TraceLogWriter:
         publish_step = max(1, round(_TRAIL_PUBLISH_S / exp.sample_time))
         columns = _logged_columns(trace)
         _check_finite(trace, columns, ch.prefix)
-        ids = ch.ids
-        per_sample = [(ids[topic], template) for topic, template in _sample_templates(ch)]
-        trail_pose = _Template.of(_pose_slots(""))
-        robot_path = _Template.of({"timestamp": _STAMP_SLOTS, "frame_id": WORLD_FRAME, "poses": _slot("poses")})
-        path_id, log_id = ids[ROBOT_PATH], ids[LOG]
+        logs = {topic: channel.log for topic, channel in ch.channels.items()}
+        per_sample = [(logs[topic], template) for topic, template in _sample_templates()]
+        tf, robot_pose, reference_pose = logs[TF], logs[ROBOT_POSE], logs[REFERENCE_POSE]
+        robot_path, log = logs[ROBOT_PATH], logs[LOG]
+        world, robot_frame, reference_frame = WORLD_FRAME, ch.robot_frame, ch.reference_frame
         counts = {"infeasible": 0, "clipped": 0}
         was_clipped = False
         for start in range(0, n_total, _BLOCK):
@@ -667,62 +713,80 @@ class TraceLogWriter:
             values = {name: arr.tolist() for name, arr in block.items()}
             t_block = [n * t0_ns for n in range(start, stop)]
             texts = _sample_texts(block, values, t_block)
-            bodies = [(channel_id, template.fill(texts)) for channel_id, template in per_sample]
+            bodies = [(log_json, template.fill(texts)) for log_json, template in per_sample]
+            qz, qw = _yaw_halves(values["theta"])
+            qz_ref, qw_ref = _yaw_halves(values["theta_ref"])
+            x, y, x_ref, y_ref = values["x"], values["y"], values["x_ref"], values["y_ref"]
             for i, t_ns in enumerate(t_block):
                 n = start + i
+                stamp = Timestamp(t_ns // 1_000_000_000, t_ns % 1_000_000_000)
+                # The SDK's messages are immutable: one position and one rotation per frame serve
+                # /tf, the pose topics and the trail.
+                position, rotation = Vector3(x=x[i], y=y[i]), Quaternion(z=qz[i], w=qw[i])
+                ref_position, ref_rotation = Vector3(x=x_ref[i], y=y_ref[i]), Quaternion(z=qz_ref[i], w=qw_ref[i])
+                pose = Pose(position=position, orientation=rotation)
+                ref = Pose(position=ref_position, orientation=ref_rotation)
                 batch: list[_Message] = []
                 if n == 0:
-                    stamp = _stamp(t_ns)
-                    batch.append((ids[REFERENCE_PATH], t_ns, n, self._reference_path(trace, stamp, ch.prefix)))
-                    batch.append((ids[ROBOT_BODY], t_ns, n, _dumps(self._robot_body(ch, stamp))))
-                    batch.append((log_id, t_ns, n, _dumps(_log(stamp, 2, ch.prefix, (
+                    batch.append((logs[REFERENCE_PATH], self._reference_path(trace, stamp, ch.prefix)))
+                    batch.append((logs[ROBOT_BODY], self._robot_body(ch, stamp)))
+                    batch.append((log, _log(stamp, 2, ch.prefix, (
                         f"start: {exp.name}, controller {exp.controller.variant}, "
                         f"{exp.trajectory.type} trajectory, T0 = {exp.sample_time} s, "
                         f"{n_total} samples, v_max = {exp.limits.v_max} m/s, "
                         f"w_max = {exp.limits.w_max} rad/s"
-                    )))))
-                for channel_id, body in bodies:
-                    batch.append((channel_id, t_ns, n, body[i]))
+                    ))))
+                # One FrameTransforms carries both frames (issue 13: one message, not two).
+                batch.append((tf, FrameTransforms(transforms=[
+                    FrameTransform(timestamp=stamp, parent_frame_id=world, child_frame_id=robot_frame,
+                                   translation=position, rotation=rotation),
+                    FrameTransform(timestamp=stamp, parent_frame_id=world, child_frame_id=reference_frame,
+                                   translation=ref_position, rotation=ref_rotation),
+                ])))
+                batch.append((robot_pose, PoseInFrame(timestamp=stamp, frame_id=world, pose=pose)))
+                batch.append((reference_pose, PoseInFrame(timestamp=stamp, frame_id=world, pose=ref)))
+                for log_json, body in bodies:
+                    batch.append((log_json, body[i]))
                 on_trail = n % (trail_step * ch.trail_stride) == 0 or n == last
                 if on_trail:
-                    ch.trail.append(trail_pose.at(texts, i))
+                    ch.trail.append(pose)
                     if len(ch.trail) > _TRAIL_MAX_POSES:
                         ch.trail = ch.trail[::2]
                         ch.trail_stride *= 2
                 if n % publish_step == 0 or n == last:
                     # The trail ends at the robot, also between the (sparser) trail samples.
-                    trail = ch.trail if on_trail else [*ch.trail, trail_pose.at(texts, i)]
-                    poses = "[" + ",".join(trail) + "]"
-                    path_msg = robot_path.format(poses=poses, sec=texts["sec"][i], nsec=texts["nsec"][i])
-                    batch.append((path_id, t_ns, n, path_msg))
+                    trail = ch.trail if on_trail else [*ch.trail, pose]
+                    batch.append((robot_path, PosesInFrame(timestamp=stamp, frame_id=world, poses=trail)))
                 feasible, clipped = values["feasible"][i], values["clipped"][i]
                 if not feasible or clipped:
                     t, v_cmd, w_cmd = values["t"][i], values["v_cmd"][i], values["w_cmd"][i]
                     if not feasible:
                         counts["infeasible"] += 1
-                        batch.append((log_id, t_ns, n, _dumps(_log(_stamp(t_ns), 3, ch.prefix, (
+                        batch.append((log, _log(stamp, 3, ch.prefix, (
                             f"infeasible at t = {t:.6g} s: no (k_v, k_w) in the box meets the limits; "
                             f"V_cmd = {v_cmd:.6g} m/s, W_cmd = {w_cmd:.6g} rad/s, "
                             f"applied V = {values['v'][i]:.6g}, W = {values['w'][i]:.6g}"
-                        )))))
+                        ))))
                     elif not was_clipped:
                         # One warning where a run of clipped samples starts, not one per sample.
-                        batch.append((log_id, t_ns, n, _dumps(_log(_stamp(t_ns), 3, ch.prefix, (
+                        batch.append((log, _log(stamp, 3, ch.prefix, (
                             f"command clipped to the limits from t = {t:.6g} s: "
                             f"V_cmd = {v_cmd:.6g} m/s, W_cmd = {w_cmd:.6g} rad/s"
-                        )))))
+                        ))))
                 counts["clipped"] += bool(clipped)
                 was_clipped = bool(clipped)
                 if n == last:
-                    batch.append((log_id, t_ns, n, _dumps(_log(_stamp(t_ns), 2, ch.prefix, (
+                    batch.append((log, _log(stamp, 2, ch.prefix, (
                         f"end: {n_total} samples, {counts['infeasible']} infeasible, "
                         f"{counts['clipped']} clipped"
-                    )))))
+                    ))))
                 yield t_ns, index, batch
 
     @staticmethod
-    def _reference_path(trace: Trace, stamp: dict[str, int], prefix: str) -> str:
-        """The /reference/path SceneUpdate: its ~2,000 points filled into a template."""
+    def _reference_path(trace: Trace, stamp: Any, prefix: str) -> Any:
+        """The /reference/path SceneUpdate: the whole reference as one LINE_STRIP."""
+        from foxglove.messages import Color, LinePrimitive, LinePrimitiveLineType, Point3
+
         from trapctl.reference import path_points
 
         exp = trace.experiment
@@ -732,56 +796,61 @@ class TraceLogWriter:
                 f"{exp.name}: sample 0 (t = {float(trace.t[0])!r} s) has a non-finite value on "
                 f"{prefix + REFERENCE_PATH}; the log takes finite numbers only"
             )
-        line = {
-            "type": 0,  # LINE_STRIP
-            "pose": _pose(0.0, 0.0, 0.0),
-            "thickness": _PATH_THICKNESS,
-            "scale_invariant": False,
-            "points": _slot("points"),
-            "color": {"r": 0.2, "g": 0.6, "b": 1.0, "a": 1.0},
-            "colors": [],
-            "indices": [],
-        }
-        update = _Template.of(_scene_update(stamp, WORLD_FRAME, "reference_path", lines=[line], frame_locked=False))
-        point = _Template.of(_position(_slot("x"), _slot("y")))
-        xy = {"x": _json_texts(pts[:, 0].tolist(), "f"), "y": _json_texts(pts[:, 1].tolist(), "f")}
-        return update.format(points="[" + ",".join(point.fill(xy)) + "]")
+        line = LinePrimitive(
+            type=LinePrimitiveLineType.LineStrip,
+            pose=_identity_pose(),
+            thickness=_PATH_THICKNESS,
+            scale_invariant=False,
+            points=[Point3(x=px, y=py) for px, py in pts.tolist()],
+            color=Color(r=0.2, g=0.6, b=1.0, a=1.0),
+        )
+        return _scene_update(stamp, WORLD_FRAME, "reference_path", lines=[line], frame_locked=False)
 
     @staticmethod
-    def _robot_body(ch: _Channels, stamp: dict[str, int]) -> dict[str, Any]:
+    def _robot_body(ch: _Channels, stamp: Any) -> Any:
+        from foxglove.messages import Color, CubePrimitive, Pose, Quaternion, Vector3
+
         lx, ly, lz = _BODY_SIZE
-        pose = _pose(0.0, 0.0, 0.0)
-        pose["position"]["z"] = lz / 2  # the body stands on the ground plane
-        cube = {
-            "pose": pose,
-            "size": {"x": lx, "y": ly, "z": lz},
-            "color": {"r": 0.9, "g": 0.3, "b": 0.1, "a": 0.8},
-        }
+        # The body stands on the ground plane.
+        pose = Pose(position=Vector3(x=0.0, y=0.0, z=lz / 2), orientation=Quaternion(w=1.0))
+        cube = CubePrimitive(pose=pose, size=Vector3(x=lx, y=ly, z=lz), color=Color(r=0.9, g=0.3, b=0.1, a=0.8))
         return _scene_update(stamp, ch.robot_frame, "robot_body", cubes=[cube], frame_locked=True)
 
 
+def _reraise(exc: BaseException) -> None:
+    raise exc
+
+
+def _identity_pose() -> Any:
+    from foxglove.messages import Pose, Quaternion, Vector3
+
+    return Pose(position=Vector3(), orientation=Quaternion(w=1.0))
+
+
 def _scene_update(
-    stamp: dict[str, int], frame_id: str, entity_id: str, *, frame_locked: bool,
+    stamp: Any, frame_id: str, entity_id: str, *, frame_locked: bool,
     lines: list[Any] | None = None, cubes: list[Any] | None = None,
-) -> dict[str, Any]:
-    # foxglove.SceneEntity requires every primitive list, even the empty ones.
-    entity = {
-        "timestamp": stamp,
-        "frame_id": frame_id,
-        "id": entity_id,
-        "lifetime": {"sec": 0, "nsec": 0},  # 0: stays until replaced
-        "frame_locked": frame_locked,
-        "metadata": [],
-        "arrows": [], "cubes": cubes or [], "spheres": [], "cylinders": [],
-        "lines": lines or [], "triangles": [], "texts": [], "models": [],
-    }
-    return {"deletions": [], "entities": [entity]}
+) -> Any:
+    from foxglove.messages import Duration, SceneEntity, SceneUpdate
+
+    entity = SceneEntity(
+        timestamp=stamp,
+        frame_id=frame_id,
+        id=entity_id,
+        lifetime=Duration(0, 0),  # 0: stays until replaced
+        frame_locked=frame_locked,
+        cubes=cubes or [],
+        lines=lines or [],
+    )
+    return SceneUpdate(entities=[entity])
 
 
-def _log(stamp: dict[str, int], level: int, prefix: str, message: str) -> dict[str, Any]:
+def _log(stamp: Any, level: int, prefix: str, message: str) -> Any:
     """A foxglove.Log record (level 2 INFO, 3 WARNING)."""
-    return {"timestamp": stamp, "level": level, "message": message,
-            "name": "trapctl" + prefix, "file": "", "line": 0}
+    from foxglove.messages import Log, LogLevel
+
+    levels = {2: LogLevel.Info, 3: LogLevel.Warning}
+    return Log(timestamp=stamp, level=levels[level], message=message, name="trapctl" + prefix, file="", line=0)
 
 
 def write_trace(
@@ -849,12 +918,38 @@ def read_metadata(path: str | Path, name: str, prefix: str = "") -> dict[str, An
     return None
 
 
+def log_format(path: str | Path) -> int:
+    """The log format version of a trapctl log: its ``trapctl.log_format`` record's
+    ``version``, or 1 for the logs written before that record existed (all JSON).
+
+    Raises
+    ------
+    LogError
+        The file is unreadable, or was written by a newer trapctl (a version this one does
+        not know).
+    """
+    record = read_metadata(path, LOG_FORMAT_METADATA)
+    if record is None:
+        return 1
+    version = record.get("version")
+    if not isinstance(version, int) or isinstance(version, bool) or version < 1:
+        raise LogError(f"{path}: {LOG_FORMAT_METADATA} has version {version!r}; expected a whole number >= 1")
+    if version > LOG_FORMAT:
+        raise LogError(
+            f"{path}: log format {version}, newer than this trapctl reads (up to {LOG_FORMAT}); "
+            f"upgrade trapctl (pip install -U trapctl)"
+        )
+    return version
+
+
 def read_trace(path: str | Path, prefix: str = "") -> Trace:
-    """Rebuild the full Trace of a log from the log alone.
+    """Rebuild the full Trace of a log from the log alone (log format 1 or 2).
 
     The experiment comes from the ``trapctl.spec`` metadata; every per-sample array from
     ``/robot/state``, ``/reference/state`` and ``/control`` (exactly, since JSON round-trips
-    Python floats). ``solve_time`` is wall-clock and never logged: it comes back as zeros.
+    Python floats), each message placed at sample ``log_time // T0_ns`` (in format 1 that is
+    also its ``sequence``). ``solve_time`` is wall-clock and never logged: it comes back as
+    zeros.
 
     Raises
     ------
@@ -864,6 +959,7 @@ def read_trace(path: str | Path, prefix: str = "") -> Trace:
     from trapctl.spec import parse_spec
 
     path = Path(path)
+    version = log_format(path)
     spec = read_metadata(path, SPEC_METADATA, prefix)
     if spec is None:
         where = f" for topic prefix {prefix!r}" if prefix else ""
@@ -873,6 +969,7 @@ def read_trace(path: str | Path, prefix: str = "") -> Trace:
     except SpecError as exc:
         raise LogError(f"{path}: the logged spec does not validate: {exc}") from None
     n_total = experiment.n_samples + 1
+    t0_ns = ns_of(experiment.sample_time)
     arrays: dict[str, np.ndarray] = {}
     dtypes = {"boolean": np.bool_, "integer": np.int64, "number": np.float64}
     for table in _READ_BACK.values():
@@ -885,9 +982,14 @@ def read_trace(path: str | Path, prefix: str = "") -> Trace:
             reader = _open_reader(f)
             for _schema, channel, message in reader.iter_messages(topics=list(topics)):
                 topic = topics[channel.topic]
-                n = message.sequence
-                if not 0 <= n < n_total:
-                    raise LogError(f"{path}: {channel.topic} has sample {n}, outside 0..{n_total - 1}")
+                n, off = divmod(message.log_time, t0_ns)
+                if version == 1:  # format 1 numbered the messages by sample
+                    n, off = message.sequence, message.log_time - message.sequence * t0_ns
+                if off or not 0 <= n < n_total:
+                    raise LogError(
+                        f"{path}: {channel.topic} has a message at {message.log_time} ns, not a sample "
+                        f"time n * {t0_ns} ns with n in 0..{n_total - 1}"
+                    )
                 body = json.loads(message.data)
                 for fname, attr, _t, _d in _READ_BACK[topic]:
                     arrays[attr][n] = body[fname]
@@ -905,6 +1007,81 @@ def read_trace(path: str | Path, prefix: str = "") -> Trace:
     return Trace(experiment=experiment, **{name: arrays[name] for name in TRACE_ARRAYS})
 
 
+def read_messages(path: str | Path, topics: Sequence[str] | None = None) -> Iterator[tuple[str, int, dict[str, Any]]]:
+    """``(topic, log time ns, message as a dict)`` of every message of a log (or of ``topics``),
+    in log-time order, whatever its encoding: JSON as it is, protobuf decoded with the
+    descriptors embedded in the file (google.protobuf), every field present, a
+    ``google.protobuf.Timestamp`` or ``Duration`` as ``{"sec", "nsec"}`` (as in JSON), enums
+    as numbers.
+
+    Raises
+    ------
+    LogError
+        The file is unreadable, or a message does not decode with its schema.
+    """
+    path = Path(path)
+    decoders: dict[int, Any] = {}
+    with _open(path) as f:
+        try:
+            reader = _open_reader(f)
+            for schema, channel, message in reader.iter_messages(topics=list(topics) if topics is not None else None):
+                if channel.message_encoding == "json":
+                    yield channel.topic, message.log_time, json.loads(message.data)
+                    continue
+                if channel.message_encoding != "protobuf" or schema is None or schema.encoding != "protobuf":
+                    raise LogError(
+                        f"{path}: {channel.topic} is {channel.message_encoding!r} with schema encoding "
+                        f"{schema.encoding if schema else None!r}; trapctl reads json and protobuf"
+                    )
+                if schema.id not in decoders:
+                    decoders[schema.id] = _protobuf_class(schema.name, bytes(schema.data))
+                msg = decoders[schema.id]()
+                msg.ParseFromString(message.data)
+                yield channel.topic, message.log_time, _proto_dict(msg)
+        except TrapctlError:
+            raise
+        except _mcap_errors() as exc:
+            raise LogError(f"{path}: not a readable MCAP log ({type(exc).__name__}: {exc})") from None
+
+
+def _protobuf_class(name: str, file_descriptor_set: bytes) -> Any:
+    """The message class ``name`` built from a schema's FileDescriptorSet (as the MCAP spec
+    embeds protobuf schemas)."""
+    try:
+        from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+    except ImportError:
+        raise LogError("decoding protobuf topics needs the protobuf package: pip install protobuf") from None
+    fds = descriptor_pb2.FileDescriptorSet.FromString(file_descriptor_set)
+    pool = descriptor_pool.DescriptorPool()
+    for proto in fds.file:
+        pool.Add(proto)
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName(name))
+
+
+_TIME_TYPES = ("google.protobuf.Timestamp", "google.protobuf.Duration")
+
+
+def _repeated(fd: Any) -> bool:
+    # protobuf >= 6 has FieldDescriptor.is_repeated; `label` is deprecated there.
+    flag = getattr(fd, "is_repeated", None)
+    return bool(flag) if flag is not None else fd.label == fd.LABEL_REPEATED
+
+
+def _proto_dict(msg: Any) -> Any:
+    desc = msg.DESCRIPTOR
+    if desc.full_name in _TIME_TYPES:
+        return {"sec": msg.seconds, "nsec": msg.nanos}
+    out: dict[str, Any] = {}
+    for fd in desc.fields:
+        value = getattr(msg, fd.name)
+        is_message = fd.message_type is not None
+        if _repeated(fd):
+            out[fd.name] = [_proto_dict(v) for v in value] if is_message else list(value)
+        else:
+            out[fd.name] = _proto_dict(value) if is_message else value
+    return out
+
+
 def log_info(path: str | Path) -> dict[str, Any]:
     """Topics (schema, message count), total messages, time range, metadata and attachments.
 
@@ -913,7 +1090,8 @@ def log_info(path: str | Path) -> dict[str, Any]:
     dict
         ``topics``: {topic: {"schema": name, "messages": count}}; ``messages``; ``start_ns``,
         ``end_ns`` (log times) and ``duration_s``; ``metadata`` and ``attachments`` (names);
-        ``library`` (the writer's header string).
+        ``library`` (the writer's header string); ``log_format`` (1 or 2, see
+        :func:`log_format`).
     """
     path = Path(path)
     with _open(path) as f:
@@ -950,6 +1128,7 @@ def log_info(path: str | Path) -> dict[str, Any]:
             raise LogError(f"{path}: not a readable MCAP log ({type(exc).__name__}: {exc})") from None
     return {
         "path": str(path),
+        "log_format": log_format(path),
         "library": header.library,
         "topics": dict(sorted(topics.items())),
         "messages": int(total),
