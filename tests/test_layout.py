@@ -16,6 +16,8 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from google.protobuf import descriptor_pb2, descriptor_pool, json_format, message_factory
+from google.protobuf.descriptor import FieldDescriptor
 from mcap.reader import make_reader
 
 from trapctl import mcaplog
@@ -29,24 +31,62 @@ from conftest import paper_experiment
 ROOT = Path(__file__).resolve().parents[1]
 PANEL_TYPES = {"3D", "Plot", "RosOut", "Tab"}  # the app's panel type names used here
 # The topics each panel kind may show, by schema (the 3D panel renders these Foxglove types).
-RENDERABLE = {"foxglove.SceneUpdate", "foxglove.PosesInFrame", "foxglove.PoseInFrame", "foxglove.FrameTransform"}
+RENDERABLE = {"foxglove.SceneUpdate", "foxglove.PosesInFrame", "foxglove.PoseInFrame", "foxglove.FrameTransforms"}
 
 
 def read_log(path: Path) -> dict[str, Any]:
-    """{topic: {"schema": name, "schema_doc": JSON Schema, "messages": [decoded JSON]}} and the
-    frames on /tf, read with the mcap reader alone."""
+    """{topic: {"schema": name, "schema_doc": JSON-Schema-like fields, "messages": [decoded]}}
+    and the frames on /tf, read with the mcap reader alone: JSON topics with json and their
+    JSON Schema, protobuf topics with google.protobuf and the descriptors embedded in the file
+    (their fields described in the same JSON-Schema shape)."""
     topics: dict[str, Any] = {}
     frames: set[str] = set()
+    classes: dict[int, Any] = {}
     with open(path, "rb") as f:
         for schema, channel, message in make_reader(f).iter_messages():
-            entry = topics.setdefault(channel.topic, {
-                "schema": schema.name, "schema_doc": json.loads(schema.data), "messages": [],
-            })
-            body = json.loads(message.data)
+            if schema.encoding == "protobuf":
+                if schema.id not in classes:
+                    classes[schema.id] = proto_class(schema.name, schema.data)
+                cls = classes[schema.id]
+                doc, body = descriptor_doc(cls.DESCRIPTOR), json_format.MessageToDict(
+                    cls.FromString(message.data), preserving_proto_field_name=True,
+                    always_print_fields_with_no_presence=True)
+            else:
+                doc, body = json.loads(schema.data), json.loads(message.data)
+            entry = topics.setdefault(channel.topic, {"schema": schema.name, "schema_doc": doc, "messages": []})
             entry["messages"].append(body)
-            if schema.name == "foxglove.FrameTransform":
-                frames.update((body["parent_frame_id"], body["child_frame_id"]))
+            if schema.name == "foxglove.FrameTransforms":
+                for tf in body["transforms"]:
+                    frames.update((tf["parent_frame_id"], tf["child_frame_id"]))
     return {"topics": topics, "frames": frames}
+
+
+def proto_class(name: str, data: bytes) -> Any:
+    fds = descriptor_pb2.FileDescriptorSet.FromString(data)
+    pool = descriptor_pool.DescriptorPool()
+    for proto in fds.file:
+        pool.Add(proto)
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName(name))
+
+
+_NUMBER = {FieldDescriptor.TYPE_DOUBLE, FieldDescriptor.TYPE_FLOAT}
+_INTEGER = {FieldDescriptor.TYPE_INT32, FieldDescriptor.TYPE_INT64, FieldDescriptor.TYPE_UINT32,
+            FieldDescriptor.TYPE_UINT64, FieldDescriptor.TYPE_FIXED32, FieldDescriptor.TYPE_FIXED64}
+
+
+def descriptor_doc(desc: Any) -> dict[str, Any]:
+    props: dict[str, Any] = {}
+    for fd in desc.fields:
+        if fd.message_type is not None:
+            node = descriptor_doc(fd.message_type)
+        elif fd.type in _NUMBER:
+            node = {"type": "number"}
+        elif fd.type in _INTEGER:
+            node = {"type": "integer"}
+        else:
+            node = {"type": "other"}
+        props[fd.name] = {"type": "array", "items": node} if fd.is_repeated else node
+    return {"type": "object", "properties": props}
 
 
 _PATH_RE = re.compile(r"^(?P<topic>/[A-Za-z0-9_/-]+)(?P<fields>(\.[A-Za-z_][A-Za-z0-9_]*)+)$")
@@ -168,7 +208,8 @@ def test_the_checker_fails_on_a_typo(run_log: Path) -> None:
     assert any("/logs" in p for p in problems)
     assert any("'map'" in p for p in problems)
     assert resolve("/control.feasible", log)  # a boolean is no plot series
-    assert resolve("/tf.translation.x", log) == []  # nested fields resolve
+    assert resolve("/control.timestamp.sec", log) == []  # nested fields resolve
+    assert resolve("/robot/pose.pose.position.x", log) == []  # in protobuf topics too
 
 
 def test_compare_layout_resolves_one_series_per_prefix(compare_log: Path) -> None:

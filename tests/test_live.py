@@ -12,6 +12,7 @@ read with the MCAP reader.
 from __future__ import annotations
 
 import asyncio
+import base64
 import json
 import queue
 import re
@@ -29,6 +30,7 @@ import pytest
 
 import jsonschema
 import websockets  # in the test extra, with foxglove-sdk: these tests run for real, never skip
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 from mcap.reader import make_reader
 
 from trapctl.viewers.live import check_live_options, is_loopback
@@ -76,14 +78,39 @@ def mcap_channels_and_messages(path: Path) -> tuple[dict[str, dict[str, Any]], l
         for channel in summary.channels.values():
             schema = summary.schemas[channel.schema_id]
             channels[channel.topic] = {"encoding": channel.message_encoding, "schemaName": schema.name,
-                                       "schemaEncoding": schema.encoding, "schema": schema.data.decode()}
+                                       "schemaEncoding": schema.encoding, "schema": schema_text(schema.encoding, schema.data)}
         for _s, channel, message in reader.iter_messages(log_time_order=False):
             messages.append((channel.topic, message.log_time, bytes(message.data)))
     return channels, messages
 
 
+def schema_text(encoding: str, data: bytes) -> str:
+    """A schema as the protocol advertises it: JSON Schema as text, a binary schema (protobuf's
+    FileDescriptorSet) in base64."""
+    return data.decode() if encoding == "jsonschema" else base64.b64encode(data).decode()
+
+
+def decoder(channel: dict[str, Any]) -> Any:
+    """check(data) for an advertised channel: JSON against its JSON Schema; protobuf parsed
+    with the descriptors it advertises (google.protobuf), re-encoding to the same bytes."""
+    if channel["encoding"] == "json":
+        validator = jsonschema.Draft7Validator(json.loads(channel["schema"]))
+        return lambda data: validator.validate(json.loads(data))
+    assert (channel["encoding"], channel["schemaEncoding"]) == ("protobuf", "protobuf"), channel
+    fds = descriptor_pb2.FileDescriptorSet.FromString(base64.b64decode(channel["schema"]))
+    pool = descriptor_pool.DescriptorPool()
+    for proto in fds.file:
+        pool.Add(proto)
+    cls = message_factory.GetMessageClass(pool.FindMessageTypeByName(channel["schemaName"]))
+
+    def check(data: bytes) -> None:
+        assert cls.FromString(data).SerializeToString() == data
+
+    return check
+
+
 def run_ended(topic: str, data: bytes, received: list[tuple[str, int, bytes]]) -> bool:
-    return topic.endswith("/log") and b'"end: ' in data
+    return topic.endswith("/log") and b"end: " in data  # the run's last foxglove.Log message
 
 
 async def receive_all(url: str, n_channels: int, stop: Any = run_ended) -> tuple[dict[int, Any], list[tuple[str, int, bytes]]]:
@@ -141,9 +168,9 @@ def test_live_run_serves_what_the_log_holds(tmp_path: Path) -> None:
                   for c in channels.values()}
     assert advertised == logged_channels
     # Every message decodes against its advertised schema ...
-    validators = {c["topic"]: jsonschema.Draft7Validator(json.loads(c["schema"])) for c in channels.values()}
+    validators = {c["topic"]: decoder(c) for c in channels.values()}
     for topic, _t, data in received:
-        validators[topic].validate(json.loads(data))
+        validators[topic](data)
     # ... and the stream is the log: every message, same bytes and log times, in order per topic.
     missing = Counter(m[0] for m in logged) - Counter(m[0] for m in received)
     assert len(received) == len(logged), (missing, STATUS)

@@ -1185,9 +1185,12 @@ def test_same_spec_two_processes_same_bytes_and_nothing_of_the_host(tmp_path: Pa
     epoch = [(began - 86400) * f for f in (1, 1e3, 1e6, 1e9)], [(ended + 86400) * f for f in (1, 1e3, 1e6, 1e9)]
     from mcap.reader import make_reader
 
+    from trapctl.mcaplog import read_messages
+
+    # Every message decoded, JSON and protobuf alike (protobuf with the file's own descriptors).
+    values: list[Any] = [body for _topic, _t, body in read_messages(a / "run.mcap")]
     with open(a / "run.mcap", "rb") as f:
         reader = make_reader(f)
-        values = [json.loads(m.data) for _s, _c, m in reader.iter_messages(log_time_order=False)]
         values += [{k: json.loads(v) for k, v in r.metadata.items() if k != "trapctl.topic_prefix"} for r in reader.iter_metadata()]
     values.append(json.loads(summary_digits))
     for value in values:

@@ -461,18 +461,24 @@ _Message = tuple[Any, Any]
 class _Sink:
     """The binary stream the SDK's MCAP writer writes to, keeping the first OSError a write
     raised: the SDK reports a failed write as a generic error, and we want the OS's words (e.g.
-    ``No space left on device``). ``seek`` and ``tell`` (the writer asks for its position many
-    times per chunk) are the stream's own methods, with no Python frame in between."""
+    ``No space left on device``). A buffered file writes its buffer out on ``seek`` too, so
+    that is watched as well; ``tell`` is the stream's own."""
 
     def __init__(self, stream: IO[bytes]) -> None:
         self.stream = stream
         self.error: OSError | None = None
-        self.seek = stream.seek
         self.tell = stream.tell
 
     def write(self, data: bytes) -> int:
         try:
             return self.stream.write(data)
+        except OSError as exc:
+            self.error = self.error or exc
+            raise
+
+    def seek(self, offset: int, whence: int = 0) -> int:
+        try:
+            return self.stream.seek(offset, whence)
         except OSError as exc:
             self.error = self.error or exc
             raise
