@@ -612,3 +612,38 @@ def test_a_failing_write_is_an_output_error_in_the_os_words(trace: Trace, limit:
     with pytest.raises(OutputError, match=r"log stream: cannot write the log \(No space left on device\)"):
         with mcaplog.TraceLogWriter(FailingStream(limit)) as log:
             log.add(trace)
+
+
+def test_inspect_and_compare_read_both_formats(tmp_path: Path) -> None:
+    """`trapctl inspect` recomputes the stored summary from a format-1 run folder and from a
+    new one of the same spec; `compare RUN…` takes both and writes compare.mcap (format 2,
+    one prefix each) holding the two identical runs."""
+    import shutil
+
+    from typer.testing import CliRunner
+
+    from trapctl.cli import app
+    from trapctl.compare import compare_runs
+    from trapctl.runs import run_experiment
+
+    old = tmp_path / "old"
+    old.mkdir()
+    shutil.copy(FORMAT_1_LOG, old / "run.mcap")
+    shutil.copy(DATA / "log-format-1.summary.json", old / "summary.json")
+    new = run_experiment(mcaplog.read_trace(FORMAT_1_LOG).experiment, out=tmp_path / "new").path
+    for folder, version in ((old, 1), (new, 2)):
+        r = CliRunner().invoke(app, ["inspect", str(folder), "--json"])
+        assert r.exit_code == 0, r.output
+        doc = json.loads(r.stdout)
+        assert doc["log"]["log_format"] == version and doc["mismatches"] == []
+        assert doc["stored_source"] == str(folder / "summary.json")
+        assert doc["recomputed"]["ise"] == json.loads((folder / "summary.json").read_text())["ise"]
+        r = CliRunner().invoke(app, ["inspect", str(folder)])
+        assert r.exit_code == 0 and f"log format {version}" in r.stdout, r.output
+    cmp = compare_runs([old, new], out=tmp_path / "cmp", figures=False)
+    log = cmp.path / "compare.mcap"
+    assert mcaplog.log_format(log) == 2
+    a, b = mcaplog.read_trace(log, "/c1"), mcaplog.read_trace(log, "/c1-2")
+    for name in TRACE_ARRAYS:
+        assert same_bits(getattr(a, name), getattr(b, name)), name
+    assert [row["ise"] for row in cmp.rows] == [json.loads((old / "summary.json").read_text())["ise"]] * 2

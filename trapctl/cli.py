@@ -450,7 +450,7 @@ def _print_inspect(
     from rich.table import Table
 
     console = _console()
-    console.print(f"log: {info['path']}  ({info['library']})", soft_wrap=True)
+    console.print(f"log: {info['path']}  (log format {info['log_format']}, {info['library']})", soft_wrap=True)
     console.print(
         f"time: {info['start_ns'] / 1e9:g} s … {info['end_ns'] / 1e9:g} s "
         f"({info['duration_s']:g} s), {info['messages']} messages"

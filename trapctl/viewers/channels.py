@@ -3,8 +3,9 @@
 The live view does not encode anything itself: it serves the channels and messages of the run's
 own ``run.mcap``, read back with the MCAP reader. So the WebSocket carries exactly the topics,
 schemas (name, encoding, bytes), message encodings and message bytes the log holds, whatever
-writer produced the log (today trapctl's JSON templates, later the Foxglove SDK's protobuf
-channels, issue 16), and there is no second copy of the encoding to drift from the first.
+writer produced the log (the Foxglove SDK's protobuf and JSON channels since log format 2,
+issue 16; trapctl's JSON templates before), and there is no second copy of the encoding to
+drift from the first.
 """
 
 from __future__ import annotations
@@ -25,9 +26,9 @@ class ChannelDef:
     Attributes
     ----------
     topic : the topic, e.g. ``/control`` or ``/c1/control``.
-    message_encoding : e.g. ``json``.
-    schema_name : e.g. ``trapctl.Control`` or ``foxglove.FrameTransform``.
-    schema_encoding : e.g. ``jsonschema``.
+    message_encoding : ``json`` or ``protobuf``.
+    schema_name : e.g. ``trapctl.Control`` or ``foxglove.FrameTransforms``.
+    schema_encoding : ``jsonschema`` or ``protobuf`` (a FileDescriptorSet).
     schema_data : the schema's bytes as embedded in the log.
     message_count : how many messages the log holds on it (1: sent once, at t = 0).
     """
