@@ -38,7 +38,7 @@ from trapctl.simulate import simulate  # noqa: E402
 from trapctl.spec import Experiment, load_spec  # noqa: E402
 
 PLANTS = ("kinematic", "pioneer3at")
-GOALS = {"kinematic": 1000.0, "pioneer3at": 300.0}  # real-time factor, issue 5
+GOALS = {"kinematic": 2000.0, "pioneer3at": 1200.0}  # real-time factor, issues 13 and 16 (issue 5: 1000, 300)
 
 
 def experiments(spec: Path, duration: float | None) -> dict[str, dict[str, Experiment]]:
@@ -79,7 +79,8 @@ def measure(exps: dict[str, dict[str, Experiment]], repeat: int, tmp: Path) -> d
 
 
 def log_anatomy(path: Path, n_samples: int) -> dict[str, Any]:
-    """Messages and JSON payload bytes per topic, read back with the (independent) mcap reader."""
+    """Messages and payload bytes (JSON or protobuf) per topic, read back with the (independent)
+    mcap reader."""
     from mcap.reader import make_reader
 
     topics: dict[str, list[int]] = defaultdict(lambda: [0, 0])
@@ -237,8 +238,9 @@ def main() -> int:
             r = rtf[plant]
             note = (f"simulate alone {r['simulate_only']:.0f}×; writing the log is "
                     f"{100 * r['log_share']:.0f}% of the run ({r['per_sample_us']['write']:.0f} µs/sample, "
-                    f"{anatomy['messages_per_sample']:.1f} messages/sample, each filled into its JSON template "
-                    "then written by the pure-Python mcap writer; see the profile)")
+                    f"{anatomy['messages_per_sample']:.1f} messages/sample: the Foxglove types built as SDK "
+                    "message objects, ours filled into JSON templates, each logged on its SDK channel; see the "
+                    "profile)")
             goals.append(at_least(f"real-time factor, C1 {plant}, 90 s run with MCAP log (median)",
                                   r["run"], GOALS[plant], "×", note))
         out["goals"] = goals

@@ -477,6 +477,10 @@ class _Sink:
             raise
 
     def seek(self, offset: int, whence: int = 0) -> int:
+        if offset == 0 and whence == 1:
+            # "Where am I?": the writer asks this for every record it indexes. A buffered
+            # file answers tell() from its buffer; its seek() would write the buffer out first.
+            return self.tell()
         try:
             return self.stream.seek(offset, whence)
         except OSError as exc:
@@ -706,7 +710,9 @@ class TraceLogWriter:
         publish_step = max(1, round(_TRAIL_PUBLISH_S / exp.sample_time))
         columns = _logged_columns(trace)
         _check_finite(trace, columns, ch.prefix)
-        logs = {topic: channel.log for topic, channel in ch.channels.items()}
+        # The generic channel's log() only dispatches on the payload's type before handing bytes
+        # to its BaseChannel (its documented ``base``); our JSON payloads are bytes already.
+        logs = {topic: getattr(channel, "base", channel).log for topic, channel in ch.channels.items()}
         per_sample = [(logs[topic], template) for topic, template in _sample_templates()]
         tf, robot_pose, reference_pose = logs[TF], logs[ROBOT_POSE], logs[REFERENCE_POSE]
         robot_path, log = logs[ROBOT_PATH], logs[LOG]
