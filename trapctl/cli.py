@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, TypeVar
 
 import typer
+from typer.core import TyperArgument, TyperCommand, TyperGroup, TyperOption
 
 from trapctl import __version__
 from trapctl.errors import TrapctlError
@@ -32,10 +33,70 @@ EXIT_TERMINATED = 143  # 128 + SIGTERM
 EXIT_FAILED = 1
 EXIT_MISMATCH = 1
 
+class _Argument(TyperArgument):
+    """An argument shown by its metavar alone (``SPEC``), not with a type (``<path>``)."""
+
+    def display_type_rich(self, ctx: Any) -> str | None:
+        return None
+
+    def get_usage_pieces(self, ctx: Any) -> list[str]:
+        name = str(self.metavar) + ("…" if self.nargs != 1 else "")
+        return [name if self.required else f"[{name}]"]
+
+
+class _Command(TyperCommand):
+    """A command whose help reads like a Unix tool's: ``trapctl run [OPTIONS] SPEC``, options
+    with plain metavars (``PATH``, ``N``), flags with none, instead of Typer's ``{spec}``,
+    ``<bool>`` and ``<list[str]>``."""
+
+    def get_params(self, ctx: Any) -> list[Any]:
+        params = super().get_params(ctx)
+        for param in params:
+            _tidy(param, ctx)
+        return params
+
+
+def _tidy(param: Any, ctx: Any) -> None:
+    import re
+
+    if getattr(param, "help", None):  # rich reads "[default: x]" as markup and drops it: escape
+        param.help = re.sub(r"(?<!\\)\[", r"\\[", param.help)
+    if isinstance(param, TyperArgument):
+        if param.metavar is None:
+            param.metavar = str(param.name).upper()
+        if type(param) is TyperArgument:
+            param.__class__ = _Argument
+    elif isinstance(param, TyperOption) and param.metavar is None:
+        if param.is_flag or param.count:
+            param.metavar = ""  # a flag takes no value: show none
+        else:  # Typer's "<list[str]>" → "TEXT", "<int>" → "N", "<path>" → "PATH"
+            shown = getattr(param, "display_type", None)
+            label = str(shown(ctx) if shown else "value").strip("<>").removeprefix("list[").removesuffix("]")
+            param.metavar = {"str": "TEXT", "int": "N", "float": "X"}.get(label, label.upper())
+
+
+class _Group(TyperGroup):
+    """The ``trapctl`` group: every command it hands out (ours and any added later) gets the
+    help of :class:`_Command`."""
+
+    def get_command(self, ctx: Any, cmd_name: str) -> Any:
+        command = super().get_command(ctx, cmd_name)
+        if type(command) is TyperCommand:
+            command.__class__ = _Command
+        return command
+
+    def get_params(self, ctx: Any) -> list[Any]:
+        params = super().get_params(ctx)
+        for param in params:
+            _tidy(param, ctx)
+        return params
+
+
 app = typer.Typer(
     name="trapctl",
+    cls=_Group,
     no_args_is_help=True,
-    add_completion=False,
+    add_completion=True,
     pretty_exceptions_enable=False,
     context_settings={"help_option_names": ["-h", "--help"]},
 )
@@ -176,34 +237,35 @@ def _fmt(value: Any) -> str:
     return str(value)
 
 
-def _overrides(controller: str | None, seed: int | None, sets: list[str] | None) -> list[str]:
-    """--controller and --seed as --set overrides, so they are validated exactly like the file.
-    --controller comes first: ``--controller c2 --set controller.k_v=0.9`` works."""
-    out: list[str] = []
-    if controller is not None:
-        out.append("controller=" + json.dumps({"variant": controller}))  # JSON is YAML, safely quoted
+def _overrides(controller: str | None, seed: int | None, sets: list[str] | None) -> list[Any]:
+    """--controller and --seed as --set overrides, so they are validated exactly like the file,
+    each labelled with its option so that an error names it. --controller comes first:
+    ``--controller c2 --set controller.k_v=0.9`` works."""
+    out: list[Any] = []
+    if controller is not None:  # JSON is YAML, safely quoted
+        out.append((f"--controller {controller}", "controller.variant=" + json.dumps(controller)))
     if seed is not None:
-        out.append(f"seed={seed}")
-    return out + list(sets or [])
+        out.append((f"--seed {seed}", f"seed={seed}"))
+    return out + [(f"--set {s}", s) for s in sets or []]
 
 
 @app.command()
 @_handled
 def run(
-    spec: Annotated[Path, typer.Argument(help="YAML experiment spec.", show_default=False)],
+    spec: Annotated[Path, typer.Argument(metavar="SPEC", help="YAML experiment spec.", show_default=False)],
     controller: Annotated[
         str | None,
-        typer.Option("--controller", "-c", help="Replace the spec's controller with {variant: V}, e.g. c1, c2, c3, c4, euler or tanh."),
+        typer.Option("--controller", "-c", metavar="VARIANT", help="Switch the controller to variant c1, c2, c3, c4, euler or tanh (= --set controller.variant=V: its defaults, plus the spec's fields it shares)."),
     ] = None,
     out: Annotated[
         Path | None,
-        typer.Option("--out", "-o", help="Run folder to create \\[default: runs/<UTC time>-<name>-<controller>]."),
+        typer.Option("--out", "-o", metavar="DIR", help="Run folder to create \\[default: runs/<UTC time>-<name>-<controller>]."),
     ] = None,
     set_: Annotated[
         list[str] | None,
-        typer.Option("--set", "-s", help="Override a field: path.to.field=value (value in YAML); repeatable."),
+        typer.Option("--set", "-s", metavar="FIELD=VALUE", help="Override a field: path.to.field=value (value in YAML); repeatable."),
     ] = None,
-    seed: Annotated[int | None, typer.Option("--seed", help="Override the spec's seed.")] = None,
+    seed: Annotated[int | None, typer.Option("--seed", metavar="N", help="Override the spec's seed.")] = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar or table; print only the folder.")] = False,
     force: Annotated[bool, typer.Option("--force", "-f", help="Replace an existing --out run folder.")] = False,
     live: Annotated[bool, typer.Option("--live", help="Serve the run to Foxglove over its WebSocket protocol while it runs (needs trapctl[live]).")] = False,
@@ -268,12 +330,12 @@ def run(
         result = run_experiment(experiment, out=out, root=DEFAULT_ROOT, force=force)
     table = Table(title=f"{experiment.name} · {experiment.controller.variant}", title_justify="left")
     table.add_column("figure")
-    table.add_column("value", justify="right")
-    table.add_column("unit")
+    table.add_column("value", justify="right", no_wrap=True)
+    table.add_column("unit", no_wrap=True)
     for key, value in result.summary.items():
         table.add_row(key, _fmt(value), _unit(key))
     console = _console()
-    console.print(table)
+    _print_table(console, table)
     console.print(f"run folder: {result.path}", soft_wrap=True)
 
 
@@ -283,7 +345,7 @@ def run(
 @app.command()
 @_handled
 def validate(
-    specs: Annotated[list[Path], typer.Argument(help="YAML experiment specs.", show_default=False)],
+    specs: Annotated[list[Path], typer.Argument(metavar="SPEC", help="YAML experiment specs.", show_default=False)],
 ) -> None:
     """Check specs; print each resolved spec (every default filled in) or its errors.
 
@@ -337,9 +399,9 @@ def _same(a: Any, b: Any) -> bool:
 @_handled
 def inspect(
     target: Annotated[
-        Path, typer.Argument(help="A run folder or an .mcap log (a folder of runs: list them).", show_default=False)
+        Path, typer.Argument(metavar="TARGET", help="A run folder or an .mcap log (a folder of runs: list them).", show_default=False)
     ],
-    prefix: Annotated[str, typer.Option("--prefix", help="Topic prefix of the trace to read, e.g. /c1.")] = "",
+    prefix: Annotated[str, typer.Option("--prefix", metavar="PREFIX", help="Topic prefix of the trace to read, e.g. c1 or /c1 (default: every trace in the log).")] = "",
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON document instead of tables.")] = False,
 ) -> None:
     """Show a log's topics, counts, time range, and its summary recomputed from the log alone.
@@ -353,10 +415,12 @@ def inspect(
     Example: trapctl inspect runs/20250101-120000-circle-r1.5-c1
     """
     from trapctl.errors import LogError
-    from trapctl.mcaplog import SUMMARY_METADATA, log_info, read_metadata, read_trace
-    from trapctl.runs import LOG_FILE, PARTIAL_PREFIX, SUMMARY_FILE, build_summary
+    from trapctl.mcaplog import log_info, log_prefixes
+    from trapctl.runs import LOG_FILE, PARTIAL_PREFIX, SUMMARY_FILE
 
     log_path = target / LOG_FILE if target.is_dir() else target
+    if target.is_dir() and not log_path.exists() and (target / "compare.mcap").is_file():
+        log_path = target / "compare.mcap"  # a compare folder: its log, trace by trace
     summary_path = target / SUMMARY_FILE if target.is_dir() else target.with_name(SUMMARY_FILE)
     if target.is_dir() and target.name.startswith(PARTIAL_PREFIX):
         raise LogError(f"{target}: an unfinished run folder (the run was killed or is still "
@@ -365,6 +429,46 @@ def inspect(
         _list_runs(target, as_json)
         return
     info = log_info(log_path)
+    held = log_prefixes(log_path)
+    if prefix:
+        prefix = "/" + prefix.strip("/")  # --prefix c2, /c2 and /c2/ all mean /c2
+        if prefix not in held:
+            listed = ", ".join(p or "'' (a run's log)" for p in held) or "none"
+            raise LogError(f"--prefix {prefix}: {log_path} holds no trace under it; its prefixes: {listed}")
+        prefixes = [prefix]
+    else:
+        # A compare.mcap holds one trace per controller, each under its prefix: inspect each.
+        prefixes = [""] if "" in held or not held else held
+    reports = {p: _inspect_trace(log_path, summary_path, p) for p in prefixes}
+    mismatches = [f"{p} {k}".strip() for p, r in reports.items() for k in r["mismatches"]]
+    if as_json:
+        if len(reports) == 1:
+            doc = {"log": info, **next(iter(reports.values()))}
+        else:
+            doc = {"log": info, "prefixes": reports, "mismatches": mismatches}
+        typer.echo(json.dumps(doc, indent=2, sort_keys=True))
+    else:
+        console = _console()
+        _print_log(console, info)
+        if len(reports) > 1:
+            console.print(f"{len(reports)} traces, one per topic prefix: {', '.join(reports)} "
+                          f"(--prefix {prefixes[0].strip('/')} shows one)", soft_wrap=True)
+        for p, r in reports.items():
+            _print_figures(console, p, r)
+    if mismatches:
+        sources = sorted({r["stored_source"] for r in reports.values() if r["mismatches"]})
+        _err(f"error: {len(mismatches)} figure(s) differ between the log and {', '.join(sources)}: "
+             f"{', '.join(mismatches)}")
+        raise typer.Exit(EXIT_MISMATCH)
+
+
+def _inspect_trace(log_path: Path, summary_path: Path, prefix: str) -> dict[str, Any]:
+    """The summary of one trace of a log recomputed from the log alone, beside the stored one
+    (a run's summary.json, else the log's summary metadata for ``prefix``)."""
+    from trapctl.errors import LogError
+    from trapctl.mcaplog import SUMMARY_METADATA, read_metadata, read_trace
+    from trapctl.runs import build_summary
+
     recomputed = build_summary(read_trace(log_path, prefix))
     stored: dict[str, Any] | None
     if summary_path.is_file() and not prefix:
@@ -376,24 +480,15 @@ def inspect(
         if not isinstance(stored, dict):
             raise LogError(f"{summary_path}: not a JSON object")
     else:
-        source = f"{log_path} ({SUMMARY_METADATA} metadata)"
+        where = f"{SUMMARY_METADATA} metadata of {prefix}" if prefix else f"{SUMMARY_METADATA} metadata"
+        source = f"{log_path} ({where})"
         stored = read_metadata(log_path, SUMMARY_METADATA, prefix)
     keys = list(recomputed) + [k for k in (stored or {}) if k not in recomputed]
     mismatches = [
         k for k in keys
         if k not in _NOT_COMPARED and stored is not None and not _same(recomputed.get(k), stored.get(k))
     ]
-    if as_json:
-        typer.echo(json.dumps(
-            {"log": info, "recomputed": recomputed, "stored": stored, "stored_source": source,
-             "mismatches": mismatches},
-            indent=2, sort_keys=True,
-        ))
-    else:
-        _print_inspect(info, keys, recomputed, stored, source, mismatches)
-    if mismatches:
-        _err(f"error: {len(mismatches)} figure(s) differ between the log and {source}: {', '.join(mismatches)}")
-        raise typer.Exit(EXIT_MISMATCH)
+    return {"recomputed": recomputed, "stored": stored, "stored_source": source, "mismatches": mismatches}
 
 
 def _list_runs(folder: Path, as_json: bool) -> None:
@@ -420,7 +515,7 @@ def _list_runs(folder: Path, as_json: bool) -> None:
 @_handled
 def clean(
     runs_dir: Annotated[
-        Path, typer.Argument(help="The folder of run folders.", show_default=True)
+        Path, typer.Argument(metavar="RUNS_DIR", help="The folder of run folders.", show_default=True)
     ] = Path("runs"),
 ) -> None:
     """Remove the unfinished .partial-* folders that killed runs left; print each one removed.
@@ -443,13 +538,9 @@ def clean(
         typer.echo(f"nothing to clean in {runs_dir}")
 
 
-def _print_inspect(
-    info: dict[str, Any], keys: list[str], recomputed: dict[str, Any],
-    stored: dict[str, Any] | None, source: str, mismatches: list[str],
-) -> None:
+def _print_log(console: Console, info: dict[str, Any]) -> None:
     from rich.table import Table
 
-    console = _console()
     console.print(f"log: {info['path']}  (log format {info['log_format']}, {info['library']})", soft_wrap=True)
     console.print(
         f"time: {info['start_ns'] / 1e9:g} s … {info['end_ns'] / 1e9:g} s "
@@ -458,41 +549,116 @@ def _print_inspect(
     topics = Table(title="topics", title_justify="left")
     topics.add_column("topic")
     topics.add_column("schema")
-    topics.add_column("messages", justify="right")
+    topics.add_column("messages", justify="right", no_wrap=True)
     for topic, entry in info["topics"].items():
         topics.add_row(topic, entry["schema"], str(entry["messages"]))
-    console.print(topics)
-    figures = Table(title=f"summary: recomputed from the log vs {source}", title_justify="left")
+    _print_table(console, topics)
+
+
+def _print_figures(console: Console, prefix: str, report: dict[str, Any]) -> None:
+    from rich.table import Table
+
+    recomputed, stored = report["recomputed"], report["stored"]
+    keys = list(recomputed) + [k for k in (stored or {}) if k not in recomputed]
+    head = f"{prefix}: summary" if prefix else "summary"
+    figures = Table(title=f"{head}: recomputed from the log vs {report['stored_source']}", title_justify="left")
     figures.add_column("figure")
-    figures.add_column("from log", justify="right")
-    figures.add_column("stored", justify="right")
-    figures.add_column("")
+    figures.add_column("from log", justify="right", no_wrap=True)
+    figures.add_column("stored", justify="right", no_wrap=True)
+    figures.add_column("", no_wrap=True)
     for key in keys:
-        mark = "—" if stored is None or key in _NOT_COMPARED else ("DIFFERS" if key in mismatches else "ok")
+        mark = "—" if stored is None or key in _NOT_COMPARED else ("DIFFERS" if key in report["mismatches"] else "ok")
         figures.add_row(key, _fmt(recomputed.get(key)), _fmt((stored or {}).get(key)), mark)
-    console.print(figures)
+    _print_table(console, figures)
 
 
 # --- compare, plot ---------------------------------------------------------------------
 
 
-def _print_rows(rows: list[dict[str, Any]], title: str) -> None:
+def _whole_width(table: Any) -> None:
+    """Make every no-wrap column of ``table`` at least as wide as its widest line (header
+    included), so rich can only wrap or fold the text columns, never cut a number to ``2.7…``."""
+    from rich.cells import cell_len
+
+    for column in table.columns:
+        if column.no_wrap:
+            texts = [str(column.header), *(str(c) for c in column.cells)]
+            column.min_width = max(cell_len(line) for t in texts for line in (t.splitlines() or [""]))
+        else:
+            column.overflow = "fold"
+
+
+def _needed_width(table: Any, console: Console) -> int:
+    """The narrowest width at which ``table`` prints with every cell whole (after
+    :func:`_whole_width`): the no-wrap columns at full width, text at its longest word."""
+    from rich.measure import Measurement
+
+    return Measurement.get(console, console.options.update_width(100_000), table).minimum
+
+
+def _print_table(console: Console, table: Any) -> None:
+    """Print ``table`` with no cell ever cut: where the console is too narrow for even its
+    narrowest layout, print it at the width it needs (the terminal wraps the long lines)
+    rather than with ``…`` in place of digits."""
+    _whole_width(table)
+    need = _needed_width(table, console)
+    if need > console.width:
+        width = console.width
+        console.width = need
+        try:
+            console.print(table)
+        finally:
+            console.width = width
+    else:
+        console.print(table)
+
+
+def _two_line_header(head: str, unit: str) -> str:
+    # "steady max ‖e‖" over "m" is 14 columns wide; "steady" / "max ‖e‖" / "m" is 7.
+    words = head.split()
+    if len(words) > 1:
+        cut = min(range(1, len(words)), key=lambda i: max(len(" ".join(words[:i])), len(" ".join(words[i:]))))
+        head = " ".join(words[:cut]) + "\n" + " ".join(words[cut:])
+    return f"{head}\n{unit}" if unit else head
+
+
+def _rows_table(rows: list[dict[str, Any]], title: str, columns: list[tuple[str, str, str]]) -> Any:
+    from rich import box
     from rich.table import Table
 
-    from trapctl.compare import COLUMNS
-
-    table = Table(title=title, title_justify="left")
-    table.add_column("rank", justify="right")
-    table.add_column("controller")
-    for _key, head, unit in COLUMNS:
-        table.add_column(f"{head}\n{unit}", justify="right")
+    # No vertical rules: three spaces between columns leave room for every number at 80.
+    table = Table(title=title, title_justify="left", box=box.SIMPLE_HEAD, show_edge=False,
+                  pad_edge=False)
+    table.add_column("rank", justify="right", no_wrap=True)
+    table.add_column("controller", no_wrap=True)
+    for key, head, unit in columns:
+        table.add_column(_two_line_header(head, unit or _unit(key)), justify="right", no_wrap=True)
     for r in rows:
-        table.add_row(str(r["rank"]), r["controller"],
-                      *(f"{r[k]:.4g}" if isinstance(r[k], float) else _fmt(r[k]) for k, _, _ in COLUMNS))
+        table.add_row(str(r["rank"]), str(r["controller"]),
+                      *(f"{r.get(k):.4g}" if isinstance(r.get(k), float) else _fmt(r.get(k)) for k, _, _ in columns))
+    return table
+
+
+def _print_rows(rows: list[dict[str, Any]], title: str, columns: str | None = None, wide: bool = False) -> None:
+    """The ranked comparison table. By default the columns of DEFAULT_COLUMNS, dropping the
+    last ones (and saying so) where the terminal is too narrow for them whole; ``--wide`` and
+    ``--columns`` show what was asked, at the width it needs."""
+    from trapctl.compare import select_columns
+
+    chosen = select_columns(rows, columns, wide)
     console = _console()
-    if not console.is_terminal:  # a pipe or a file: don't squeeze the table into 80 columns
-        console.width = 200
-    console.print(table)
+    table = _rows_table(rows, title, chosen)
+    hidden: list[str] = []
+    if columns is None and not wide:
+        _whole_width(table)
+        while len(chosen) > 1 and _needed_width(table, console) > console.width:
+            hidden.insert(0, chosen.pop()[1])
+            table = _rows_table(rows, title, chosen)
+            _whole_width(table)
+    _print_table(console, table)
+    if hidden:
+        console.print(f"not shown at {console.width} columns: {', '.join(hidden)} "
+                      f"(--wide or --columns shows them; comparison.md has every column)")
 
 
 @app.command()
@@ -500,26 +666,33 @@ def _print_rows(rows: list[dict[str, Any]], title: str) -> None:
 def compare(
     targets: Annotated[
         list[Path],
-        typer.Argument(help="One YAML spec (run every controller on it), or finished run folders.", show_default=False),
+        typer.Argument(metavar="SPEC | RUN_DIR", help="One YAML spec (run every controller on it), or finished run folders.", show_default=False),
     ],
     controllers: Annotated[
         str,
-        typer.Option("--controllers", help="Comma-separated variants to run on the spec (default: the paper's C1-C4)."),
+        typer.Option("--controllers", metavar="V,V,…", help="Comma-separated variants to run on the spec (default: the paper's C1-C4)."),
     ] = "c1,c2,c3,c4",
     out: Annotated[
         Path | None,
-        typer.Option("--out", "-o", help="Compare folder to create \\[default: runs/<UTC time>-<name>-compare]."),
+        typer.Option("--out", "-o", metavar="DIR", help="Compare folder to create \\[default: runs/<UTC time>-<name>-compare]."),
     ] = None,
     set_: Annotated[
         list[str] | None,
-        typer.Option("--set", "-s", help="Override a field of the spec: path.to.field=value; repeatable."),
+        typer.Option("--set", "-s", metavar="FIELD=VALUE", help="Override a field of the spec: path.to.field=value; repeatable."),
     ] = None,
-    seed: Annotated[int | None, typer.Option("--seed", help="Override the spec's seed.")] = None,
+    seed: Annotated[int | None, typer.Option("--seed", metavar="N", help="Override the spec's seed.")] = None,
     force: Annotated[
         bool, typer.Option("--force", "-f", help="Replace an existing --out; compare runs of different scenarios.")
     ] = False,
     plots: Annotated[bool, typer.Option("--plots/--no-plots", help="Write the figures (PNG).")] = True,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Print only the folder.")] = False,
+    wide: Annotated[bool, typer.Option("--wide", help="Show every column of the table, however wide.")] = False,
+    columns: Annotated[
+        str | None,
+        typer.Option("--columns", metavar="A,B,…",
+                     help="Columns to show after rank and controller, e.g. ise,iae,rmse,max_v "
+                          "(any figure of summary.json) \\[default: ise,iae,settle,steady,clipped,infeasible]."),
+    ] = None,
 ) -> None:
     """Compare controllers on one scenario: ranked table (ISE eq. 28 and the rest) and figures.
 
@@ -531,8 +704,11 @@ def compare(
     Example: trapctl compare configs/eight.yaml --controllers c1,c2,c3,c4,euler,tanh
     Example: trapctl compare runs/A runs/B
     """
-    from trapctl.compare import compare_runs, run_comparison
+    from trapctl.compare import compare_runs, figure_names, run_comparison, select_columns
     from trapctl.errors import SpecError
+
+    if columns is not None:  # a bad --columns must fail before anything runs or is written
+        select_columns([dict.fromkeys(figure_names())], columns, wide)
 
     specs = [t for t in targets if t.suffix in (".yaml", ".yml") or t.is_file() and t.suffix != ".mcap"]
     if specs and len(targets) > 1:
@@ -565,11 +741,11 @@ def compare(
         if set_ or seed is not None:
             raise SpecError("compare: --set and --seed apply to a spec, not to finished runs")
         result = compare_runs(targets, out=out, force=force, figures=plots)
-        title = f"{len(targets)} runs (from their logs), ranked by ISE"
+        title = f"{len(result.rows)} runs (from their logs), ranked by ISE"
     if quiet:
         typer.echo(str(result.path))
         return
-    _print_rows(result.rows, title)
+    _print_rows(result.rows, title, columns, wide)
     _console().print(f"compare folder: {result.path}", soft_wrap=True)
 
 
@@ -582,8 +758,8 @@ def _variants() -> list[str]:
 @app.command()
 @_handled
 def plot(
-    run_dir: Annotated[Path, typer.Argument(help="A finished run folder.", show_default=False)],
-    out: Annotated[Path | None, typer.Option("--out", "-o", help="Folder for the PNGs [default: the run folder].")] = None,
+    run_dir: Annotated[Path, typer.Argument(metavar="RUN_DIR", help="A finished run folder.", show_default=False)],
+    out: Annotated[Path | None, typer.Option("--out", "-o", metavar="DIR", help="Folder for the PNGs \\[default: the run folder].")] = None,
 ) -> None:
     """Draw a run's figures (paths, errors, V and W, gains) from its log, as PNG files.
 
@@ -806,11 +982,47 @@ def reproduce(
     console.print(f"folder: {result.path}", soft_wrap=True)
 
 
+def _usage_line(exc: Any) -> str:
+    """A Click usage error as one line: ``error: trapctl run: No such option: --bogus; see
+    trapctl run --help`` (Click and Typer print three lines and a box)."""
+    import re
+
+    ctx = getattr(exc, "ctx", None)
+    command = ctx.command_path.partition(" ")[2] if ctx is not None else ""
+    where = f"{command}: " if command else ""
+    see = f"; see `{ctx.command_path} --help`" if ctx is not None else ""
+    # Typer checks option values with pydantic: say "expected a whole number", not its wording.
+    message = re.sub(r"Input should be a valid (integer|number)\b[^;]*",
+                     lambda m: "expected a whole number" if m[1] == "integer" else "expected a number",
+                     exc.format_message())
+    return f"error: {where}{message.rstrip('.')}{see}"
+
+
 def main() -> None:
     """Console-script entry point (``trapctl``)."""
+    import sys
+
+    # Click's exceptions, wherever this Typer takes Click from (its own copy since 0.22).
+    click_errors = sys.modules[typer.BadParameter.__module__]
+    ClickException, UsageError = click_errors.ClickException, click_errors.UsageError
+    NoArgsIsHelpError = getattr(click_errors, "NoArgsIsHelpError", ())
+
     code: Any = 0
     try:
-        app(prog_name="trapctl")
+        # Not standalone: Click's usage errors come here, to be said in one line like ours.
+        code = app(prog_name="trapctl", standalone_mode=False) or 0
+    except NoArgsIsHelpError as exc:  # bare `trapctl`: the help, as before
+        typer.echo(exc.ctx.get_help())
+        code = 2
+    except UsageError as exc:
+        _err(_usage_line(exc))
+        code = exc.exit_code
+    except ClickException as exc:
+        _err(f"error: {exc.format_message()}")
+        code = exc.exit_code
+    except typer.Abort:
+        _err("aborted")
+        code = EXIT_FAILED
     except SystemExit as exc:
         code = exc.code
     except KeyboardInterrupt:  # outside a command (e.g. during start-up)
