@@ -647,3 +647,24 @@ def test_inspect_and_compare_read_both_formats(tmp_path: Path) -> None:
     for name in TRACE_ARRAYS:
         assert same_bits(getattr(a, name), getattr(b, name)), name
     assert [row["ise"] for row in cmp.rows] == [json.loads((old / "summary.json").read_text())["ise"]] * 2
+
+
+class InterruptedStream(io.BytesIO):
+    """A stream whose writes past ``limit`` bytes meet a Ctrl-C (as a signal landing while the
+    SDK's writer is inside its Python callback)."""
+
+    def __init__(self, limit: int) -> None:
+        super().__init__()
+        self.limit = limit
+
+    def write(self, data: Any) -> int:
+        if self.tell() + len(data) > self.limit:
+            raise KeyboardInterrupt
+        return super().write(data)
+
+
+@pytest.mark.parametrize("limit", [10, 5_000, 40_000])
+def test_ctrl_c_inside_the_writer_stays_an_interrupt(trace: Trace, limit: int) -> None:
+    with pytest.raises(KeyboardInterrupt):
+        with mcaplog.TraceLogWriter(InterruptedStream(limit)) as log:
+            log.add(trace)

@@ -460,21 +460,31 @@ _Message = tuple[Any, Any]
 
 
 class _Sink:
-    """The binary stream the SDK's MCAP writer writes to, keeping the first OSError a write
-    raised: the SDK reports a failed write as a generic error, and we want the OS's words (e.g.
-    ``No space left on device``). A buffered file writes its buffer out on ``seek`` too, so
-    that is watched as well; ``tell`` is the stream's own."""
+    """The binary stream the SDK's MCAP writer writes to, keeping what went wrong in it.
+
+    The SDK turns anything its Python stream raises into one generic error, so we keep the
+    first OSError (to report the OS's words, e.g. ``No space left on device``) and the first
+    interrupt (Ctrl-C or SIGTERM while the writer is inside a callback: it must stay an
+    interrupt, not become a write error). A buffered file writes its buffer out on ``seek``
+    too, so that is watched as well; ``tell`` is the stream's own."""
 
     def __init__(self, stream: IO[bytes]) -> None:
         self.stream = stream
         self.error: OSError | None = None
+        self.interrupt: BaseException | None = None
         self.tell = stream.tell
+
+    def _keep(self, exc: BaseException) -> None:
+        if isinstance(exc, OSError):
+            self.error = self.error or exc
+        elif not isinstance(exc, Exception):  # KeyboardInterrupt, SystemExit, a signal's own
+            self.interrupt = self.interrupt or exc
 
     def write(self, data: bytes) -> int:
         try:
             return self.stream.write(data)
-        except OSError as exc:
-            self.error = self.error or exc
+        except BaseException as exc:
+            self._keep(exc)
             raise
 
     def seek(self, offset: int, whence: int = 0) -> int:
@@ -484,15 +494,15 @@ class _Sink:
             return self.tell()
         try:
             return self.stream.seek(offset, whence)
-        except OSError as exc:
-            self.error = self.error or exc
+        except BaseException as exc:
+            self._keep(exc)
             raise
 
     def flush(self) -> None:
         try:
             self.stream.flush()
-        except OSError as exc:
-            self.error = self.error or exc
+        except BaseException as exc:
+            self._keep(exc)
             raise
 
 
@@ -567,10 +577,18 @@ class TraceLogWriter:
         except OSError as exc:
             raise self._output_error(exc) from None
         except RuntimeError as exc:  # the SDK's FoxgloveError (a RuntimeError): a write failed
+            if self._sink.interrupt is not None:
+                raise self._sink.interrupt from None
             if self._sink.error is not None:
                 raise self._output_error(self._sink.error) from None
             where = self._path if self._path is not None else "log stream"
             raise OutputError(f"{where}: cannot write the log ({exc})") from None
+
+    def _raise_kept(self) -> None:
+        if self._sink.interrupt is not None:
+            raise self._sink.interrupt
+        if self._sink.error is not None:
+            raise self._output_error(self._sink.error)
 
     def _output_error(self, exc: OSError) -> OutputError:
         where = self._path if self._path is not None else "log stream"
@@ -583,8 +601,7 @@ class TraceLogWriter:
         self._finished = True
         try:
             self._guard(self._writer.close)
-            if self._sink.error is not None:  # a write failed and the SDK went on without it
-                raise self._output_error(self._sink.error)
+            self._raise_kept()  # a write failed, or was interrupted, and the SDK went on
         finally:
             if self._own_stream:
                 # close() flushes the buffer, so on a full disk it fails too: an OutputError,
@@ -674,8 +691,7 @@ class TraceLogWriter:
             raise
         except (OSError, RuntimeError) as exc:  # RuntimeError: the SDK's FoxgloveError
             self._guard(_reraise, exc)
-        if self._sink.error is not None:
-            raise self._output_error(self._sink.error)
+        self._raise_kept()
         for (_trace, prefix), summary in zip(traces, summaries or [None] * len(traces), strict=True):
             if summary is not None:
                 self.add_metadata(SUMMARY_METADATA, summary, prefix)
