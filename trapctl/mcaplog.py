@@ -464,9 +464,11 @@ class _Sink:
 
     The SDK turns anything its Python stream raises into one generic error, so we keep the
     first OSError (to report the OS's words, e.g. ``No space left on device``) and the first
-    interrupt (Ctrl-C or SIGTERM while the writer is inside a callback: it must stay an
-    interrupt, not become a write error). A buffered file writes its buffer out on ``seek``
-    too, so that is watched as well; ``tell`` is the stream's own."""
+    interrupt a stream of the caller's raised (it must stay an interrupt, not become a write
+    error; Ctrl-C and SIGTERM themselves are held by :class:`_HeldSignals` while the SDK
+    runs, since a signal handler can raise at the entry of a callback, before any ``try``).
+    A buffered file writes its buffer out on ``seek`` too, so that is watched as well;
+    ``tell`` is the stream's own."""
 
     def __init__(self, stream: IO[bytes]) -> None:
         self.stream = stream
@@ -504,6 +506,59 @@ class _Sink:
         except BaseException as exc:
             self._keep(exc)
             raise
+
+
+class _HeldSignals:
+    """SIGINT and SIGTERM held while the SDK's writer may call back into Python, then acted on.
+
+    A Python signal handler runs at the next bytecode, which can be the first one of a stream
+    callback the SDK's Rust writer is calling: the KeyboardInterrupt then goes into Rust and
+    comes back as a generic write error (a Ctrl-C reported as "cannot write the log"). So
+    inside the block the two signals only set a flag; :meth:`deliver` (called where it is safe:
+    between chunks, and on leaving) runs the handlers that were in place. Outside the main
+    thread, or for a signal without a Python handler, nothing changes (Python runs signal
+    handlers in the main thread only)."""
+
+    _SIGNALS = ("SIGINT", "SIGTERM")
+
+    def __init__(self) -> None:
+        self.pending: list[int] = []
+        self.saved: dict[int, Any] = {}
+
+    def __enter__(self) -> _HeldSignals:
+        import signal
+        import threading
+
+        if threading.current_thread() is not threading.main_thread():
+            return self
+        for name in self._SIGNALS:
+            sig = getattr(signal, name, None)
+            if sig is None:
+                continue
+            handler = signal.getsignal(sig)
+            if callable(handler):
+                self.saved[sig] = handler
+                signal.signal(sig, self._hold)
+        return self
+
+    def _hold(self, signum: int, frame: Any) -> None:
+        self.pending.append(signum)
+
+    def deliver(self) -> None:
+        """Run the held signals' own handlers now (they raise, e.g. KeyboardInterrupt)."""
+        while self.pending:
+            signum = self.pending.pop(0)
+            self.saved[signum](signum, None)
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        import signal
+
+        for sig, handler in self.saved.items():
+            signal.signal(sig, handler)
+        if exc_type is None or not issubclass(exc_type, (KeyboardInterrupt, SystemExit)):
+            self.deliver()  # an interrupt outranks the error on its way out
 
 
 class TraceLogWriter:
@@ -571,7 +626,8 @@ class TraceLogWriter:
 
     def _guard(self, fn: Any, *args: Any, **kwargs: Any) -> Any:
         try:
-            return fn(*args, **kwargs)
+            with _HeldSignals():
+                return fn(*args, **kwargs)
         except TrapctlError:
             raise
         except OSError as exc:
@@ -678,15 +734,19 @@ class TraceLogWriter:
         merged = streams[0] if len(streams) == 1 else heapq.merge(*streams, key=lambda item: (item[0], item[1]))
         flush, chunk_ns = self._writer.flush, self._chunk_ns
         next_flush = None
-        try:  # the per-message loop is the hot path: one try around it rather than _guard per call
-            for t_ns, _index, batch in merged:
-                if next_flush is None:
-                    next_flush = (t_ns // chunk_ns + 1) * chunk_ns
-                elif t_ns >= next_flush:
-                    flush()
-                    next_flush = (t_ns // chunk_ns + 1) * chunk_ns
-                for log, message in batch:
-                    log(message, log_time=t_ns)
+        # The per-message loop is the hot path: one try around it rather than _guard per call,
+        # and the signals held for all of it, acted on between chunks.
+        try:
+            with _HeldSignals() as held:
+                for t_ns, _index, batch in merged:
+                    if next_flush is None:
+                        next_flush = (t_ns // chunk_ns + 1) * chunk_ns
+                    elif t_ns >= next_flush:
+                        held.deliver()
+                        flush()
+                        next_flush = (t_ns // chunk_ns + 1) * chunk_ns
+                    for log, message in batch:
+                        log(message, log_time=t_ns)
         except TrapctlError:
             raise
         except (OSError, RuntimeError) as exc:  # RuntimeError: the SDK's FoxgloveError
