@@ -214,9 +214,9 @@ def main() -> int:
         out["log"] = anatomy
         print(f"\nrun.mcap (kinematic): {anatomy['file_bytes']} B = {anatomy['file_bytes_per_sample']:.0f} B/sample, "
               f"{anatomy['messages']} messages ({anatomy['messages_per_sample']:.2f}/sample), "
-              f"{anatomy['json_bytes']} B of JSON (zstd {anatomy['compression_ratio']:.1f}:1)")
+              f"{anatomy['json_bytes']} B of payload, JSON and protobuf (zstd {anatomy['compression_ratio']:.1f}:1)")
         for topic, d in sorted(anatomy["topics"].items(), key=lambda kv: -kv[1]["json_bytes"]):
-            print(f"    {topic:18} {d['messages']:7d} msgs {d['json_bytes']:10d} B JSON "
+            print(f"    {topic:18} {d['messages']:7d} msgs {d['json_bytes']:10d} B "
                   f"({100 * d['json_bytes'] / anatomy['json_bytes']:4.1f}%)")
 
         if not args.no_profile:

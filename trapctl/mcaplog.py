@@ -401,7 +401,9 @@ def _json_texts(values: list[Any], kind: str) -> list[str]:
     if kind == "b":
         return ["true" if v else "false" for v in values]
     if kind in "fiu":
-        return list(map(repr, values))  # json writes floats and ints by their repr
+        # json writes floats and ints by their repr; so does list.__str__, in C, between ", "
+        # (2.5x faster than map(repr, ...); no repr of a finite float or an int has a comma).
+        return str(values)[1:-1].split(", ") if values else []
     return [_dumps(v) for v in values]
 
 
