@@ -668,3 +668,17 @@ def test_ctrl_c_inside_the_writer_stays_an_interrupt(trace: Trace, limit: int) -
     with pytest.raises(KeyboardInterrupt):
         with mcaplog.TraceLogWriter(InterruptedStream(limit)) as log:
             log.add(trace)
+
+
+def test_writers_leave_nothing_behind_in_the_sdk(trace: Trace, tmp_path: Path) -> None:
+    """The SDK keeps every generic channel in a module-level registry; a writer releases its
+    own, so a process that writes thousands of logs does not grow (about 7 kB per log)."""
+    import foxglove.channel
+
+    registry = foxglove.channel._channels_by_id
+    before = dict(registry)
+    for k in range(3):
+        mcaplog.write_trace(trace, tmp_path / f"{k}.mcap")
+    with pytest.raises(OutputError), mcaplog.TraceLogWriter(FailingStream(5_000)) as log:
+        log.add(trace)
+    assert registry == before

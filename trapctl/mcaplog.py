@@ -607,6 +607,7 @@ class TraceLogWriter:
             compression_threads=0,
         )
         self._prefixes: set[str] = set()
+        self._channels: list[Any] = []  # every SDK channel made, to release in finish()
         self._finished = False
         self._writer = self._guard(foxglove.open_mcap, self._sink, context=self._context, writer_options=options)
         self.add_metadata(LOG_FORMAT_METADATA, {"version": LOG_FORMAT, "writer": f"trapctl/{__version__}"})
@@ -661,10 +662,24 @@ class TraceLogWriter:
             self._guard(self._writer.close)
             self._raise_kept()  # a write failed, or was interrupted, and the SDK went on
         finally:
+            self._release_channels()
             if self._own_stream:
                 # close() flushes the buffer, so on a full disk it fails too: an OutputError,
                 # never a bare OSError (the file is closed either way).
                 self._guard(self._stream.close)
+
+    def _release_channels(self) -> None:
+        """Close our channels and drop the generic ones from the SDK's module-level registry
+        (``foxglove.channel._channels_by_id``, which keeps every ``foxglove.Channel`` ever
+        made: about 7 kB per log, without this, in a process that writes thousands)."""
+        import foxglove.channel
+
+        registry = getattr(foxglove.channel, "_channels_by_id", {})
+        for channel in self._channels:
+            channel.close()
+            if isinstance(channel, foxglove.channel.Channel):
+                registry.pop(channel.id(), None)
+        self._channels = []
 
     # records
     def add_metadata(self, name: str, data: dict[str, Any], prefix: str = "") -> None:
@@ -707,6 +722,7 @@ class TraceLogWriter:
                     message_encoding=MESSAGE_ENCODING,
                     context=ctx,
                 )
+        self._channels += channels.values()
         robot, reference = frame_names(prefix)
         return _Channels(prefix=prefix, channels=channels, robot_frame=robot, reference_frame=reference)
 
