@@ -3,9 +3,9 @@
     git archive <commit> | tar -x -C /tmp/trapctl-before      # e.g. the last format-1 writer
     python bench/bench_before_after.py --baseline /tmp/trapctl-before [--rounds 5] [--repeat 3]
 
-Each round runs ``bench_run.py --repeat R --no-profile`` (this tree's script) in a fresh child
-process twice, once with ``PYTHONPATH`` at the baseline tree and once at this tree, in
-alternating order, so drift in the machine's load hits both alike. Per plant it reports the
+Each round runs ``bench_run.py --repeat R --no-profile`` in a fresh child process twice, the
+baseline tree's own script with ``PYTHONPATH`` at the baseline tree and this tree's at this
+tree (so each imports its own modules), in alternating order, so drift in the machine's load hits both alike. Per plant it reports the
 median over rounds of each child's median run time (real-time factor), and the run.mcap bytes
 per sample, before and after, with their ratios; then the goals of issues 13 and 16:
 ≥ 2,000× kinematic, ≥ 1,200× pioneer3at (after), bytes per sample not larger than before.
@@ -35,7 +35,7 @@ GOALS = {"kinematic": 2000.0, "pioneer3at": 1200.0}
 def one(src: Path, repeat: int, spec: str | None) -> dict[str, Any]:
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "run.json"
-        cmd = [sys.executable, str(ROOT / "bench" / "bench_run.py"), "--repeat", str(repeat), "--no-profile",
+        cmd = [sys.executable, str(src / "bench" / "bench_run.py"), "--repeat", str(repeat), "--no-profile",
                "--json", str(out)] + (["--spec", spec] if spec else [])
         env = {**os.environ, "PYTHONPATH": str(src)}
         p = subprocess.run(cmd, env=env, cwd=tmp, capture_output=True, text=True, stdin=subprocess.DEVNULL)

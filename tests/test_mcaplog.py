@@ -191,7 +191,7 @@ def test_per_sample_values_equal_the_trace_through_the_mcap_reader(trace: Trace,
 
 
 def test_trace_from_simulate_round_trips(tmp_path: Path) -> None:
-    from trapctl.simulate import simulate
+    from trapctl.closedloop import simulate
 
     exp = parse_spec({"name": "sim", "duration": 3.0, "trajectory": {"type": "square"}})
     trace = simulate(exp)
@@ -464,7 +464,7 @@ def test_non_finite_value_names_sample_time_topic_and_field(
 def test_robot_path_stays_bounded_and_spans_the_whole_run(tmp_path: Path) -> None:
     """A long run: the trail is halved and sampled half as often at each overflow, so every
     /robot/path message is bounded, starts at the start, ends at the robot, evenly spaced."""
-    from trapctl.simulate import simulate
+    from trapctl.closedloop import simulate
 
     exp = parse_spec({"name": "long", "duration": 2000.0, "trajectory": {"type": "circle"},
                       "robot": {"model": "kinematic"}})
@@ -550,7 +550,7 @@ def test_log_info_scans_a_log_without_summary_section(tmp_path: Path) -> None:
 def test_a_format_1_log_reads_back_as_the_simulation_of_its_own_spec() -> None:
     """The JSON-only log of the previous writer: the Trace read back equals, bit for bit, a
     fresh simulation of the spec the log carries (the simulation is deterministic)."""
-    from trapctl.simulate import simulate
+    from trapctl.closedloop import simulate
 
     assert mcaplog.log_format(FORMAT_1_LOG) == 1
     info = mcaplog.log_info(FORMAT_1_LOG)
@@ -566,7 +566,7 @@ def test_a_format_1_log_reads_back_as_the_simulation_of_its_own_spec() -> None:
 def test_read_messages_gives_the_same_shapes_in_both_formats(tmp_path: Path) -> None:
     """trapctl's own decoder (read_messages): a format-2 pose decodes to the same fields as the
     format-1 JSON, and to the values an independent decode of the same file gives."""
-    from trapctl.simulate import simulate
+    from trapctl.closedloop import simulate
 
     old = {t: body for t, _lt, body in mcaplog.read_messages(FORMAT_1_LOG, topics=["/robot/pose"])}
     path = mcaplog.write_trace(simulate(mcaplog.read_trace(FORMAT_1_LOG).experiment), tmp_path / "new.mcap")

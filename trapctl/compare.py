@@ -128,8 +128,8 @@ def comparison_rows(traces: dict[str, Trace]) -> list[dict[str, Any]]:
 def figure_names() -> list[str]:
     """Every figure a comparison row holds (the keys of compute_metrics), in order; taken from
     a one-sample run, so the list can never drift from the metrics."""
+    from trapctl.closedloop import simulate
     from trapctl.metrics import compute_metrics
-    from trapctl.simulate import simulate
     from trapctl.spec import parse_spec
 
     return list(compute_metrics(simulate(parse_spec({"duration": 0.1, "robot": {"model": "kinematic"}}))))
@@ -224,10 +224,10 @@ def _write_tables(folder: Path, rows: list[dict[str, Any]], title: str, meta: di
     return out
 
 
-def _figures(folder: Path, traces: dict[str, Trace]) -> list[Path]:
+def _figures(folder: Path, traces: dict[str, Trace], fmt: str = "png", dpi: float | None = None) -> list[Path]:
     from trapctl.plots import plot_comparison
 
-    return list(plot_comparison(traces, folder))
+    return list(plot_comparison(traces, folder, fmt=fmt, dpi=dpi))
 
 
 def _write_log(folder: Path, traces: dict[str, Trace]) -> Path:
@@ -243,19 +243,21 @@ def _write_log(folder: Path, traces: dict[str, Trace]) -> Path:
 
 
 def _new_folder(
-    out: str | Path | None, root: str | Path, name: str, force: bool, made: dict[str, Any] | None = None
+    out: str | Path | None, root: str | Path, name: str, force: bool, made: dict[str, Any] | None = None,
+    tag: str = "",
 ) -> tuple[Path, Path]:
     """(final, temporary sibling) for a compare folder written atomically. ``made["tmp"]``
     names the temporary folder before it exists, so that a Ctrl-C right after its mkdir
-    still finds it to remove."""
+    still finds it to remove. ``tag`` (from :func:`trapctl.runs.override_tag`) ends an
+    automatic name."""
     from trapctl.runs import PARTIAL_PREFIX
 
     if out is None:
         stamp = datetime.now(timezone.utc).strftime("%Y%m%d-%H%M%S")
-        final = Path(root) / f"{stamp}-{name}-compare"
+        final = Path(root) / f"{stamp}-{name}-compare{tag}"
         k = 2
         while final.exists():
-            final = Path(root) / f"{stamp}-{name}-compare-{k}"
+            final = Path(root) / f"{stamp}-{name}-compare{tag}-{k}"
             k += 1
     else:
         final = Path(out)
@@ -298,10 +300,14 @@ def run_comparison(
     force: bool = False,
     progress: Progress | None = None,
     figures: bool = True,
+    fig_format: str = "png",
+    dpi: float | None = None,
+    tag: str = "",
 ) -> Comparison:
     """Run every controller in ``variants`` on ``experiment``'s scenario and write the compare folder.
 
-    ``progress(variant, done, total)`` reports each controller's simulation.
+    ``progress(variant, done, total)`` reports each controller's simulation. ``fig_format``
+    (png, svg, pdf) and ``dpi`` are the figures'; ``tag`` ends an automatic folder name.
     """
     from trapctl.runs import lock_partial, run_experiment
 
@@ -312,7 +318,7 @@ def run_comparison(
     exps = {v: with_controller(experiment, v) for v in variants}
     made: dict[str, Any] = {}
     try:
-        final, tmp = _new_folder(out, root, experiment.name, force, made)
+        final, tmp = _new_folder(out, root, experiment.name, force, made, tag)
         with lock_partial(tmp):  # `trapctl clean` leaves a compare that is still running alone
             traces: dict[str, Trace] = {}
             for v, exp in exps.items():
@@ -320,7 +326,8 @@ def run_comparison(
                 res = run_experiment(exp, out=tmp / v, progress=cb)
                 traces[v] = res.trace
             meta = {"scenario": experiment.name, "source": "spec", "controllers": list(variants)}
-            return _finish(tmp, final, force, traces, f"Comparison: {experiment.name}", meta, figures)
+            return _finish(tmp, final, force, traces, f"Comparison: {experiment.name}", meta, figures,
+                           fig_format, dpi)
     except BaseException:
         if made.get("tmp") is not None:
             shutil.rmtree(made["tmp"], ignore_errors=True)
@@ -329,14 +336,14 @@ def run_comparison(
 
 def _finish(
     tmp: Path, final: Path, force: bool, traces: dict[str, Trace], title: str,
-    meta: dict[str, Any], figures: bool,
+    meta: dict[str, Any], figures: bool, fig_format: str = "png", dpi: float | None = None,
 ) -> Comparison:
     """Write the table, compare.mcap and figures into ``tmp``, then move it to ``final``."""
     rows = comparison_rows(traces)
     files = _write_tables(tmp, rows, title, meta)
     files.append(_write_log(tmp, traces))
     if figures:
-        files += _figures(tmp, traces)
+        files += _figures(tmp, traces, fig_format, dpi)
     _place(tmp, final, force)
     files = [final / f.relative_to(tmp) for f in files]
     return Comparison(rows=rows, traces=traces, path=final, files=files)
@@ -380,6 +387,8 @@ def compare_runs(
     root: str | Path = "runs",
     force: bool = False,
     figures: bool = True,
+    fig_format: str = "png",
+    dpi: float | None = None,
 ) -> Comparison:
     """The comparison of finished runs, from their logs; refuses different scenarios unless ``force``."""
     if len(run_dirs) < 1:
@@ -399,7 +408,8 @@ def compare_runs(
     try:
         final, tmp = _new_folder(out, root, name, force, made)
         meta = {"scenario": name, "source": "logs", "runs": [str(Path(d)) for d in run_dirs]}
-        return _finish(tmp, final, force, traces, f"Comparison: {name} (from logs)", meta, figures)
+        return _finish(tmp, final, force, traces, f"Comparison: {name} (from logs)", meta, figures,
+                       fig_format, dpi)
     except BaseException:
         if made.get("tmp") is not None:
             shutil.rmtree(made["tmp"], ignore_errors=True)
