@@ -29,7 +29,7 @@ from trapctl.trace import TRACE_ARRAYS, Trace
 DATA = Path(__file__).resolve().parent / "data"
 # A log written by trapctl before the Foxglove SDK (log format 1: every topic JSON), by the
 # landed writer of main at e5f9c2f: `trapctl run configs/square.yaml --set duration=3 --set
-# robot.model=kinematic`; its summary.json beside it.
+# robot.model=kinematic` (its run.mcap).
 FORMAT_1_LOG = DATA / "log-format-1.mcap"
 
 # --- a synthetic trace: random but awkward numbers, so the JSON round trip is really tested --
@@ -615,22 +615,26 @@ def test_a_failing_write_is_an_output_error_in_the_os_words(trace: Trace, limit:
 
 
 def test_inspect_and_compare_read_both_formats(tmp_path: Path) -> None:
-    """`trapctl inspect` recomputes the stored summary from a format-1 run folder and from a
-    new one of the same spec; `compare RUN…` takes both and writes compare.mcap (format 2,
-    one prefix each) holding the two identical runs."""
+    """`trapctl inspect` recomputes the summary from a format-1 run folder and from a new one
+    of the same spec, equal to summary.json; `compare RUN…` takes both and writes compare.mcap
+    (format 2, one prefix each) holding the two identical runs. (The format-1 folder's
+    summary.json is the one this trapctl writes for its spec, so that a change of the metrics
+    since the log was written does not count as a reading error.)"""
     import shutil
 
     from typer.testing import CliRunner
 
     from trapctl.cli import app
+    from trapctl.closedloop import simulate
     from trapctl.compare import compare_runs
-    from trapctl.runs import run_experiment
+    from trapctl.runs import build_summary, run_experiment
 
     old = tmp_path / "old"
     old.mkdir()
     shutil.copy(FORMAT_1_LOG, old / "run.mcap")
-    shutil.copy(DATA / "log-format-1.summary.json", old / "summary.json")
-    new = run_experiment(mcaplog.read_trace(FORMAT_1_LOG).experiment, out=tmp_path / "new").path
+    experiment = mcaplog.read_trace(FORMAT_1_LOG).experiment
+    (old / "summary.json").write_text(json.dumps(build_summary(simulate(experiment))))
+    new = run_experiment(experiment, out=tmp_path / "new").path
     for folder, version in ((old, 1), (new, 2)):
         r = CliRunner().invoke(app, ["inspect", str(folder), "--json"])
         assert r.exit_code == 0, r.output
