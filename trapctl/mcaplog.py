@@ -609,7 +609,12 @@ class TraceLogWriter:
         self._prefixes: set[str] = set()
         self._channels: list[Any] = []  # every SDK channel made, to release in finish()
         self._finished = False
-        self._writer = self._guard(foxglove.open_mcap, self._sink, context=self._context, writer_options=options)
+        try:
+            self._writer = self._guard(foxglove.open_mcap, self._sink, context=self._context, writer_options=options)
+        except BaseException:
+            if self._own_stream:
+                self._stream.close()
+            raise
         self.add_metadata(LOG_FORMAT_METADATA, {"version": LOG_FORMAT, "writer": f"trapctl/{__version__}"})
 
     # context manager
