@@ -474,9 +474,9 @@ def test_robot_path_stays_bounded_and_spans_the_whole_run(tmp_path: Path) -> Non
     cap = mcaplog._TRAIL_MAX_POSES
     sizes, counts = [], []
     final: list[int] = []
-    for _s, _c, message, body in bodies(path, topics=["/robot/path"]):
-        poses = body["poses"]
-        samples = [sample_of[(p["position"]["x"], p["position"]["y"])] for p in poses]
+    for schema, _c, message in messages(path, topics=["/robot/path"]):
+        poses = proto_class(schema).FromString(message.data).poses  # 2001 messages: no dicts
+        samples = [sample_of[(p.position.x, p.position.y)] for p in poses]
         assert samples[0] == 0 and samples[-1] == message.log_time // 100_000_000  # from the start to the robot
         gaps = np.diff(samples).tolist()
         if gaps:  # evenly spaced, then at most one such gap to the robot's current pose
