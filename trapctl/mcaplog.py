@@ -780,13 +780,12 @@ class TraceLogWriter:
                 self.add_metadata(SUMMARY_METADATA, summary, prefix)
 
     def _write_spec(self, trace: Trace, prefix: str) -> None:
-        import yaml
+        from trapctl.runs import spec_yaml  # the same text as the run folder's spec.yaml
 
         spec = trace.experiment.model_dump(mode="json")
         self.add_metadata(SPEC_METADATA, spec, prefix)
         name = f"{prefix.strip('/')}/spec.yaml" if prefix else "spec.yaml"
-        text = yaml.safe_dump(spec, sort_keys=False)
-        self.add_attachment(name, "application/yaml", text.encode("utf-8"))
+        self.add_attachment(name, "application/yaml", spec_yaml(trace.experiment).encode("utf-8"))
 
     def _trace_messages(
         self, index: int, trace: Trace, ch: _Channels

@@ -143,10 +143,23 @@ def override_tag(overrides: Sequence[str | tuple[str, str]]) -> str:
 
 
 def spec_yaml(experiment: Experiment) -> str:
-    """The resolved spec as YAML (every default filled in), readable by ``load_spec``."""
-    import yaml
+    """The resolved spec as YAML (every default filled in), readable by ``load_spec``.
 
-    return yaml.safe_dump(experiment.model_dump(mode="json"), sort_keys=False)
+    Remembered for the last few specs: a run writes it twice (spec.yaml and the log's
+    attachment), and PyYAML's dump is a few ms, a tenth of a short run's log."""
+    key = experiment.model_dump_json()
+    text = _SPEC_YAML.get(key)
+    if text is None:
+        import yaml
+
+        text = yaml.safe_dump(experiment.model_dump(mode="json"), sort_keys=False)
+        if len(_SPEC_YAML) >= 16:
+            _SPEC_YAML.clear()
+        _SPEC_YAML[key] = text
+    return text
+
+
+_SPEC_YAML: dict[str, str] = {}  # spec_yaml's memory: the spec as JSON -> its YAML text
 
 
 def build_summary(trace: Trace) -> dict[str, Any]:
