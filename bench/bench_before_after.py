@@ -3,11 +3,12 @@
     git archive <commit> | tar -x -C /tmp/trapctl-before      # e.g. the last format-1 writer
     python bench/bench_before_after.py --baseline /tmp/trapctl-before [--rounds 5] [--repeat 3]
 
-Each round runs ``bench_run.py --repeat R --no-profile`` in a fresh child process twice, the
-baseline tree's own script with ``PYTHONPATH`` at the baseline tree and this tree's at this
-tree (so each imports its own modules), in alternating order, so drift in the machine's load hits both alike. Per plant it reports the
+Each round runs this tree's ``bench_run.py --repeat R --no-profile`` in a fresh child process
+twice, once with ``PYTHONPATH`` at the baseline tree and once at this tree, in alternating
+order, so drift in the machine's load hits both alike. Per plant it reports the
 median over rounds of each child's median run time (real-time factor), and the run.mcap bytes
-per sample, before and after, with their ratios; then the goals of issues 13 and 16:
+per sample, before and after, with their ratios (and the run's CPU time, which a shared
+machine's load inflates less than the wall time; the goals are on the wall time); then the goals of issues 13 and 16:
 ≥ 2,000× kinematic, ≥ 1,200× pioneer3at (after), bytes per sample not larger than before.
 Both trees run in this venv (the baseline needs only what it needed then: mcap, zstandard).
 """
@@ -35,7 +36,7 @@ GOALS = {"kinematic": 2000.0, "pioneer3at": 1200.0}
 def one(src: Path, repeat: int, spec: str | None) -> dict[str, Any]:
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "run.json"
-        cmd = [sys.executable, str(src / "bench" / "bench_run.py"), "--repeat", str(repeat), "--no-profile",
+        cmd = [sys.executable, str(ROOT / "bench" / "bench_run.py"), "--repeat", str(repeat), "--no-profile",
                "--json", str(out)] + (["--spec", spec] if spec else [])
         env = {**os.environ, "PYTHONPATH": str(src)}
         p = subprocess.run(cmd, env=env, cwd=tmp, capture_output=True, text=True, stdin=subprocess.DEVNULL)
@@ -73,7 +74,9 @@ def main() -> int:
         for side in sides:
             run_s = statistics.median(d["times"][plant]["run"]["median"] for d in runs[side])
             write_s = statistics.median(d["times"][plant]["write"]["median"] for d in runs[side])
-            fig[side] = {"run_s": run_s, "rtf": sim_s / run_s, "write_s": write_s}
+            cpu_s = statistics.median(d["times"][plant]["run_cpu"]["median"] for d in runs[side])
+            fig[side] = {"run_s": run_s, "rtf": sim_s / run_s, "write_s": write_s,
+                         "run_cpu_s": cpu_s, "rtf_cpu": sim_s / cpu_s}
         for side in sides:
             fig[side]["bytes_per_sample"] = statistics.median(d["log"]["file_bytes_per_sample"] for d in runs[side])
             fig[side]["messages_per_sample"] = runs[side][0]["log"]["messages_per_sample"]
@@ -81,6 +84,8 @@ def main() -> int:
         b, a = fig["before"], fig["after"]
         print(f"{plant:11} {'run, real-time factor':28} {b['rtf']:11.0f}× {a['rtf']:11.0f}× {a['rtf'] / b['rtf']:12.2f}×")
         print(f"{'':11} {'run, ms':28} {b['run_s'] * 1e3:12.2f} {a['run_s'] * 1e3:12.2f} {a['run_s'] / b['run_s']:13.2f}")
+        print(f"{'':11} {'run, CPU-time factor':28} {b['rtf_cpu']:11.0f}× {a['rtf_cpu']:11.0f}× "
+              f"{a['rtf_cpu'] / b['rtf_cpu']:12.2f}×")
         print(f"{'':11} {'write_run only, ms':28} {b['write_s'] * 1e3:12.2f} {a['write_s'] * 1e3:12.2f} "
               f"{a['write_s'] / b['write_s']:13.2f}")
         goals.append(at_least(f"real-time factor after, C1 {plant}, run with MCAP log (median)", a["rtf"], GOALS[plant], "×",

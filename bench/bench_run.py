@@ -25,6 +25,7 @@ import pstats
 import shutil
 import sys
 import tempfile
+import time
 from collections import defaultdict
 from pathlib import Path
 from typing import Any
@@ -61,7 +62,11 @@ def measure(exps: dict[str, dict[str, Experiment]], repeat: int, tmp: Path) -> d
         first[plant], _ = timed(lambda: run_experiment(by_ctrl["c1"], out=tmp / f"warm-{plant}"))
     for r in range(repeat):
         for plant, by_ctrl in exps.items():
+            cpu0 = time.process_time()
             t, res = timed(lambda: run_experiment(by_ctrl["c1"], out=tmp / f"{r}-{plant}-c1"))
+            # This process's CPU seconds too: on a shared machine the wall time also counts the
+            # time other jobs held the cores (the CPU time leaves out waits, fsync's included).
+            times[plant]["run_cpu"].append(time.process_time() - cpu0)
             times[plant]["run"].append(t)
             times[plant]["run_simulate_part"].append(res.timing["simulate_wall_time_s"])
             t, trace = timed(lambda: simulate(by_ctrl["c1"]))
