@@ -397,13 +397,21 @@ def _check_finite(trace: Trace, columns: Mapping[str, np.ndarray], prefix: str) 
 
 
 def _json_texts(values: list[Any], kind: str) -> list[str]:
-    """The JSON text of each value of a column of numpy ``kind``, as _dumps writes it."""
+    """The JSON text of each value of a column of numpy ``kind`` (a float: the shortest text
+    that reads back as the same double)."""
     if kind == "b":
         return ["true" if v else "false" for v in values]
-    if kind in "fiu":
-        # json writes floats and ints by their repr; so does list.__str__, in C, between ", "
-        # (2.5x faster than map(repr, ...); no repr of a finite float or an int has a comma).
-        return str(values)[1:-1].split(", ") if values else []
+    if not values:
+        return []
+    if kind == "f":
+        # The shortest text that reads back as the same double, as json's repr, written by
+        # orjson (Rust, ryu) ten times faster: 2.5e-07 is 2.5e-7 there, the same number.
+        # Formatting floats was a third of the log's time. (Finite: _check_finite ran.)
+        import orjson
+
+        return orjson.dumps(values).decode("ascii")[1:-1].split(",")
+    if kind in "iu":
+        return str(values)[1:-1].split(", ")  # list.__str__ writes each int by its repr, in C
     return [_dumps(v) for v in values]
 
 
