@@ -22,7 +22,9 @@ import pytest
 from trapctl.runs import run_experiment
 from trapctl.spec import parse_spec
 
-pytest.importorskip("rerun", reason="rerun-sdk is in the test extra: pip install -e '.[test]'")
+
+
+# rerun-sdk is in the test extra: these tests run for real, never skip (a missing install fails).
 
 
 def rerun_cli() -> str:

@@ -832,7 +832,9 @@ class TraceLogWriter:
             values = {name: arr.tolist() for name, arr in block.items()}
             t_block = [n * t0_ns for n in range(start, stop)]
             texts = _sample_texts(block, values, t_block)
-            bodies = [(log_json, template.fill(texts)) for log_json, template in per_sample]
+            # The JSON messages of each sample, as one tuple per sample beside their channels'.
+            json_logs = tuple(log_json for log_json, _t in per_sample)
+            json_rows = list(zip(*(template.fill(texts) for _l, template in per_sample)))
             qz, qw = _yaw_halves(values["theta"])
             qz_ref, qw_ref = _yaw_halves(values["theta_ref"])
             x, y, x_ref, y_ref = values["x"], values["y"], values["x_ref"], values["y_ref"]
@@ -845,27 +847,19 @@ class TraceLogWriter:
                 ref_position, ref_rotation = Vector3(x=x_ref[i], y=y_ref[i]), Quaternion(z=qz_ref[i], w=qw_ref[i])
                 pose = Pose(position=position, orientation=rotation)
                 ref = Pose(position=ref_position, orientation=ref_rotation)
-                batch: list[_Message] = []
-                if n == 0:
-                    batch.append((logs[REFERENCE_PATH], self._reference_path(trace, stamp, ch.prefix)))
-                    batch.append((logs[ROBOT_BODY], self._robot_body(ch, stamp)))
-                    batch.append((log, _log(stamp, 2, ch.prefix, (
-                        f"start: {exp.name}, controller {exp.controller.variant}, "
-                        f"{exp.trajectory.type} trajectory, T0 = {exp.sample_time} s, "
-                        f"{n_total} samples, v_max = {exp.limits.v_max} m/s, "
-                        f"w_max = {exp.limits.w_max} rad/s"
-                    ))))
+                batch: list[_Message] = [] if n else self._first_messages(trace, ch, stamp, logs)
                 # One FrameTransforms carries both frames (issue 13: one message, not two).
-                batch.append((tf, FrameTransforms(transforms=[
-                    FrameTransform(timestamp=stamp, parent_frame_id=world, child_frame_id=robot_frame,
-                                   translation=position, rotation=rotation),
-                    FrameTransform(timestamp=stamp, parent_frame_id=world, child_frame_id=reference_frame,
-                                   translation=ref_position, rotation=ref_rotation),
-                ])))
-                batch.append((robot_pose, PoseInFrame(timestamp=stamp, frame_id=world, pose=pose)))
-                batch.append((reference_pose, PoseInFrame(timestamp=stamp, frame_id=world, pose=ref)))
-                for log_json, body in bodies:
-                    batch.append((log_json, body[i]))
+                batch += (
+                    (tf, FrameTransforms(transforms=[
+                        FrameTransform(timestamp=stamp, parent_frame_id=world, child_frame_id=robot_frame,
+                                       translation=position, rotation=rotation),
+                        FrameTransform(timestamp=stamp, parent_frame_id=world, child_frame_id=reference_frame,
+                                       translation=ref_position, rotation=ref_rotation),
+                    ])),
+                    (robot_pose, PoseInFrame(timestamp=stamp, frame_id=world, pose=pose)),
+                    (reference_pose, PoseInFrame(timestamp=stamp, frame_id=world, pose=ref)),
+                )
+                batch += zip(json_logs, json_rows[i])
                 on_trail = n % (trail_step * ch.trail_stride) == 0 or n == last
                 if on_trail:
                     ch.trail.append(pose)
@@ -900,6 +894,21 @@ class TraceLogWriter:
                         f"{counts['clipped']} clipped"
                     ))))
                 yield t_ns, index, batch
+
+    def _first_messages(self, trace: Trace, ch: _Channels, stamp: Any, logs: dict[str, Any]) -> list[_Message]:
+        """What only sample 0 logs, before its per-sample messages: the reference path, the
+        robot body and the start line on /log."""
+        exp = trace.experiment
+        return [
+            (logs[REFERENCE_PATH], self._reference_path(trace, stamp, ch.prefix)),
+            (logs[ROBOT_BODY], self._robot_body(ch, stamp)),
+            (logs[LOG], _log(stamp, 2, ch.prefix, (
+                f"start: {exp.name}, controller {exp.controller.variant}, "
+                f"{exp.trajectory.type} trajectory, T0 = {exp.sample_time} s, "
+                f"{len(trace)} samples, v_max = {exp.limits.v_max} m/s, "
+                f"w_max = {exp.limits.w_max} rad/s"
+            ))),
+        ]
 
     @staticmethod
     def _reference_path(trace: Trace, stamp: Any, prefix: str) -> Any:
