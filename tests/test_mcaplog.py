@@ -51,6 +51,7 @@ def make_trace(seed: int = 0, *, duration: float = 3.0, name: str = "synthetic",
     arrays["feasible"] = rng.random(n) > 0.3
     arrays["clipped"] = ~arrays["feasible"] | (rng.random(n) > 0.7)
     arrays["iterations"] = rng.integers(0, 50, size=n).astype(np.int64)
+    arrays["solver_failure"] = arrays["feasible"] & (rng.random(n) > 0.8)
     return Trace(experiment=exp, **arrays)
 
 
@@ -161,7 +162,8 @@ def test_per_sample_values_equal_the_trace_through_the_mcap_reader(trace: Trace,
         "/reference/state": {"x": trace.x_ref, "y": trace.y_ref, "theta": trace.theta_ref,
                              "v": trace.v_ref, "w": trace.w_ref},
         "/control": {k: getattr(trace, k) for k in ("v_cmd", "w_cmd", "v", "w", "k_v", "k_w",
-                                                    "theta_ez", "feasible", "clipped", "iterations")},
+                                                    "theta_ez", "feasible", "clipped", "iterations",
+                                                    "solver_failure")},
         "/tracking/error": {"e_x": trace.e_x, "e_y": trace.e_y, "e_theta": trace.e_theta,
                             "e_norm": trace.e_norm},
     }
@@ -547,20 +549,53 @@ def test_log_info_scans_a_log_without_summary_section(tmp_path: Path) -> None:
 # --- log formats: the logs of the previous writer stay readable (issue 16) ----------------------
 
 
-def test_a_format_1_log_reads_back_as_the_simulation_of_its_own_spec() -> None:
-    """The JSON-only log of the previous writer: the Trace read back equals, bit for bit, a
-    fresh simulation of the spec the log carries (the simulation is deterministic)."""
-    from trapctl.closedloop import simulate
+def format_1_trace() -> Trace:
+    """The format-1 log's Trace read with the mcap library and json alone: each JSON field of
+    /robot/state, /reference/state and /control at its message's ``sequence`` (format 1's
+    sample index), the experiment from the trapctl.spec metadata."""
+    from trapctl.trace import TRACE_ARRAYS as names
 
+    fields = {
+        "/robot/state": {"t": "t", "x": "x", "y": "y", "theta": "theta", "v": "v_robot", "w": "w_robot",
+                         "x_meas": "x_meas", "y_meas": "y_meas", "theta_meas": "theta_meas"},
+        "/reference/state": {"x": "x_ref", "y": "y_ref", "theta": "theta_ref", "v": "v_ref", "w": "w_ref"},
+        "/control": {k: k for k in ("v_cmd", "w_cmd", "v", "w", "k_v", "k_w", "theta_ez", "feasible",
+                                    "clipped", "iterations")},
+    }
+    with open(FORMAT_1_LOG, "rb") as f:
+        reader = make_reader(f)
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+        spec: dict[str, Any] = {}
+        for key, text in meta["trapctl.spec"].items():
+            if key != "trapctl.topic_prefix":
+                node = spec
+                *parents, last = key.split(".")
+                for k in parents:
+                    node = node.setdefault(k, {})
+                node[last] = json.loads(text)
+        exp = parse_spec(spec)
+        n = exp.n_samples + 1
+        cols: dict[str, list[Any]] = {attr: [None] * n for f in fields.values() for attr in f.values()}
+        for _s, channel, message in reader.iter_messages(topics=list(fields)):
+            body = json.loads(message.data)
+            for key, attr in fields[channel.topic].items():
+                cols[attr][message.sequence] = body[key]
+    arrays = {attr: np.array(v) for attr, v in cols.items()}
+    arrays["solve_time"] = np.zeros(n)
+    arrays["solver_failure"] = np.zeros(n, dtype=bool)  # not in format 1: no failure
+    return Trace(experiment=exp, **{k: arrays[k] for k in names})
+
+
+def test_a_format_1_log_reads_back_as_an_independent_reader_reads_it() -> None:
+    """The JSON-only log of the previous writer: read_trace equals, bit for bit, what the mcap
+    library and json read from it (by format 1's rules: sample = sequence)."""
     assert mcaplog.log_format(FORMAT_1_LOG) == 1
     info = mcaplog.log_info(FORMAT_1_LOG)
     assert info["log_format"] == 1 and info["topics"]["/tf"]["schema"] == "foxglove.FrameTransform"
-    back = mcaplog.read_trace(FORMAT_1_LOG)
-    fresh = simulate(back.experiment)
-    assert len(back) == len(fresh) == 31
+    back, truth = mcaplog.read_trace(FORMAT_1_LOG), format_1_trace()
+    assert back.experiment == truth.experiment and len(back) == 31
     for name in TRACE_ARRAYS:
-        if name != "solve_time":
-            assert same_bits(getattr(back, name), getattr(fresh, name)), name
+        assert same_bits(getattr(back, name), getattr(truth, name)), name
 
 
 def test_read_messages_gives_the_same_shapes_in_both_formats(tmp_path: Path) -> None:
@@ -617,24 +652,23 @@ def test_a_failing_write_is_an_output_error_in_the_os_words(trace: Trace, limit:
 def test_inspect_and_compare_read_both_formats(tmp_path: Path) -> None:
     """`trapctl inspect` recomputes the summary from a format-1 run folder and from a new one
     of the same spec, equal to summary.json; `compare RUN…` takes both and writes compare.mcap
-    (format 2, one prefix each) holding the two identical runs. (The format-1 folder's
-    summary.json is the one this trapctl writes for its spec, so that a change of the metrics
-    since the log was written does not count as a reading error.)"""
+    (format 2, one prefix each) holding the two runs. (The format-1 folder's summary.json is
+    this trapctl's summary of the trace an independent reader reads from its log, so that a
+    change of the metrics or the solver since the log was written is no reading error.)"""
     import shutil
 
     from typer.testing import CliRunner
 
     from trapctl.cli import app
-    from trapctl.closedloop import simulate
     from trapctl.compare import compare_runs
     from trapctl.runs import build_summary, run_experiment
 
     old = tmp_path / "old"
     old.mkdir()
     shutil.copy(FORMAT_1_LOG, old / "run.mcap")
-    experiment = mcaplog.read_trace(FORMAT_1_LOG).experiment
-    (old / "summary.json").write_text(json.dumps(build_summary(simulate(experiment))))
-    new = run_experiment(experiment, out=tmp_path / "new").path
+    truth = format_1_trace()  # read without trapctl's reader
+    (old / "summary.json").write_text(json.dumps(build_summary(truth)))
+    new = run_experiment(truth.experiment, out=tmp_path / "new").path
     for folder, version in ((old, 1), (new, 2)):
         r = CliRunner().invoke(app, ["inspect", str(folder), "--json"])
         assert r.exit_code == 0, r.output
@@ -647,10 +681,11 @@ def test_inspect_and_compare_read_both_formats(tmp_path: Path) -> None:
     cmp = compare_runs([old, new], out=tmp_path / "cmp", figures=False)
     log = cmp.path / "compare.mcap"
     assert mcaplog.log_format(log) == 2
-    a, b = mcaplog.read_trace(log, "/c1"), mcaplog.read_trace(log, "/c1-2")
-    for name in TRACE_ARRAYS:
-        assert same_bits(getattr(a, name), getattr(b, name)), name
-    assert [row["ise"] for row in cmp.rows] == [json.loads((old / "summary.json").read_text())["ise"]] * 2
+    for prefix, folder in (("/c1", old), ("/c1-2", new)):
+        a, b = mcaplog.read_trace(log, prefix), mcaplog.read_trace(folder / "run.mcap")
+        for name in TRACE_ARRAYS:
+            assert same_bits(getattr(a, name), getattr(b, name)), (prefix, name)
+    assert sorted(row["ise"] for row in cmp.rows) == sorted(json.loads((f / "summary.json").read_text())["ise"] for f in (old, new))
 
 
 class InterruptedStream(io.BytesIO):
@@ -686,3 +721,79 @@ def test_writers_leave_nothing_behind_in_the_sdk(trace: Trace, tmp_path: Path) -
     with pytest.raises(OutputError), mcaplog.TraceLogWriter(FailingStream(5_000)) as log:
         log.add(trace)
     assert registry == before
+
+
+# --- solver failures (issue 10): logged, read back, and absent from older logs -----------------
+
+
+def _solver_failure_trace() -> Trace:
+    """A real C1 run with a few samples marked as solver failures."""
+    import dataclasses
+
+    from trapctl.closedloop import simulate
+
+    exp = parse_spec({"name": "sf", "duration": 2.0, "controller": {"variant": "c1"}})
+    tr = simulate(exp)
+    flags = np.zeros(len(tr), dtype=bool)
+    flags[[3, 4, 11]] = True
+    return dataclasses.replace(tr, solver_failure=flags)
+
+
+def test_solver_failures_recomputed_from_the_log_equal_summary_json(tmp_path: Path) -> None:
+    from trapctl.runs import LOG_FILE, SUMMARY_FILE, build_summary, write_run
+
+    tr = _solver_failure_trace()
+    summary = write_run(tmp_path, tr)
+    assert summary["solver_failures"] == 3
+    stored = json.loads((tmp_path / SUMMARY_FILE).read_text("utf-8"))
+    back = mcaplog.read_trace(tmp_path / LOG_FILE)
+    assert same_bits(back.solver_failure, tr.solver_failure)
+    assert build_summary(back) == stored  # what `trapctl inspect` compares
+    events = [body["message"] for _s, _c, _m, body in bodies(tmp_path / LOG_FILE, topics=["/log"])]
+    assert sum(e.startswith("solver failure at t = ") for e in events) == 3
+    assert events[-1].endswith(", 3 solver failures")
+
+
+def test_a_log_without_the_solver_failure_field_reads_as_no_failure(tmp_path: Path) -> None:
+    """Logs written before the field existed: rebuilt here with the mcap library alone, the
+    /control schema and messages without ``solver_failure``."""
+    from mcap.writer import CompressionType, Writer
+
+    tr = _solver_failure_trace()
+    new = tmp_path / "new.mcap"
+    mcaplog.write_trace(tr, new)
+    old = tmp_path / "old.mcap"
+    with open(new, "rb") as f_in, open(old, "wb") as f_out:
+        reader = make_reader(f_in)
+        w = Writer(f_out, compression=CompressionType.ZSTD)
+        w.start()
+        schema_ids: dict[int, int] = {}
+        channel_ids: dict[int, int] = {}
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
+            if schema.id not in schema_ids:
+                data = bytes(schema.data)
+                if schema.name == "trapctl.Control":
+                    doc = json.loads(data)
+                    del doc["properties"]["solver_failure"]
+                    doc["required"].remove("solver_failure")
+                    data = json.dumps(doc).encode()
+                schema_ids[schema.id] = w.register_schema(schema.name, schema.encoding, data)
+            if channel.id not in channel_ids:
+                channel_ids[channel.id] = w.register_channel(channel.topic, channel.message_encoding,
+                                                             schema_ids[schema.id], dict(channel.metadata))
+            body = message.data
+            if channel.topic == "/control":
+                obj = json.loads(body)
+                del obj["solver_failure"]
+                body = json.dumps(obj).encode()
+            w.add_message(channel_ids[channel.id], message.log_time, body, message.publish_time, message.sequence)
+        for record in reader.iter_metadata():
+            w.add_metadata(record.name, dict(record.metadata))
+        w.finish()
+    with open(old, "rb") as f:
+        assert all("solver_failure" not in json.loads(m.data) for _s, _c, m in make_reader(f).iter_messages(topics=["/control"]))
+    back = mcaplog.read_trace(old)
+    assert not back.solver_failure.any()
+    for name in TRACE_ARRAYS:
+        if name not in ("solver_failure", "solve_time"):
+            assert same_bits(getattr(back, name), getattr(tr, name)), name

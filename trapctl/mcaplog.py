@@ -182,7 +182,11 @@ CONTROL_FIELDS: _FieldTable = (
     ("feasible", "feasible", "boolean", "the gain NLP had a feasible point"),
     ("clipped", "clipped", "boolean", "the command was clipped to the limits"),
     ("iterations", "iterations", "integer", "solver iterations at this sample"),
+    ("solver_failure", "solver_failure", "boolean",
+     "the solver found no feasible point although the exact solver exhibits one (not infeasible)"),
 )
+# Fields added after the first logs were written, with the value a log without them means.
+_ADDED_FIELDS: dict[str, Any] = {"solver_failure": False}
 TRACKING_ERROR_FIELDS: _FieldTable = (
     ("e_x", "e_x", "number", "x_ref - x, m"),
     ("e_y", "e_y", "number", "y_ref - y, m"),
@@ -824,7 +828,7 @@ class TraceLogWriter:
         tf, robot_pose, reference_pose = logs[TF], logs[ROBOT_POSE], logs[REFERENCE_POSE]
         robot_path, log = logs[ROBOT_PATH], logs[LOG]
         world, robot_frame, reference_frame = WORLD_FRAME, ch.robot_frame, ch.reference_frame
-        counts = {"infeasible": 0, "clipped": 0}
+        counts = {"infeasible": 0, "clipped": 0, "solver_failures": 0}
         was_clipped = False
         for start in range(0, n_total, _BLOCK):
             stop = min(start + _BLOCK, n_total)
@@ -871,6 +875,13 @@ class TraceLogWriter:
                     trail = ch.trail if on_trail else [*ch.trail, pose]
                     batch.append((robot_path, PosesInFrame(timestamp=stamp, frame_id=world, poses=trail)))
                 feasible, clipped = values["feasible"][i], values["clipped"][i]
+                if values["solver_failure"][i]:
+                    counts["solver_failures"] += 1
+                    batch.append((log, _log(stamp, 3, ch.prefix, (
+                        f"solver failure at t = {values['t'][i]:.6g} s: {exp.controller.variant} found no "
+                        f"feasible (k_v, k_w) although the exact solver exhibits one; fallback gains used, "
+                        f"k_v = {values['k_v'][i]:.6g}, k_w = {values['k_w'][i]:.6g}"
+                    ))))
                 if not feasible or clipped:
                     t, v_cmd, w_cmd = values["t"][i], values["v_cmd"][i], values["w_cmd"][i]
                     if not feasible:
@@ -891,7 +902,7 @@ class TraceLogWriter:
                 if n == last:
                     batch.append((log, _log(stamp, 2, ch.prefix, (
                         f"end: {n_total} samples, {counts['infeasible']} infeasible, "
-                        f"{counts['clipped']} clipped"
+                        f"{counts['clipped']} clipped, {counts['solver_failures']} solver failures"
                     ))))
                 yield t_ns, index, batch
 
@@ -1138,7 +1149,7 @@ def read_trace(path: str | Path, prefix: str = "") -> Trace:
                     )
                 body = json.loads(message.data)
                 for fname, attr, _t, _d in _READ_BACK[topic]:
-                    arrays[attr][n] = body[fname]
+                    arrays[attr][n] = body[fname] if fname in body else _ADDED_FIELDS[fname]
                 seen[topic][n] = True
         except TrapctlError:
             raise

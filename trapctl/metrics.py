@@ -95,7 +95,8 @@ def compute_metrics(trace: Trace) -> dict[str, Any]:
     ``settle_<band>_s`` for the bands 0.05 m and 0.01 m (s, None if never), steady_state_max_error
     (max ‖e‖ over the last ``steady_window_s`` s, m: 30 s, or the last third of a run shorter
     than 90 s, see :func:`steady_window_samples`), max_abs_v, max_abs_w (applied), samples,
-    samples_at_limit, clipped_samples, infeasible_samples; max_abs_v_robot / max_abs_w_robot (the
+    samples_at_limit, clipped_samples, infeasible_samples (no feasible gains exist),
+    solver_failures (the solver found none although they exist); max_abs_v_robot / max_abs_w_robot (the
     robot's achieved velocities) and the reference's admissibility (``reference_*``).
 
     Times are on the sample grid, n·T0, as :func:`grid_time` rounds them (3.4, not
@@ -136,6 +137,8 @@ def compute_metrics(trace: Trace) -> dict[str, Any]:
     out["samples_at_limit"] = int(np.count_nonzero(at_limit))
     out["clipped_samples"] = int(np.count_nonzero(trace.clipped))
     out["infeasible_samples"] = int(np.count_nonzero(~trace.feasible))
+    # The solver missed a feasible point the exact solver exhibits (SLSQP): not infeasibility.
+    out["solver_failures"] = int(np.count_nonzero(trace.solver_failure))
     adm = reference_admissibility(trace)
     out["reference_max_v"] = adm.max_v
     out["reference_max_abs_w"] = adm.max_abs_w
