@@ -22,8 +22,10 @@ Rules that make the file reproducible and easy to replay:
   simulated time and every ``timestamp`` field equals it (the 3D panel looks transforms up by
   ``timestamp``); a reader finds a message's sample as ``log_time // T0_ns`` (the SDK numbers
   ``sequence`` per channel from 1);
-- JSON numbers are plain (``allow_nan=False``, Python floats only, compact separators, sorted
-  keys), protobuf doubles are exact, so the same Trace gives the same bytes;
+- JSON numbers are plain (finite only, each float as the shortest text that reads back as the
+  same double, compact separators, sorted keys), protobuf doubles are exact (only the sign of
+  a zero is lost there: proto3 omits a field equal to 0.0), so the same Trace gives the same
+  bytes;
 - no wall-clock time anywhere (attachment ``create_time`` and ``log_time`` are 0), and zstd
   runs on the writing thread, so the bytes never depend on the machine.
 
