@@ -294,14 +294,20 @@ def validate(
 
 @app.command()
 @_handled
-def schema() -> None:
+def schema(
+    sweep: Annotated[bool, typer.Option("--sweep", help="Print the sweep file's schema instead (trapctl sweep).")] = False,
+) -> None:
     """Print the JSON Schema of the experiment spec (for editors' YAML language servers).
 
     Example: trapctl schema > trapctl.schema.json
+    Example: trapctl schema --sweep > trapctl-sweep.schema.json
     """
-    from trapctl.spec import Experiment
+    if sweep:
+        from trapctl.sweep.model import SweepFile as Model
+    else:
+        from trapctl.spec import Experiment as Model
 
-    doc = {"$schema": "https://json-schema.org/draft/2020-12/schema", **Experiment.model_json_schema()}
+    doc = {"$schema": "https://json-schema.org/draft/2020-12/schema", **Model.model_json_schema()}
     typer.echo(json.dumps(doc, indent=2))
 
 
@@ -578,6 +584,161 @@ def plot(
     trace = next(iter(load_runs([run_dir]).values()))
     for path in plot_run(trace, out or run_dir):
         typer.echo(str(path))
+
+
+# --- sweep ------------------------------------------------------------------------------
+
+
+@app.command()
+@_handled
+def sweep(
+    sweep_file: Annotated[
+        Path | None,
+        typer.Argument(help="YAML sweep file (optional with --resume: the folder's own sweep.yaml).", show_default=False),
+    ] = None,
+    out: Annotated[
+        Path | None,
+        typer.Option("--out", "-o", help="Sweep folder to create \\[default: sweeps/<UTC time>-<name>]."),
+    ] = None,
+    executor: Annotated[str, typer.Option("--executor", "-e", help="local (process pool) or ray.")] = "local",
+    workers: Annotated[
+        int | None, typer.Option("--workers", "-w", help="Worker processes \\[default: the usable cores].")
+    ] = None,
+    address: Annotated[
+        str | None,
+        typer.Option("--address", help="Ray cluster to join: auto, or ray://host:port \\[default: a local Ray].")
+    ] = None,
+    resume: Annotated[
+        Path | None, typer.Option("--resume", help="Continue the sweep in this folder (done runs are skipped).")
+    ] = None,
+    log: Annotated[bool, typer.Option("--log", help="Also write each run's MCAP log (logs/<run id>.mcap).")] = False,
+    dry_run: Annotated[
+        bool, typer.Option("--dry-run", help="Print the runs, a time estimate and the first points; write nothing.")
+    ] = False,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar; print only the folder.")] = False,
+) -> None:
+    """Run a grid, random or Monte Carlo study: many runs from one sweep file, with statistics.
+
+    Writes a sweep folder as it goes: sweep.yaml, one record per run (runs/), results.csv
+    (one row per run, sorted by run id), timing.jsonl, and at the end stats.csv, figures and
+    report.md. Exit code 1 if any run failed (its row has status error), 130 on Ctrl-C (every
+    finished run is kept: continue with --resume).
+
+    Example: trapctl sweep configs/sweeps/speed-limits.yaml
+    Example: trapctl sweep configs/sweeps/noise.yaml --executor ray --address auto
+    """
+    from trapctl.errors import SpecError
+    from trapctl.sweep.executors import EXECUTORS, usable_cores
+    from trapctl.sweep.expand import expand, load_sweep
+    from trapctl.sweep.runner import calibrate, run_sweep
+    from trapctl.sweep.store import SWEEP_FILE, SweepStore, default_folder
+
+    if executor not in EXECUTORS:
+        raise SpecError(f"--executor {executor!r}: expected one of {', '.join(EXECUTORS)}")
+    if workers is not None and workers < 1:
+        raise SpecError("--workers: must be at least 1")
+    if address is not None and executor != "ray":
+        raise SpecError("--address: only with --executor ray")
+    if resume is not None and out is not None:
+        raise SpecError("--resume DIR continues in DIR; do not also give --out")
+    if sweep_file is not None:
+        sweep_def, base = load_sweep(sweep_file)
+        expansion = expand(sweep_def, base, str(sweep_file))
+    elif resume is not None:
+        from pydantic import ValidationError
+
+        from trapctl.spec import format_validation_error
+        from trapctl.sweep.model import SweepFile
+
+        stored = SweepStore.stored_document(resume)["sweep"]
+        source = str(resume / SWEEP_FILE)
+        try:
+            sweep_def = SweepFile.model_validate(stored)
+        except ValidationError as err:
+            raise SpecError(format_validation_error(err, source)) from None
+        expansion = expand(sweep_def, dict(sweep_def.base), source)  # type: ignore[arg-type]
+    else:
+        raise SpecError("give a sweep file (or --resume DIR)")
+    n_workers = workers or usable_cores()
+    name = expansion.sweep.name
+    if dry_run:
+        per_run = calibrate(expansion)
+        slots = n_workers if executor == "local" or address is None else n_workers
+        estimate = per_run * len(expansion.runs) / slots
+        typer.echo(f"{name}: {len(expansion.runs)} runs = {len(expansion.points)} points × "
+                   f"{len(expansion.controllers)} controllers ({', '.join(expansion.controllers)}) × "
+                   f"{expansion.sweep.seeds} seeds")
+        typer.echo(f"calibration: {per_run * 1e3:.1f} ms per run in a warm process; estimate "
+                   f"{_duration(estimate)} on {slots} worker(s) (plus a few seconds of start-up)")
+        for point in expansion.points[:5]:
+            typer.echo(f"  point {point.index}: {point.label()}")
+        if len(expansion.points) > 5:
+            typer.echo(f"  … {len(expansion.points) - 5} more points")
+        return
+    target = resume if resume is not None else (out or default_folder(name))
+    total = len(expansion.runs)
+    errors = _console(stderr=True)
+    try:
+        if errors.is_terminal and not quiet:
+            result = _sweep_with_bar(run_sweep, expansion, target, errors, executor=executor,
+                                     workers=n_workers, address=address, resume=resume is not None, log=log)
+        else:
+            result = run_sweep(expansion, target, executor=executor, workers=n_workers, address=address,
+                               resume=resume is not None, log=log)
+    except KeyboardInterrupt:
+        if (target / SWEEP_FILE).is_file():
+            _err(f"stopped: the finished runs are kept in {target}; continue with "
+                 f"`trapctl sweep --resume {target}`")
+        raise
+    if quiet:
+        typer.echo(str(result.path))
+    else:
+        console = _console()
+        skipped = f" ({result.skipped} already done)" if result.skipped else ""
+        console.print(f"{name}: {result.total} runs{skipped}, {result.ran} run now in "
+                      f"{_duration(result.wall_s)}; {result.failed} failed")
+        for path in result.files:
+            console.print(f"  {path}", soft_wrap=True)
+        console.print(f"sweep folder: {result.path}", soft_wrap=True)
+    if result.failed:
+        _err(f"error: {result.failed} of {total} runs failed (status error in "
+             f"{result.path / 'results.csv'})")
+        raise typer.Exit(EXIT_FAILED)
+
+
+def _duration(seconds: float) -> str:
+    if seconds < 120:
+        return f"{seconds:.1f} s"
+    if seconds < 7200:
+        return f"{seconds / 60:.1f} min"
+    return f"{seconds / 3600:.1f} h"
+
+
+def _sweep_with_bar(run_sweep: Callable[..., Any], expansion: Any, target: Path, errors: Console,
+                    **kwargs: Any) -> Any:
+    import time
+
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    state = {"t0": time.perf_counter(), "first": None}
+
+    with Progress(
+        TextColumn(f"sweep {expansion.sweep.name}"), BarColumn(), MofNCompleteColumn(),
+        TextColumn("[red]{task.fields[failed]} failed[/red]"), TextColumn("{task.fields[rate]}"),
+        TextColumn("ETA"), TimeRemainingColumn(), console=errors, transient=True,
+    ) as bar:
+        task = bar.add_task("sweep", total=len(expansion.runs), failed=0, rate="")
+
+        def progress(done: int, failed: int, total: int) -> None:
+            if state["first"] is None:
+                state["first"] = done  # runs skipped by --resume do not count in the rate
+                state["t0"] = time.perf_counter()
+            elapsed = time.perf_counter() - state["t0"]
+            ran = done - state["first"]
+            rate = f"{ran / elapsed:.1f} runs/s" if ran and elapsed > 0 else ""
+            bar.update(task, completed=done, total=total, failed=failed, rate=rate)
+
+        return run_sweep(expansion, target, progress=progress, **kwargs)
 
 
 def main() -> None:

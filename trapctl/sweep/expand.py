@@ -1,0 +1,242 @@
+"""Sweep file → points → runs, every run validated before anything executes (DESIGN §8).
+
+- **Points**: the grid's Cartesian product (first axis slowest), each crossed with the random
+  samples (``point = grid_index · samples + random_index``). Random axes draw from
+  ``numpy.random.default_rng(sweep.seed)``: plain draws, or a Latin hypercube (per axis, one
+  draw in each of ``samples`` equal quantile strata, strata shuffled).
+- **Values** reach the spec through :func:`trapctl.spec.apply_overrides`, exactly as
+  ``--set path=value`` (whole blocks included, so ``trajectory: {type: eight}`` switches the
+  trajectory). Shallower paths go first, so ``trajectory`` then ``trajectory.speed`` compose.
+- **Controllers**: a variant name keeps the base's block when the base has that variant, else
+  the variant's defaults; a mapping is a whole controller block.
+- **Replica seeds**: ``SeedSequence([sweep.seed, point, replica])`` (63 bits), never the
+  controller, so every controller at a point and replica sees the same noise: the pairing of
+  the paired comparisons.
+- **Run id**: the first 16 hex digits of SHA-256 of the resolved spec as canonical JSON (sorted
+  keys, no spaces): the same run always has the same id.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from pydantic import ValidationError
+
+from trapctl.errors import SpecError
+from trapctl.spec import _read_yaml, apply_overrides, format_validation_error, parse_spec
+from trapctl.sweep.model import SweepFile
+
+__all__ = ["Point", "Run", "Expansion", "load_sweep", "expand", "canonical_json", "run_id", "replica_seed", "value_text"]
+
+
+@dataclass(frozen=True)
+class Point:
+    """One point of the sweep: its index and the value of every axis."""
+
+    index: int
+    values: dict[str, Any]
+
+    def label(self) -> str:
+        return ", ".join(f"{k}={value_text(v)}" for k, v in self.values.items()) or "(base)"
+
+
+@dataclass(frozen=True)
+class Run:
+    """One unit of work: (resolved spec, controller, seed). The spec text is built on demand
+    by :meth:`Expansion.spec_json` so that a large sweep keeps one template per point and
+    controller, not one spec per replica."""
+
+    run_id: str
+    point: int
+    controller: str
+    replica: int
+    seed: int
+
+
+@dataclass
+class Expansion:
+    """A validated sweep: its points, controllers and runs (in expansion order)."""
+
+    sweep: SweepFile
+    source: str
+    base: dict[str, Any]  # the resolved base spec (every default filled in)
+    points: list[Point]
+    controllers: list[str]  # labels, in file order
+    runs: list[Run]
+    _templates: dict[tuple[int, str], str] = field(repr=False, default_factory=dict)
+
+    def spec_json(self, run: Run) -> str:
+        """The canonical resolved spec of ``run`` (what its id hashes)."""
+        data = json.loads(self._templates[(run.point, run.controller)])
+        data["seed"] = run.seed
+        return canonical_json(data)
+
+    def document(self) -> dict[str, Any]:
+        """The resolved sweep (``sweep.yaml``): the sweep with its base inlined, and every point."""
+        sweep = self.sweep.model_dump(mode="json")
+        sweep["base"] = self.base
+        return {
+            "sweep": sweep,
+            "runs": len(self.runs),
+            "controllers": self.controllers,
+            "axes": self.sweep.axes,
+            "points": [{"point": p.index, **p.values} for p in self.points],
+        }
+
+
+def canonical_json(data: Any) -> str:
+    return json.dumps(data, sort_keys=True, separators=(",", ":"), allow_nan=False)
+
+
+def run_id(spec_text: str) -> str:
+    """The first 16 hex digits of SHA-256 of the canonical resolved spec."""
+    return hashlib.sha256(spec_text.encode("utf-8")).hexdigest()[:16]
+
+
+def replica_seed(sweep_seed: int, point: int, replica: int) -> int:
+    """The spec seed of a replica: 63 bits of SeedSequence([sweep seed, point, replica])."""
+    import numpy as np
+
+    state = np.random.SeedSequence([sweep_seed, point, replica]).generate_state(1, dtype=np.uint64)
+    return int(state[0]) >> 1
+
+
+def value_text(value: Any) -> str:
+    """A value as ``--set`` reads it: one-line YAML (flow style), floats exactly (repr)."""
+    import yaml
+
+    text = yaml.safe_dump(value, default_flow_style=True, width=10**9, sort_keys=False)
+    text = text.strip()
+    if text.endswith("\n..."):
+        text = text[: -len("\n...")]
+    elif text.endswith("..."):
+        text = text[:-3].strip()
+    return text
+
+
+def load_sweep(path: str | Path) -> tuple[SweepFile, dict[str, Any]]:
+    """Read and validate a sweep file; return it and its base spec mapping (read from the
+    base file when ``base`` is a path). Problems raise one SpecError naming the file and the
+    field."""
+    path = Path(path)
+    data, lines = _read_yaml(path)
+    if not isinstance(data, dict):
+        kind = "empty" if data is None else type(data).__name__
+        raise SpecError(f"{path}: a sweep file must be a YAML mapping (name, base, grid …), got {kind}")
+    try:
+        sweep = SweepFile.model_validate(data)
+    except ValidationError as err:
+        raise SpecError(format_validation_error(err, str(path), lines)) from None
+    if isinstance(sweep.base, str):
+        base_path = (path.parent / sweep.base) if not Path(sweep.base).is_absolute() else Path(sweep.base)
+        base_data, base_lines = _read_yaml(base_path)
+        parse_spec(base_data, str(base_path), base_lines)  # the base alone must be valid
+        return sweep, base_data
+    parse_spec(sweep.base, f"{path}: base")
+    return sweep, dict(sweep.base)
+
+
+def _random_values(sweep: SweepFile) -> list[dict[str, Any]]:
+    import numpy as np
+
+    if sweep.random is None:
+        return [{}]
+    rnd = sweep.random
+    rng = np.random.default_rng(sweep.seed)
+    n = rnd.samples
+    quantiles: dict[str, Any] = {}
+    for path in rnd.axes:  # file order: the draws are part of the sweep's definition
+        if rnd.latin_hypercube:
+            quantiles[path] = (rng.permutation(n) + rng.random(n)) / n
+        else:
+            quantiles[path] = rng.random(n)
+    return [{p: _plain(d.ppf(float(quantiles[p][i]))) for p, d in rnd.axes.items()} for i in range(n)]
+
+
+def _plain(value: Any) -> Any:
+    return float(value) if isinstance(value, float) else value
+
+
+def _grid_values(sweep: SweepFile) -> Iterator[dict[str, Any]]:
+    import itertools
+
+    paths = list(sweep.grid)
+    for combo in itertools.product(*(sweep.grid[p] for p in paths)):
+        yield dict(zip(paths, combo))
+
+
+def _controller_blocks(sweep: SweepFile, base_variant: str) -> list[tuple[str, Any]]:
+    """(label, override value or None for "keep the base's block") per controller entry."""
+    entries = sweep.controllers if sweep.controllers is not None else [base_variant]
+    out: list[tuple[str, Any]] = []
+    used: dict[str, int] = {}
+    for entry in entries:
+        variant = entry if isinstance(entry, str) else str(entry.get("variant", "c1"))
+        used[variant] = used.get(variant, 0) + 1
+        label = variant if used[variant] == 1 else f"{variant}-{used[variant]}"
+        if isinstance(entry, str):
+            out.append((label, None if entry == base_variant else {"variant": entry}))
+        else:
+            out.append((label, entry))
+    return out
+
+
+def expand(sweep: SweepFile, base: dict[str, Any], source: str = "<sweep>") -> Expansion:
+    """Every point and run of ``sweep`` over ``base``, each validated as a spec.
+
+    Raises
+    ------
+    SpecError
+        A value or path that makes an invalid spec: the message names the point, its values
+        (hence the axis) and the field, e.g. ``sweep.yaml: point 3 (limits.v_max=-1),
+        controller c2: limits.v_max: Input should be greater than 0``.
+    """
+    base_exp = parse_spec(base, f"{source}: base")
+    base_resolved = base_exp.model_dump(mode="json")
+    controllers = _controller_blocks(sweep, base_exp.controller.variant)
+    order = sorted(sweep.axes, key=lambda p: p.count("."))  # blocks before their fields
+    randoms = _random_values(sweep)
+    points: list[Point] = []
+    runs: list[Run] = []
+    templates: dict[tuple[int, str], str] = {}
+    seen: dict[str, Run] = {}
+    index = 0
+    for gvals in _grid_values(sweep):
+        for rvals in randoms:
+            values = {**gvals, **rvals}
+            point = Point(index, values)
+            points.append(point)
+            where = source
+            data = base
+            for path in order:
+                data = apply_overrides(
+                    data, [f"{path}={value_text(values[path])}"],
+                    source=f"{where}: point {index} ({point.label()}): axis",
+                )
+            for label, block in controllers:
+                d = data if block is None else apply_overrides(
+                    data, [f"controller={value_text(block)}"], source=f"{where}: controller {label}:"
+                )
+                exp = parse_spec(d, f"{where}: point {index} ({point.label()}), controller {label}")
+                dumped = exp.model_dump(mode="json")
+                templates[(index, label)] = canonical_json(dumped)
+                for replica in range(sweep.seeds):
+                    seed = replica_seed(sweep.seed, index, replica)
+                    dumped["seed"] = seed
+                    rid = run_id(canonical_json(dumped))
+                    run = Run(rid, index, label, replica, seed)
+                    if rid in seen:
+                        other = seen[rid]
+                        raise SpecError(
+                            f"{where}: point {index} controller {label} and point {other.point} "
+                            f"controller {other.controller} resolve to the same run; remove the duplicate"
+                        )
+                    seen[rid] = run
+                    runs.append(run)
+            index += 1
+    return Expansion(sweep, source, base_resolved, points, [c for c, _ in controllers], runs, templates)

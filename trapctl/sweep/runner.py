@@ -1,0 +1,134 @@
+"""Run a sweep: expansion → executor → sweep folder → statistics (issue 11).
+
+:func:`run_sweep` is the library entry point behind ``trapctl sweep``. It never prints; a
+``progress(done, failed, total)`` callback reports as runs finish.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from contextlib import closing
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from trapctl.sweep.executors import batch_size, batches, execute, run_one, usable_cores
+from trapctl.sweep.expand import Expansion
+from trapctl.sweep.store import SweepStore
+
+__all__ = ["SweepResult", "run_sweep", "calibrate", "Progress"]
+
+Progress = Callable[[int, int, int], None]
+
+
+@dataclass(frozen=True)
+class SweepResult:
+    """What a sweep did.
+
+    Attributes
+    ----------
+    path : the sweep folder.
+    total : runs in the sweep.
+    skipped : runs already done before this call (``--resume``).
+    ran : runs finished by this call.
+    failed : runs whose status is ``error``, over the whole sweep.
+    complete : every run has a record (false after an interruption).
+    files : the statistics, figures and report written (empty when incomplete).
+    wall_s : wall time of this call, s.
+    """
+
+    path: Path
+    total: int
+    skipped: int
+    ran: int
+    failed: int
+    complete: bool
+    files: list[Path]
+    wall_s: float
+
+
+def run_sweep(
+    expansion: Expansion,
+    out: str | Path,
+    *,
+    executor: str = "local",
+    workers: int | None = None,
+    address: str | None = None,
+    resume: bool = False,
+    log: bool = False,
+    analyse: bool = True,
+    progress: Progress | None = None,
+) -> SweepResult:
+    """Run every run of ``expansion`` not yet done in ``out``, writing as results arrive.
+
+    On any interruption (Ctrl-C included) the finished runs stay and results.csv is rebuilt
+    from them before the exception goes on; ``resume=True`` continues from there.
+
+    Raises
+    ------
+    SpecError
+        ``resume`` and the folder holds a different sweep (the message says what changed).
+    OutputError
+        The folder cannot be created or written.
+    """
+    t0 = time.perf_counter()
+    document = expansion.document()
+    store = SweepStore.resume(out, document) if resume else SweepStore.create(out, document)
+    done = store.done_ids()
+    todo = {r.run_id: r for r in expansion.runs if r.run_id not in done}
+    skipped = len(expansion.runs) - len(todo)
+    total = len(expansion.runs)
+    n_workers = workers or usable_cores()
+    failed = 0
+    finished = 0
+    complete = False
+    if progress is not None:
+        progress(skipped, 0, total)
+    tasks = ((rid, expansion.spec_json(run)) for rid, run in todo.items())
+    try:
+        if todo:
+            stream = execute(
+                batches(tasks, batch_size(len(todo), n_workers)),
+                executor=executor, workers=n_workers, address=address, log=log,
+            )
+            with closing(stream):
+                for results in stream:
+                    store.write_results(todo, results)
+                    finished += len(results)
+                    failed += sum(r["status"] != "ok" for r in results)
+                    if progress is not None:
+                        progress(skipped + finished, failed, total)
+        complete = True
+    finally:
+        # Also on Ctrl-C: the table shows every finished run.
+        _, rows = store.write_table(expansion)
+    failed_total = sum(1 for r in rows if r["status"] != "ok")
+    files: list[Path] = []
+    if complete and analyse:
+        from trapctl.sweep.stats import write_analysis
+
+        files = write_analysis(store.path, expansion, rows)
+    return SweepResult(
+        path=store.path, total=total, skipped=skipped, ran=finished, failed=failed_total,
+        complete=complete, files=files, wall_s=time.perf_counter() - t0,
+    )
+
+
+def calibrate(expansion: Expansion, runs: int = 2) -> float:
+    """Wall seconds per run, from the first runs of each controller, in this process (warm:
+    the first call pays the imports and is not counted when there are two or more)."""
+    picks: list[Any] = []
+    seen: set[str] = set()
+    for run in expansion.runs:
+        if run.controller not in seen:
+            seen.add(run.controller)
+            picks.append(run)
+    picks = picks or expansion.runs[:1]
+    run_one(expansion.spec_json(picks[0]))  # warm-up: imports, caches
+    times = []
+    for run in (picks * runs)[: max(runs, len(picks))]:
+        t = time.perf_counter()
+        run_one(expansion.spec_json(run))
+        times.append(time.perf_counter() - t)
+    return sum(times) / len(times)

@@ -1,0 +1,487 @@
+"""Statistics, figures and the report of a finished sweep (issue 11).
+
+- ``stats.csv``, long format, one row per (kind, point, controller[, baseline], metric):
+  ``kind = point``: over the seeds of a point and controller, ``n``, ``mean``, ``std`` (sample,
+  ddof = 1) and the 95 % confidence interval of the mean from Student's t,
+  ``mean ± t(0.975, n − 1)·std/√n`` (empty for n = 1);
+  ``kind = paired``: ``controller − baseline`` on the same point and replica (hence the same
+  spec seed: the same noise and delay), the same statistics of the differences, and
+  ``win_rate``, the fraction of replicas where ``controller`` is strictly lower (better: every
+  figure here is an error or a count of limit hits, lower is better).
+- ``figures/vs_<axis>.png``: each main figure against each axis, one line per controller,
+  mean with a 95 % CI band over the runs at that axis value (the other axes and the seeds).
+- ``figures/heatmap_<a>_vs_<b>.png``: for two or more grid axes, the paired ISE difference
+  in % of the baseline's ISE over the first two numeric grid axes, one panel per value of the
+  other grid axes.
+- ``report.md``: the sweep, the ranking, for each controller pair the points (the region)
+  where each wins, and the figures.
+
+A verdict at a point: with two or more seeds, a controller wins when the 95 % CI of the paired
+ISE difference lies entirely on its side of 0; with one seed (a deterministic scenario) the
+sign of the difference decides, and the report says so.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from collections import defaultdict
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from trapctl.sweep.expand import Expansion
+
+__all__ = [
+    "METRICS", "PLOTTED", "STATS_FILE", "REPORT_FILE", "FIGURES_DIR",
+    "mean_ci", "point_stats", "paired_stats", "verdicts", "write_analysis",
+]
+
+METRICS = ("ise", "iae", "rmse", "steady_state_max_error", "clipped_samples", "infeasible_samples")
+PLOTTED = ("ise", "rmse", "steady_state_max_error", "clipped_samples")
+UNITS = {"ise": "m²·s", "iae": "m·s", "rmse": "m", "steady_state_max_error": "m",
+         "clipped_samples": "samples", "infeasible_samples": "samples"}
+STATS_FILE = "stats.csv"
+REPORT_FILE = "report.md"
+FIGURES_DIR = "figures"
+CONFIDENCE = 0.95
+_TIE = 1e-12  # relative: |a - b| below this is a tie, not a win
+
+
+def mean_ci(values: list[float]) -> dict[str, float | None]:
+    """n, mean, sample std and the 95 % t confidence interval of the mean."""
+    import numpy as np
+    from scipy import stats
+
+    x = np.asarray(values, dtype=float)
+    n = int(x.size)
+    if n == 0:
+        return {"n": 0, "mean": None, "std": None, "ci_low": None, "ci_high": None}
+    mean = float(np.mean(x))
+    if n == 1:
+        return {"n": 1, "mean": mean, "std": None, "ci_low": None, "ci_high": None}
+    std = float(np.std(x, ddof=1))
+    half = float(stats.t.ppf(0.5 + CONFIDENCE / 2, n - 1)) * std / math.sqrt(n)
+    return {"n": n, "mean": mean, "std": std, "ci_low": mean - half, "ci_high": mean + half}
+
+
+def _ok(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    return [r for r in rows if r.get("status") == "ok"]
+
+
+def _num(value: Any) -> float | None:
+    if value is None or isinstance(value, bool):
+        return None
+    return float(value)
+
+
+def point_stats(rows: list[dict[str, Any]], controllers: list[str]) -> list[dict[str, Any]]:
+    """Per point, controller and metric: statistics over the seeds (ok runs only)."""
+    groups: dict[tuple[int, str], list[dict[str, Any]]] = defaultdict(list)
+    for r in _ok(rows):
+        groups[(r["point"], r["controller"])].append(r)
+    order = {c: i for i, c in enumerate(controllers)}
+    out = []
+    for (point, ctrl) in sorted(groups, key=lambda k: (k[0], order.get(k[1], 1 << 30), k[1])):
+        for metric in METRICS:
+            vals = [v for v in (_num(r.get(metric)) for r in groups[(point, ctrl)]) if v is not None]
+            out.append({"kind": "point", "point": point, "controller": ctrl, "baseline": None,
+                        "metric": metric, **mean_ci(vals), "win_rate": None})
+    return out
+
+
+def _pairs(controllers: list[str]) -> list[tuple[str, str]]:
+    return [(a, b) for i, a in enumerate(controllers) for b in controllers[i + 1:]]
+
+
+def paired_stats(rows: list[dict[str, Any]], controllers: list[str]) -> list[dict[str, Any]]:
+    """Per point, controller pair (a, b) and metric: a − b on matched replicas, and a's win rate."""
+    by: dict[tuple[int, str, int], dict[str, Any]] = {}
+    points: set[int] = set()
+    for r in _ok(rows):
+        by[(r["point"], r["controller"], r["replica"])] = r
+        points.add(r["point"])
+    replicas = sorted({k[2] for k in by})
+    out = []
+    for point in sorted(points):
+        for a, b in _pairs(controllers):
+            for metric in METRICS:
+                diffs = []
+                wins = 0
+                for rep in replicas:
+                    ra, rb = by.get((point, a, rep)), by.get((point, b, rep))
+                    if ra is None or rb is None:
+                        continue
+                    va, vb = _num(ra.get(metric)), _num(rb.get(metric))
+                    if va is None or vb is None:
+                        continue
+                    diffs.append(va - vb)
+                    wins += va < vb - _TIE * max(abs(va), abs(vb))
+                if not diffs:
+                    continue
+                out.append({"kind": "paired", "point": point, "controller": a, "baseline": b,
+                            "metric": metric, **mean_ci(diffs), "win_rate": wins / len(diffs)})
+    return out
+
+
+def verdicts(paired: list[dict[str, Any]], metric: str = "ise") -> dict[tuple[str, str], dict[int, str]]:
+    """For each pair (a, b): point → ``a`` / ``b`` (who is lower, by the CI with ≥ 2 seeds or
+    the sign with one) or ``undecided``."""
+    out: dict[tuple[str, str], dict[int, str]] = defaultdict(dict)
+    for s in paired:
+        if s["metric"] != metric:
+            continue
+        a, b = s["controller"], s["baseline"]
+        if s["n"] >= 2:
+            verdict = a if s["ci_high"] < 0 else b if s["ci_low"] > 0 else "undecided"
+        else:
+            verdict = a if s["win_rate"] == 1 else b if s["mean"] > 0 else "undecided"
+        out[(a, b)][s["point"]] = verdict
+    return dict(out)
+
+
+# --- files --------------------------------------------------------------------------------
+
+STATS_COLUMNS = ("kind", "point", "controller", "baseline", "metric", "n", "mean", "std",
+                 "ci_low", "ci_high", "win_rate")
+
+
+def stats_text(stats: list[dict[str, Any]], expansion: Expansion) -> str:
+    """stats.csv: the statistics with every axis value of the point beside them."""
+    from trapctl.sweep.store import format_cell
+
+    axes = expansion.sweep.axes
+    points = {p.index: p.values for p in expansion.points}
+    columns = list(STATS_COLUMNS[:2]) + axes + list(STATS_COLUMNS[2:])
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(columns)
+    for s in stats:
+        values = points.get(s["point"], {})
+        w.writerow([format_cell(values.get(c) if c in axes else s.get(c)) for c in columns])
+    return buf.getvalue()
+
+
+def write_analysis(folder: Path, expansion: Expansion, rows: list[dict[str, Any]]) -> list[Path]:
+    """stats.csv, the figures (when matplotlib is installed) and report.md; their paths."""
+    from trapctl.sweep.store import _atomic_write
+
+    controllers = expansion.controllers
+    pstats = point_stats(rows, controllers)
+    paired = paired_stats(rows, controllers)
+    written = []
+    path = folder / STATS_FILE
+    _atomic_write(path, stats_text(pstats + paired, expansion).encode("utf-8"))
+    written.append(path)
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        figures: list[Path] = []
+        note = "matplotlib is not installed (pip install 'trapctl[plot]'): no figures."
+    else:
+        figures = write_figures(folder / FIGURES_DIR, expansion, rows, paired)
+        note = ""
+    written.extend(figures)
+    report = folder / REPORT_FILE
+    _atomic_write(report, report_text(folder, expansion, rows, paired, figures, note).encode("utf-8"))
+    written.append(report)
+    return written
+
+
+# --- figures ------------------------------------------------------------------------------
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _axis_groups(axis: str, rows: list[dict[str, Any]]) -> tuple[list[Any], list[str], dict[Any, list[dict[str, Any]]], bool]:
+    """(x keys in order, their labels, rows per key, numeric) for one axis; a numeric axis
+    with more than 20 distinct values (a random axis) is cut into 10 equal-count bins."""
+    from trapctl.sweep.expand import value_text
+
+    values = [r[axis] for r in rows]
+    numeric = all(_is_number(v) for v in values)
+    groups: dict[Any, list[dict[str, Any]]] = defaultdict(list)
+    if numeric:
+        distinct = sorted(set(values))
+        if len(distinct) > 20:
+            edges = [distinct[min(len(distinct) - 1, round(i * len(distinct) / 10))] for i in range(11)]
+            for r in rows:
+                k = next((i for i in range(10) if r[axis] < edges[i + 1]), 9)
+                groups[k].append(r)
+            keys = sorted(groups)
+            centres = {k: sum(r[axis] for r in groups[k]) / len(groups[k]) for k in keys}
+            return [centres[k] for k in keys], [f"{centres[k]:.3g}" for k in keys], {centres[k]: groups[k] for k in keys}, True
+        for r in rows:
+            groups[r[axis]].append(r)
+        return distinct, [f"{v:g}" for v in distinct], groups, True
+    labels: dict[str, Any] = {}
+    for r in rows:
+        label = value_text(r[axis])
+        labels.setdefault(label, label)
+        groups[label].append(r)
+    keys = list(labels)
+    return keys, keys, groups, False
+
+
+def _safe(name: str) -> str:
+    return "".join(c if c.isalnum() or c in "._-" else "_" for c in name)
+
+
+def write_figures(folder: Path, expansion: Expansion, rows: list[dict[str, Any]],
+                  paired: list[dict[str, Any]]) -> list[Path]:
+    """The figures of merit against each axis, and the pairwise heatmaps."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    ok = _ok(rows)
+    if not ok:
+        return []
+    folder.mkdir(parents=True, exist_ok=True)
+    controllers = [c for c in expansion.controllers if any(r["controller"] == c for r in ok)]
+    written = []
+    for axis in expansion.sweep.axes:
+        keys, labels, groups, numeric = _axis_groups(axis, ok)
+        if len(keys) < 2:
+            continue
+        fig = Figure(figsize=(10, 7), layout="constrained")
+        FigureCanvasAgg(fig)
+        axs = fig.subplots(2, 2).ravel()
+        xs = list(keys) if numeric else list(range(len(keys)))
+        for ax, metric in zip(axs, PLOTTED):
+            for ctrl in controllers:
+                mean, lo, hi, xx = [], [], [], []
+                for x, k in zip(xs, keys):
+                    vals = [v for v in (_num(r.get(metric)) for r in groups[k] if r["controller"] == ctrl)
+                            if v is not None]
+                    if not vals:
+                        continue
+                    s = mean_ci(vals)
+                    xx.append(x)
+                    mean.append(s["mean"])
+                    lo.append(s["ci_low"] if s["ci_low"] is not None else s["mean"])
+                    hi.append(s["ci_high"] if s["ci_high"] is not None else s["mean"])
+                (line,) = ax.plot(xx, mean, marker="o", ms=3, label=ctrl)
+                ax.fill_between(xx, lo, hi, color=line.get_color(), alpha=0.2, linewidth=0)
+            ax.set_title(f"{metric} ({UNITS.get(metric, '')})", fontsize=10)
+            ax.set_xlabel(axis)
+            if not numeric:
+                ax.set_xticks(xs, labels, rotation=20, fontsize=7)
+            ax.grid(alpha=0.3)
+        axs[0].legend(fontsize=8)
+        fig.suptitle(f"{expansion.sweep.name}: figures of merit vs {axis} "
+                     f"(mean over the other axes and seeds, 95 % CI band)", fontsize=11)
+        path = folder / f"vs_{_safe(axis)}.png"
+        fig.savefig(path, dpi=80)
+        written.append(path)
+    written.extend(_heatmaps(folder, expansion, ok, controllers))
+    return written
+
+
+def _heatmaps(folder: Path, expansion: Expansion, ok: list[dict[str, Any]],
+              controllers: list[str]) -> list[Path]:
+    import numpy as np
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.colors import TwoSlopeNorm
+    from matplotlib.figure import Figure
+
+    from trapctl.sweep.expand import value_text
+
+    grid = expansion.sweep.grid
+    numeric = [a for a, v in grid.items() if len(v) >= 2 and all(_is_number(x) for x in v)]
+    if len(numeric) < 2:
+        return []
+    ax_x, ax_y = numeric[0], numeric[1]
+    others = [a for a in grid if a not in (ax_x, ax_y) and len(grid[a]) >= 2]
+    facet_keys = sorted({tuple(value_text(r[a]) for a in others) for r in ok})
+    if len(facet_keys) > 8:
+        others, facet_keys = [], [()]
+    xv, yv = sorted(grid[ax_x]), sorted(grid[ax_y])
+    by: dict[tuple[Any, ...], float] = {}
+    for r in ok:
+        by[(r["point"], r["controller"], r["replica"])] = r["ise"]
+    written = []
+    for i, a in enumerate(controllers):
+        for b in controllers[i + 1:]:
+            fig = Figure(figsize=(min(4.6 * len(facet_keys), 14) + 1.0, 4.4), layout="constrained")
+            FigureCanvasAgg(fig)
+            axs = np.atleast_1d(fig.subplots(1, len(facet_keys)))
+            cells = []
+            for fk in facet_keys:
+                acc: dict[tuple[int, int], list[float]] = defaultdict(list)
+                for r in ok:
+                    if r["controller"] != a or tuple(value_text(r[o]) for o in others) != fk:
+                        continue
+                    vb = by.get((r["point"], b, r["replica"]))
+                    if vb is None or vb == 0:
+                        continue
+                    acc[(yv.index(r[ax_y]), xv.index(r[ax_x]))].append(100.0 * (r["ise"] - vb) / vb)
+                m = np.full((len(yv), len(xv)), np.nan)
+                for (iy, ix), vals in acc.items():
+                    m[iy, ix] = float(np.mean(vals))
+                cells.append(m)
+            finite = np.concatenate([c[np.isfinite(c)] for c in cells]) if cells else np.array([])
+            lim = float(np.max(np.abs(finite))) if finite.size else 1.0
+            lim = lim if lim > 0 else 1.0
+            norm = TwoSlopeNorm(vcenter=0.0, vmin=-lim, vmax=lim)
+            for ax, fk, m in zip(axs, facet_keys, cells):
+                im = ax.imshow(m, origin="lower", cmap="RdBu_r", norm=norm, aspect="auto")
+                ax.set_xticks(range(len(xv)), [f"{v:g}" for v in xv], fontsize=7)
+                ax.set_yticks(range(len(yv)), [f"{v:g}" for v in yv], fontsize=7)
+                ax.set_xlabel(ax_x)
+                ax.set_ylabel(ax_y)
+                ax.set_title(", ".join(f"{o}={k}" for o, k in zip(others, fk)) or "all points", fontsize=8)
+                if m.size <= 100:
+                    for iy in range(m.shape[0]):
+                        for ix in range(m.shape[1]):
+                            if np.isfinite(m[iy, ix]):
+                                ax.text(ix, iy, f"{m[iy, ix]:+.0f}", ha="center", va="center", fontsize=6)
+            fig.colorbar(im, ax=list(axs), label=f"ISE({a}) − ISE({b}), % of ISE({b})")
+            fig.suptitle(f"{expansion.sweep.name}: where {a} beats {b} (blue: {a} lower ISE; red: {b} lower)",
+                         fontsize=10)
+            path = folder / f"heatmap_{_safe(a)}_vs_{_safe(b)}.png"
+            fig.savefig(path, dpi=80)
+            written.append(path)
+    return written
+
+
+# --- report -------------------------------------------------------------------------------
+
+
+def _cell(v: Any) -> str:
+    from trapctl.sweep.expand import value_text
+
+    if v is None:
+        return "—"
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    if isinstance(v, (int, str)):
+        text = str(v)
+    else:
+        text = value_text(v)
+    return text.replace("|", "\\|")
+
+
+def _values_text(values: list[Any]) -> str:
+    from trapctl.sweep.expand import value_text
+
+    distinct = sorted(set(values)) if all(_is_number(v) for v in values) else sorted({value_text(v) for v in values})
+    if len(distinct) > 8 and all(_is_number(v) for v in distinct):
+        return f"{distinct[0]:g} … {distinct[-1]:g} ({len(distinct)} values)"
+    return ", ".join(f"{v:g}" if _is_number(v) else str(v) for v in distinct)
+
+
+def report_text(folder: Path, expansion: Expansion, rows: list[dict[str, Any]],
+                paired: list[dict[str, Any]], figures: list[Path], note: str = "") -> str:
+    """report.md: the sweep, ranking, each pair's winning region, the figures."""
+    sw = expansion.sweep
+    ok = _ok(rows)
+    failed = len(rows) - len(ok)
+    lines = [f"# Sweep `{sw.name}`", ""]
+    lines.append(f"{len(rows)} runs: {len(expansion.points)} points × {len(expansion.controllers)} "
+                 f"controllers ({', '.join(expansion.controllers)}) × {sw.seeds} seed(s); "
+                 f"{len(ok)} ok, {failed} failed. Base scenario `{expansion.base['name']}` "
+                 f"({expansion.base['trajectory']['type']}, {expansion.base['robot']['model']}, "
+                 f"T0 = {expansion.base['sample_time']:g} s, {expansion.base['duration']:g} s). "
+                 f"Every run: `results.csv`; statistics: `stats.csv`; the resolved sweep: `sweep.yaml`.")
+    lines.append("")
+    lines += ["## Axes", "", "| axis | kind | values |", "|---|---|---|"]
+    for axis, values in sw.grid.items():
+        lines.append(f"| `{axis}` | grid | {_cell(_values_text(values))} |")
+    if sw.random:
+        for axis, dist in sw.random.axes.items():
+            desc = ", ".join(f"{k}: {_cell(v)}" for k, v in dist.model_dump().items())
+            lines.append(f"| `{axis}` | random ({sw.random.samples} samples"
+                         f"{', Latin hypercube' if sw.random.latin_hypercube else ''}) | {desc} |")
+    if not sw.axes:
+        lines.append("| — | — | the base scenario only |")
+    lines.append("")
+    if failed:
+        lines += ["## Failed runs", ""]
+        msgs: dict[str, int] = defaultdict(int)
+        for r in rows:
+            if r.get("status") != "ok":
+                msgs[str(r.get("error"))] += 1
+        lines += ["| runs | error |", "|---:|---|"]
+        lines += [f"| {n} | {_cell(m)} |" for m, n in sorted(msgs.items(), key=lambda kv: -kv[1])]
+        lines.append("")
+    # ranking
+    lines += ["## Ranking over the whole sweep", "",
+              "Mean over every point and seed (ok runs), with the 95 % t interval of that mean "
+              "(the spread of the points dominates it: read the paired comparisons for verdicts).", ""]
+    head = ["controller", "runs"] + [f"{m} ({UNITS[m]})" for m in METRICS]
+    lines += ["| " + " | ".join(head) + " |", "|---|" + "---:|" * (len(head) - 1)]
+    ranking = []
+    for ctrl in expansion.controllers:
+        rs = [r for r in ok if r["controller"] == ctrl]
+        cells = []
+        ise_mean = math.inf
+        for m in METRICS:
+            vals = [v for v in (_num(r.get(m)) for r in rs) if v is not None]
+            s = mean_ci(vals)
+            if m == "ise" and s["mean"] is not None:
+                ise_mean = s["mean"]
+            if s["mean"] is None:
+                cells.append("—")
+            elif s["ci_low"] is None:
+                cells.append(f"{s['mean']:.4g}")
+            else:
+                cells.append(f"{s['mean']:.4g} [{s['ci_low']:.4g}, {s['ci_high']:.4g}]")
+        ranking.append((ise_mean, ctrl, len(rs), cells))
+    for _, ctrl, n, cells in sorted(ranking, key=lambda t: t[0]):
+        lines.append(f"| {ctrl} | {n} | " + " | ".join(cells) + " |")
+    lines.append("")
+    # pairs
+    verdict = verdicts(paired)
+    points = {p.index: p for p in expansion.points}
+    ise_paired = {(s["controller"], s["baseline"], s["point"]): s for s in paired if s["metric"] == "ise"}
+    if verdict:
+        lines += ["## Who wins where (ISE, paired on the same point and seed)", ""]
+        if sw.seeds >= 2:
+            lines.append(f"A controller wins at a point when the {CONFIDENCE:.0%} CI of the paired ISE "
+                         f"difference over the {sw.seeds} seeds lies entirely on its side of 0.")
+        else:
+            lines.append("One seed per point: the sign of the ISE difference decides (no CI; the "
+                         "scenarios are deterministic unless the base has noise).")
+        lines.append("")
+    for (a, b), per_point in verdict.items():
+        wins_a = [p for p, v in per_point.items() if v == a]
+        wins_b = [p for p, v in per_point.items() if v == b]
+        und = [p for p, v in per_point.items() if v == "undecided"]
+        lines.append(f"### {a} vs {b}")
+        lines.append("")
+        diffs = [ise_paired[(a, b, p)]["mean"] for p in per_point]
+        lines.append(f"- **{a}** lower ISE at **{len(wins_a)}** of {len(per_point)} points; "
+                     f"**{b}** at **{len(wins_b)}**; undecided at {len(und)}. "
+                     f"Mean paired difference ISE({a}) − ISE({b}) over the points: "
+                     f"{sum(diffs) / len(diffs):+.4g} m²·s.")
+        for who, pts in ((a, wins_a), (b, wins_b)):
+            if not pts or not sw.axes:
+                continue
+            region = "; ".join(f"`{ax}` ∈ {{{_values_text([points[p].values[ax] for p in pts])}}}"
+                               for ax in sw.axes)
+            lines.append(f"- where **{who}** wins: {region}")
+        lines.append("")
+        shown = sorted(per_point)[:40]
+        head = ["point"] + [f"`{ax}`" for ax in sw.axes] + [f"ISE({a}) − ISE({b})", "95 % CI", f"{a} win rate", "verdict"]
+        lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        for p in shown:
+            s = ise_paired[(a, b, p)]
+            ci = "—" if s["ci_low"] is None else f"[{s['ci_low']:+.4g}, {s['ci_high']:+.4g}]"
+            cells = [str(p)] + [_cell(points[p].values[ax]) for ax in sw.axes] + [
+                f"{s['mean']:+.4g}", ci, f"{s['win_rate']:.0%}", per_point[p]]
+            lines.append("| " + " | ".join(cells) + " |")
+        if len(per_point) > len(shown):
+            lines.append("")
+            lines.append(f"({len(per_point) - len(shown)} more points in `stats.csv`.)")
+        lines.append("")
+    if figures or note:
+        lines += ["## Figures", ""]
+        if note:
+            lines += [note, ""]
+        for f in figures:
+            rel = f.relative_to(folder).as_posix()
+            lines += [f"![{f.stem}]({rel})", ""]
+    return "\n".join(lines).rstrip() + "\n"
