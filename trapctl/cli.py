@@ -663,15 +663,15 @@ def sweep(
     name = expansion.sweep.name
     if dry_run:
         per_run = calibrate(expansion)
-        slots = n_workers if executor == "local" or address is None else n_workers
+        slots = n_workers
         estimate = per_run * len(expansion.runs) / slots
         typer.echo(f"{name}: {len(expansion.runs)} runs = {len(expansion.points)} points × "
                    f"{len(expansion.controllers)} controllers ({', '.join(expansion.controllers)}) × "
-                   f"{expansion.sweep.seeds} seeds")
+                   f"{expansion.sweep.seeds} {'seed' if expansion.sweep.seeds == 1 else 'seeds'}")
         typer.echo(f"calibration: {per_run * 1e3:.1f} ms per run in a warm process; estimate "
                    f"{_duration(estimate)} on {slots} worker(s) (plus a few seconds of start-up)")
         for point in expansion.points[:5]:
-            typer.echo(f"  point {point.index}: {point.label()}")
+            typer.echo(f"  point {point.index}: {point.label() or '(the base)'}")
         if len(expansion.points) > 5:
             typer.echo(f"  … {len(expansion.points) - 5} more points")
         return

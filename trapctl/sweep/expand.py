@@ -42,7 +42,13 @@ class Point:
     values: dict[str, Any]
 
     def label(self) -> str:
-        return ", ".join(f"{k}={value_text(v)}" for k, v in self.values.items()) or "(base)"
+        """``path=value, …`` (empty for a sweep without axes)."""
+        return ", ".join(f"{k}={value_text(v)}" for k, v in self.values.items())
+
+    def where(self) -> str:
+        """``point 3 (limits.v_max=0.4, …)``, for messages."""
+        label = self.label()
+        return f"point {self.index} ({label})" if label else f"point {self.index}"
 
 
 @dataclass(frozen=True)
@@ -216,13 +222,13 @@ def expand(sweep: SweepFile, base: dict[str, Any], source: str = "<sweep>") -> E
             for path in order:
                 data = apply_overrides(
                     data, [f"{path}={value_text(values[path])}"],
-                    source=f"{where}: point {index} ({point.label()}): axis",
+                    source=f"{where}: {point.where()}: axis",
                 )
             for label, block in controllers:
                 d = data if block is None else apply_overrides(
                     data, [f"controller={value_text(block)}"], source=f"{where}: controller {label}:"
                 )
-                exp = parse_spec(d, f"{where}: point {index} ({point.label()}), controller {label}")
+                exp = parse_spec(d, f"{where}: {point.where()}, controller {label}")
                 dumped = exp.model_dump(mode="json")
                 templates[(index, label)] = canonical_json(dumped)
                 for replica in range(sweep.seeds):

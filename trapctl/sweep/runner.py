@@ -115,19 +115,15 @@ def run_sweep(
     )
 
 
-def calibrate(expansion: Expansion, runs: int = 2) -> float:
-    """Wall seconds per run, from the first runs of each controller, in this process (warm:
-    the first call pays the imports and is not counted when there are two or more)."""
-    picks: list[Any] = []
-    seen: set[str] = set()
-    for run in expansion.runs:
-        if run.controller not in seen:
-            seen.add(run.controller)
-            picks.append(run)
-    picks = picks or expansion.runs[:1]
-    run_one(expansion.spec_json(picks[0]))  # warm-up: imports, caches
+def calibrate(expansion: Expansion, runs: int = 4) -> float:
+    """Wall seconds per run, the mean of ``runs`` runs spread evenly over the sweep (so the
+    axes' extremes are in), in this process after one warm-up run (imports, caches)."""
+    all_runs = expansion.runs
+    k = min(len(all_runs), max(1, runs))
+    picks = [all_runs[round(i * (len(all_runs) - 1) / max(1, k - 1))] for i in range(k)]
+    run_one(expansion.spec_json(picks[0]))  # warm-up
     times = []
-    for run in (picks * runs)[: max(runs, len(picks))]:
+    for run in picks:
         t = time.perf_counter()
         run_one(expansion.spec_json(run))
         times.append(time.perf_counter() - t)

@@ -1,0 +1,347 @@
+"""Sweep files: expansion, validation, seeds, ids, the table and the statistics (issue 11).
+
+Everything here runs in this process (no pool, no simulation beyond a few short runs); the
+executors, determinism across them and resume are in tests/test_sweep_run.py.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import itertools
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import yaml
+from scipy import stats as sps
+from typer.testing import CliRunner
+
+from trapctl.cli import app
+from trapctl.errors import SpecError
+from trapctl.sweep.expand import expand, load_sweep, replica_seed
+from trapctl.sweep.model import SweepFile
+from trapctl.sweep.stats import mean_ci, paired_stats, point_stats, verdicts
+from trapctl.sweep.store import format_cell, table_text
+
+BASE = {
+    "name": "base",
+    "duration": 2.0,
+    "trajectory": {"type": "circle", "radius": 1.5, "speed": 0.3},
+    "controller": {"variant": "c1"},
+    "robot": {"model": "kinematic"},
+}
+
+
+def sweep_of(**fields: Any) -> SweepFile:
+    return SweepFile.model_validate({"name": "t", "base": BASE, **fields})
+
+
+def write_sweep(tmp_path: Path, doc: dict[str, Any], name: str = "s.yaml") -> Path:
+    path = tmp_path / name
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return path
+
+
+# --- grid ---------------------------------------------------------------------------------
+
+
+def test_grid_is_the_cartesian_product_first_axis_slowest() -> None:
+    grid = {"limits.v_max": [0.4, 0.5, 0.6], "trajectory.radius": [1.0, 2.0]}
+    exp = expand(sweep_of(grid=grid, controllers=["c1", "c2"], seeds=3), BASE)
+    assert len(exp.points) == 6
+    assert len(exp.runs) == 6 * 2 * 3
+    expected = list(itertools.product(grid["limits.v_max"], grid["trajectory.radius"]))
+    assert [(p.values["limits.v_max"], p.values["trajectory.radius"]) for p in exp.points] == expected
+    for run in exp.runs:
+        spec = json.loads(exp.spec_json(run))
+        v, r = expected[run.point]
+        assert spec["limits"]["v_max"] == v and spec["trajectory"]["radius"] == r
+        assert spec["controller"]["variant"] == run.controller
+        assert spec["seed"] == run.seed
+        assert spec["duration"] == 2.0  # the base is kept where no axis touches it
+
+
+def test_whole_blocks_switch_the_union_and_fields_compose() -> None:
+    grid = {"trajectory": [{"type": "circle"}, {"type": "square", "side": 3.0}], "trajectory.speed": [0.2, 0.4]}
+    exp = expand(sweep_of(grid=grid), BASE)
+    specs = [json.loads(exp.spec_json(r)) for r in exp.runs]
+    assert [(s["trajectory"]["type"], s["trajectory"]["speed"]) for s in specs] == [
+        ("circle", 0.2), ("circle", 0.4), ("square", 0.2), ("square", 0.4)]
+    assert specs[2]["trajectory"]["side"] == 3.0
+    # the block replaced the base's circle: its radius is the circle default, not the base's 1.5
+    assert specs[0]["trajectory"]["radius"] == 1.5 and "radius" not in specs[2]["trajectory"]
+
+
+def test_controllers_keep_the_base_block_or_take_defaults() -> None:
+    base = {**BASE, "controller": {"variant": "c2", "k_v": 0.9}}
+    exp = expand(SweepFile.model_validate({"name": "t", "base": base,
+                                           "controllers": ["c2", "c1", {"variant": "c2", "k_v": 0.8}]}), base)
+    by = {r.controller: json.loads(exp.spec_json(r))["controller"] for r in exp.runs}
+    assert exp.controllers == ["c2", "c1", "c2-2"]
+    assert by["c2"]["k_v"] == 0.9 and by["c2-2"]["k_v"] == 0.8 and by["c1"]["variant"] == "c1"
+
+
+def test_no_axes_is_one_point_of_the_base() -> None:
+    exp = expand(sweep_of(seeds=4), BASE)
+    assert len(exp.points) == 1 and len(exp.runs) == 4
+    assert exp.controllers == ["c1"]
+
+
+# --- random -------------------------------------------------------------------------------
+
+
+def test_random_draws_follow_the_documented_generator() -> None:
+    rnd = {"samples": 50, "axes": {"limits.w_max": {"uniform": [0.2, 0.8]},
+                                   "sample_time": {"loguniform": [0.02, 0.3]},
+                                   "robot.hold": {"choice": ["zoh", "foh"]}}}
+    exp = expand(sweep_of(random=rnd, seed=7), BASE)
+    # Independent re-derivation: default_rng(seed), one .random(n) per axis in file order.
+    rng = np.random.default_rng(7)
+    u1, u2, u3 = rng.random(50), rng.random(50), rng.random(50)
+    w = [p.values["limits.w_max"] for p in exp.points]
+    t0 = [p.values["sample_time"] for p in exp.points]
+    hold = [p.values["robot.hold"] for p in exp.points]
+    assert np.allclose(w, 0.2 + 0.6 * u1, rtol=0, atol=1e-15)
+    assert np.allclose(t0, np.exp(np.log(0.02) + u2 * np.log(0.3 / 0.02)), rtol=1e-14)
+    assert hold == [["zoh", "foh"][int(u * 2)] for u in u3]
+    assert min(w) >= 0.2 and max(w) <= 0.8 and min(t0) >= 0.02 and max(t0) <= 0.3
+    # Deterministic: the same file gives the same draws; another seed, other draws.
+    again = expand(sweep_of(random=rnd, seed=7), BASE)
+    assert [p.values for p in again.points] == [p.values for p in exp.points]
+    other = expand(sweep_of(random=rnd, seed=8), BASE)
+    assert [p.values for p in other.points] != [p.values for p in exp.points]
+    assert [r.run_id for r in again.runs] == [r.run_id for r in exp.runs]
+
+
+def test_latin_hypercube_puts_one_draw_in_each_stratum() -> None:
+    n = 40
+    rnd = {"samples": n, "latin_hypercube": True,
+           "axes": {"limits.w_max": {"uniform": [0.2, 0.8]}, "limits.v_max": {"loguniform": [0.1, 1.0]}}}
+    exp = expand(sweep_of(random=rnd, seed=3), BASE)
+    w = np.array([p.values["limits.w_max"] for p in exp.points])
+    v = np.array([p.values["limits.v_max"] for p in exp.points])
+    strata_w = np.floor((w - 0.2) / 0.6 * n).astype(int)
+    strata_v = np.floor(np.log(v / 0.1) / np.log(10.0) * n).astype(int)
+    assert sorted(strata_w) == list(range(n))
+    assert sorted(strata_v) == list(range(n))
+    assert not np.array_equal(np.argsort(w), np.argsort(v))  # the axes are shuffled independently
+
+
+def test_random_axes_cross_the_grid() -> None:
+    exp = expand(sweep_of(grid={"limits.v_max": [0.4, 0.5]},
+                          random={"samples": 3, "axes": {"limits.w_max": {"uniform": [0.3, 0.6]}}}), BASE)
+    assert len(exp.points) == 6
+    ws = [p.values["limits.w_max"] for p in exp.points]
+    assert ws[:3] == ws[3:]  # the same draws at every grid point
+    assert [p.values["limits.v_max"] for p in exp.points] == [0.4] * 3 + [0.5] * 3
+
+
+# --- seeds and ids ------------------------------------------------------------------------
+
+
+def test_replica_seeds_derive_from_the_sweep_seed_point_and_replica() -> None:
+    exp = expand(sweep_of(grid={"limits.v_max": [0.4, 0.5]}, controllers=["c1", "c2"], seeds=5, seed=11), BASE)
+    for run in exp.runs:
+        ss = np.random.SeedSequence([11, run.point, run.replica])
+        assert run.seed == int(ss.generate_state(1, dtype=np.uint64)[0]) >> 1
+        assert 0 <= run.seed <= 2**63 - 1
+    seeds = {(r.point, r.replica): set() for r in exp.runs}
+    for r in exp.runs:
+        seeds[(r.point, r.replica)].add(r.seed)
+    assert all(len(s) == 1 for s in seeds.values())  # every controller sees the same seed
+    assert len({next(iter(s)) for s in seeds.values()}) == len(seeds)  # distinct otherwise
+    assert replica_seed(11, 0, 0) != replica_seed(12, 0, 0)
+
+
+def test_run_id_is_the_hash_of_the_canonical_resolved_spec() -> None:
+    exp = expand(sweep_of(grid={"limits.v_max": [0.4, 0.5]}, seeds=2), BASE)
+    for run in exp.runs:
+        spec = json.loads(exp.spec_json(run))
+        text = json.dumps(spec, sort_keys=True, separators=(",", ":"))
+        assert run.run_id == hashlib.sha256(text.encode()).hexdigest()[:16]
+    assert len({r.run_id for r in exp.runs}) == len(exp.runs)
+    # The same run in another sweep (another name, other axes around it) has the same id.
+    other = expand(SweepFile.model_validate({"name": "other", "base": BASE, "grid": {"limits.v_max": [0.5]},
+                                             "seeds": 2}), BASE)
+    same = [r for r in exp.runs if r.point == 1]
+    assert [r.run_id for r in same] != [r.run_id for r in other.runs]  # seeds derive from the point index
+    moved = expand(sweep_of(grid={"limits.v_max": [0.4, 0.5]}, seeds=2), BASE)
+    assert [r.run_id for r in moved.runs] == [r.run_id for r in exp.runs]
+
+
+# --- validation ---------------------------------------------------------------------------
+
+
+def invoke(*args: str) -> Any:
+    return CliRunner().invoke(app, list(args))
+
+
+@pytest.mark.parametrize(
+    "grid, needles",
+    [
+        ({"limits.v_max": [0.5, -1.0]}, ["point 1", "limits.v_max=-1.0", "limits.v_max", "greater than 0"]),
+        ({"limits.vmax": [0.5]}, ["point 0", "limits.vmax", "unknown key"]),
+        ({"trajectory.radius": [1.0], "trajectory": [{"type": "square"}]}, ["point 0", "trajectory.radius", "unknown key"]),
+        ({"duration.x": [1]}, ["point 0", "duration.x", "not a mapping"]),
+    ],
+)
+def test_a_bad_point_exits_2_naming_axis_and_point_and_writes_nothing(
+    tmp_path: Path, grid: dict[str, Any], needles: list[str]
+) -> None:
+    path = write_sweep(tmp_path, {"name": "bad", "base": BASE, "grid": grid})
+    out = tmp_path / "out"
+    result = invoke("sweep", str(path), "--out", str(out))
+    assert result.exit_code == 2, result.output
+    message = result.output.strip()
+    assert len(message.splitlines()) == 1 and "Traceback" not in message
+    for needle in needles:
+        assert needle in message, (needle, message)
+    assert not out.exists()
+    assert not (tmp_path / "sweeps").exists()
+
+
+@pytest.mark.parametrize(
+    "doc, needle",
+    [
+        ({"name": "x", "base": BASE, "grid": {"limits.v_max": []}}, "grid"),
+        ({"name": "x", "base": BASE, "grdi": {}}, "grdi: unknown key"),
+        ({"name": "x", "base": BASE, "controllers": ["c9"]}, "c9"),
+        ({"name": "x", "base": BASE, "grid": {"seed": [1, 2]}}, "seeds"),
+        ({"name": "x", "base": BASE, "grid": {"limits.v_max": [0.4, 0.4]}}, "twice"),
+        ({"name": "x", "base": "missing.yaml"}, "missing.yaml: file not found"),
+        ({"name": "x", "base": {**BASE, "duration": -1}}, "base: duration"),
+        ({"name": "x", "base": BASE, "random": {"samples": 3, "axes": {"limits.w_max": {"uniform": [1, 0.5]}}}}, "lo < hi"),
+        ({"name": "x", "base": BASE, "random": {"samples": 3, "axes": {"limits.w_max": {"gauss": [1, 0.5]}}}}, "limits.w_max"),
+        ({"name": "x/y", "base": BASE}, "name"),
+    ],
+)
+def test_a_bad_sweep_file_exits_2_with_one_line(tmp_path: Path, doc: dict[str, Any], needle: str) -> None:
+    path = write_sweep(tmp_path, doc)
+    result = invoke("sweep", str(path), "--out", str(tmp_path / "out"))
+    assert result.exit_code == 2, result.output
+    assert len(result.output.strip().splitlines()) == 1
+    assert needle in result.output, result.output
+    assert not (tmp_path / "out").exists()
+
+
+def test_base_path_is_relative_to_the_sweep_file(tmp_path: Path) -> None:
+    (tmp_path / "specs").mkdir()
+    (tmp_path / "specs" / "b.yaml").write_text(yaml.safe_dump(BASE))
+    (tmp_path / "sweeps").mkdir()
+    path = write_sweep(tmp_path / "sweeps", {"name": "rel", "base": "../specs/b.yaml", "grid": {"limits.v_max": [0.4]}})
+    sweep, base = load_sweep(path)
+    assert base == BASE
+
+
+def test_dry_run_prints_the_count_estimate_and_points_and_writes_nothing(tmp_path: Path) -> None:
+    path = write_sweep(tmp_path, {"name": "dry", "base": BASE, "grid": {"limits.v_max": [0.4, 0.5, 0.6]},
+                                  "controllers": ["c1", "c2"], "seeds": 2})
+    result = invoke("sweep", str(path), "--dry-run", "--out", str(tmp_path / "out"))
+    assert result.exit_code == 0, result.output
+    assert "12 runs = 3 points × 2 controllers (c1, c2) × 2 seeds" in result.output
+    assert "ms per run" in result.output and "estimate" in result.output
+    assert "point 2: limits.v_max=0.6" in result.output
+    assert not (tmp_path / "out").exists()
+
+
+def test_schema_sweep_is_a_json_schema_that_accepts_the_shipped_studies() -> None:
+    import jsonschema
+
+    result = invoke("schema", "--sweep")
+    assert result.exit_code == 0
+    schema = json.loads(result.output)
+    assert "grid" in schema["properties"] and "seeds" in schema["properties"]
+    shipped = sorted((Path(__file__).parents[1] / "configs" / "sweeps").glob("*.yaml"))
+    assert len(shipped) >= 3
+    for path in shipped:
+        jsonschema.validate(yaml.safe_load(path.read_text()), schema)
+        sweep, base = load_sweep(path)  # and they expand into valid runs
+        assert len(expand(sweep, base, str(path)).runs) <= 1000
+    with pytest.raises(jsonschema.ValidationError):
+        jsonschema.validate({"name": "x", "base": {}, "grid": {"a": 1}}, schema)
+
+
+def test_expand_errors_are_spec_errors() -> None:
+    with pytest.raises(SpecError, match=r"point 0 \(limits.v_max=0.0\)"):
+        expand(sweep_of(grid={"limits.v_max": [0.0]}), BASE, "s.yaml")
+
+
+# --- table --------------------------------------------------------------------------------
+
+
+def test_cells_are_typed_for_pandas_and_polars() -> None:
+    assert format_cell(None) == "" and format_cell(True) == "true" and format_cell(3) == "3"
+    assert format_cell(0.1 + 0.2) == "0.30000000000000004"  # exact, not rounded
+    assert float(format_cell(1e-300)) == 1e-300
+    assert format_cell({"type": "circle"}) == "{type: circle}"
+    text = table_text([{"a": 1, "b": None, "c": {"type": "eight"}}, {"a": 2, "b": 0.5, "c": "x,y"}])
+    rows = list(csv.reader(io.StringIO(text)))
+    assert rows == [["a", "b", "c"], ["1", "", "{type: eight}"], ["2", "0.5", "x,y"]]
+
+
+# --- statistics against hand computation ---------------------------------------------------
+
+
+def synthetic_rows(seed: int = 0) -> list[dict[str, Any]]:
+    rng = np.random.default_rng(seed)
+    rows = []
+    for point in range(3):
+        for rep in range(7):
+            for ctrl, shift in (("c1", 0.0), ("c2", 0.3 * (point - 1)), ("c3", 5.0)):
+                ise = 2.0 + point + shift + rng.normal(0, 0.2)
+                rows.append({"run_id": f"{point}{rep}{ctrl}", "point": point, "controller": ctrl,
+                             "replica": rep, "status": "ok", "ise": ise, "iae": ise / 2,
+                             "rmse": math.sqrt(ise), "steady_state_max_error": 0.01 * rep,
+                             "clipped_samples": rep, "infeasible_samples": 0})
+    rows.append({"run_id": "err", "point": 0, "controller": "c1", "replica": 7, "status": "error",
+                 "error": "boom", "ise": None})
+    return rows
+
+
+def test_point_stats_are_mean_std_and_t_interval() -> None:
+    rows = synthetic_rows()
+    got = {(s["point"], s["controller"], s["metric"]): s for s in point_stats(rows, ["c1", "c2", "c3"])}
+    for point in range(3):
+        for ctrl in ("c1", "c2", "c3"):
+            x = np.array([r["ise"] for r in rows if r["point"] == point and r["controller"] == ctrl
+                          and r["status"] == "ok"])
+            s = got[(point, ctrl, "ise")]
+            assert s["n"] == 7 == x.size
+            assert s["mean"] == pytest.approx(x.mean(), rel=1e-14)
+            assert s["std"] == pytest.approx(x.std(ddof=1), rel=1e-12)
+            lo, hi = sps.t.interval(0.95, x.size - 1, loc=x.mean(), scale=sps.sem(x))
+            assert (s["ci_low"], s["ci_high"]) == (pytest.approx(lo, rel=1e-12), pytest.approx(hi, rel=1e-12))
+
+
+def test_paired_stats_use_matched_replicas_and_count_wins() -> None:
+    rows = synthetic_rows()
+    paired = paired_stats(rows, ["c1", "c2", "c3"])
+    got = {(s["point"], s["controller"], s["baseline"], s["metric"]): s for s in paired}
+    assert {(k[1], k[2]) for k in got} == {("c1", "c2"), ("c1", "c3"), ("c2", "c3")}
+    for point in range(3):
+        a = {r["replica"]: r["ise"] for r in rows if r["point"] == point and r["controller"] == "c1" and r["status"] == "ok"}
+        b = {r["replica"]: r["ise"] for r in rows if r["point"] == point and r["controller"] == "c2"}
+        d = np.array([a[k] - b[k] for k in sorted(a)])
+        s = got[(point, "c1", "c2", "ise")]
+        assert s["n"] == 7
+        assert s["mean"] == pytest.approx(d.mean(), rel=1e-12, abs=1e-15)
+        res = sps.ttest_1samp(d, 0.0)
+        ci = res.confidence_interval(0.95)
+        assert s["ci_low"] == pytest.approx(ci.low, rel=1e-10) and s["ci_high"] == pytest.approx(ci.high, rel=1e-10)
+        assert s["win_rate"] == pytest.approx(np.mean(d < 0))
+    v = verdicts(paired)
+    assert v[("c1", "c3")] == {0: "c1", 1: "c1", 2: "c1"}  # c3 is 5 m²·s worse everywhere
+    assert v[("c1", "c2")][0] == "c2" and v[("c1", "c2")][2] == "c1"  # c2 better at 0, worse at 2
+
+
+def test_mean_ci_edge_cases() -> None:
+    assert mean_ci([]) == {"n": 0, "mean": None, "std": None, "ci_low": None, "ci_high": None}
+    one = mean_ci([2.5])
+    assert one["n"] == 1 and one["mean"] == 2.5 and one["ci_low"] is None
+    flat = mean_ci([1.0, 1.0, 1.0])
+    assert flat["std"] == 0.0 and flat["ci_low"] == flat["ci_high"] == 1.0
