@@ -230,6 +230,32 @@ def _safe(name: str) -> str:
     return "".join(c if c.isalnum() or c in "._-" else "_" for c in name)
 
 
+def short_label(value: Any, width: int = 28) -> str:
+    """A short name for an axis value: a block's tag (``circle``, ``pioneer3at``) when it has
+    one, else its one-line YAML, cut to ``width`` characters."""
+    from trapctl.sweep.expand import value_text
+
+    if isinstance(value, dict):
+        for key in ("type", "variant", "model"):
+            if isinstance(value.get(key), str):
+                return value[key]
+    if _is_number(value):
+        return f"{value:g}"
+    text = value_text(value)
+    return text if len(text) <= width else text[: width - 1] + "…"
+
+
+def _facets(expansion: Expansion, rows: list[dict[str, Any]], exclude: tuple[str, ...]) -> tuple[list[str], list[tuple[str, ...]]]:
+    """The non-numeric grid axes with 2+ values (e.g. the trajectory block) other than
+    ``exclude``, and their value combinations in the rows (at most 6, else no facets)."""
+    axes = [a for a, v in expansion.sweep.grid.items()
+            if a not in exclude and len(v) >= 2 and not all(_is_number(x) for x in v)]
+    keys = sorted({tuple(short_label(r[a]) for a in axes) for r in rows})
+    if not axes or len(keys) > 6:
+        return [], [()]
+    return axes, keys
+
+
 def write_figures(folder: Path, expansion: Expansion, rows: list[dict[str, Any]],
                   paired: list[dict[str, Any]]) -> list[Path]:
     """The figures of merit against each axis, and the pairwise heatmaps."""
@@ -246,33 +272,54 @@ def write_figures(folder: Path, expansion: Expansion, rows: list[dict[str, Any]]
         keys, labels, groups, numeric = _axis_groups(axis, ok)
         if len(keys) < 2:
             continue
-        fig = Figure(figsize=(10, 7), layout="constrained")
+        facet_axes, facet_keys = _facets(expansion, ok, (axis,))
+        ncols = len(facet_keys)
+        if ncols == 1:
+            fig = Figure(figsize=(10, 7), layout="constrained")
+            axs = fig.subplots(2, 2).ravel().reshape(4, 1)
+        else:
+            fig = Figure(figsize=(3.0 * ncols + 0.8, 9.0), layout="constrained")
+            axs = fig.subplots(len(PLOTTED), ncols, squeeze=False)
         FigureCanvasAgg(fig)
-        axs = fig.subplots(2, 2).ravel()
         xs = list(keys) if numeric else list(range(len(keys)))
-        for ax, metric in zip(axs, PLOTTED):
-            for ctrl in controllers:
-                mean, lo, hi, xx = [], [], [], []
-                for x, k in zip(xs, keys):
-                    vals = [v for v in (_num(r.get(metric)) for r in groups[k] if r["controller"] == ctrl)
-                            if v is not None]
-                    if not vals:
+        for col, fk in enumerate(facet_keys):
+            for row_i, metric in enumerate(PLOTTED):
+                ax = axs[row_i, col] if ncols > 1 else axs[row_i, 0]
+                lows: list[float] = []
+                for ctrl in controllers:
+                    mean, lo, hi, xx = [], [], [], []
+                    for x, k in zip(xs, keys):
+                        vals = [v for v in (_num(r.get(metric)) for r in groups[k]
+                                            if r["controller"] == ctrl
+                                            and tuple(short_label(r[a]) for a in facet_axes) == fk)
+                                if v is not None]
+                        if not vals:
+                            continue
+                        st = mean_ci(vals)
+                        xx.append(x)
+                        mean.append(st["mean"])
+                        lo.append(st["ci_low"] if st["ci_low"] is not None else st["mean"])
+                        hi.append(st["ci_high"] if st["ci_high"] is not None else st["mean"])
+                    if not xx:
                         continue
-                    s = mean_ci(vals)
-                    xx.append(x)
-                    mean.append(s["mean"])
-                    lo.append(s["ci_low"] if s["ci_low"] is not None else s["mean"])
-                    hi.append(s["ci_high"] if s["ci_high"] is not None else s["mean"])
-                (line,) = ax.plot(xx, mean, marker="o", ms=3, label=ctrl)
-                ax.fill_between(xx, lo, hi, color=line.get_color(), alpha=0.2, linewidth=0)
-            ax.set_title(f"{metric} ({UNITS.get(metric, '')})", fontsize=10)
-            ax.set_xlabel(axis)
-            if not numeric:
-                ax.set_xticks(xs, labels, rotation=20, fontsize=7)
-            ax.grid(alpha=0.3)
-        axs[0].legend(fontsize=8)
-        fig.suptitle(f"{expansion.sweep.name}: figures of merit vs {axis} "
-                     f"(mean over the other axes and seeds, 95 % CI band)", fontsize=11)
+                    (line,) = ax.plot(xx, mean, marker="o", ms=3, label=ctrl)
+                    ax.fill_between(xx, lo, hi, color=line.get_color(), alpha=0.2, linewidth=0)
+                    lows.extend(mean)
+                positive = [v for v in lows if v > 0]
+                if positive and len(positive) == len(lows) and max(positive) / min(positive) > 10:
+                    ax.set_yscale("log")  # a breakdown spans decades: keep the rest readable
+                title = f"{metric} ({UNITS.get(metric, '')})"
+                if facet_axes:
+                    title = ", ".join(fk) + ": " + title
+                ax.set_title(title, fontsize=8)
+                ax.set_xlabel(axis, fontsize=8)
+                if not numeric:
+                    ax.set_xticks(xs, [short_label(groups[k][0][axis]) for k in keys], rotation=20, fontsize=7)
+                ax.tick_params(labelsize=7)
+                ax.grid(alpha=0.3)
+        axs[0, 0].legend(fontsize=7)
+        fig.suptitle(f"{expansion.sweep.name}: figures of merit vs {axis} (mean; band: 95 % CI of the "
+                     f"mean over the seeds and the other numeric axes)", fontsize=10)
         path = folder / f"vs_{_safe(axis)}.png"
         fig.savefig(path, dpi=80)
         written.append(path)
@@ -295,7 +342,7 @@ def _heatmaps(folder: Path, expansion: Expansion, ok: list[dict[str, Any]],
         return []
     ax_x, ax_y = numeric[0], numeric[1]
     others = [a for a in grid if a not in (ax_x, ax_y) and len(grid[a]) >= 2]
-    facet_keys = sorted({tuple(value_text(r[a]) for a in others) for r in ok})
+    facet_keys = sorted({tuple(short_label(r[a]) for a in others) for r in ok})
     if len(facet_keys) > 8:
         others, facet_keys = [], [()]
     xv, yv = sorted(grid[ax_x]), sorted(grid[ax_y])
@@ -312,7 +359,7 @@ def _heatmaps(folder: Path, expansion: Expansion, ok: list[dict[str, Any]],
             for fk in facet_keys:
                 acc: dict[tuple[int, int], list[float]] = defaultdict(list)
                 for r in ok:
-                    if r["controller"] != a or tuple(value_text(r[o]) for o in others) != fk:
+                    if r["controller"] != a or tuple(short_label(r[o]) for o in others) != fk:
                         continue
                     vb = by.get((r["point"], b, r["replica"]))
                     if vb is None or vb == 0:
@@ -324,10 +371,12 @@ def _heatmaps(folder: Path, expansion: Expansion, ok: list[dict[str, Any]],
                 cells.append(m)
             finite = np.concatenate([c[np.isfinite(c)] for c in cells]) if cells else np.array([])
             lim = float(np.max(np.abs(finite))) if finite.size else 1.0
-            lim = lim if lim > 0 else 1.0
+            # Colours saturate at ±100 % (the numbers in the cells say the rest): a +3000 %
+            # breakdown must not wash out a −90 % region.
+            lim = min(lim, 100.0) if lim > 0 else 1.0
             norm = TwoSlopeNorm(vcenter=0.0, vmin=-lim, vmax=lim)
             for ax, fk, m in zip(axs, facet_keys, cells):
-                im = ax.imshow(m, origin="lower", cmap="RdBu_r", norm=norm, aspect="auto")
+                im = ax.imshow(np.clip(m, -lim, lim), origin="lower", cmap="RdBu_r", norm=norm, aspect="auto")
                 ax.set_xticks(range(len(xv)), [f"{v:g}" for v in xv], fontsize=7)
                 ax.set_yticks(range(len(yv)), [f"{v:g}" for v in yv], fontsize=7)
                 ax.set_xlabel(ax_x)
@@ -337,8 +386,11 @@ def _heatmaps(folder: Path, expansion: Expansion, ok: list[dict[str, Any]],
                     for iy in range(m.shape[0]):
                         for ix in range(m.shape[1]):
                             if np.isfinite(m[iy, ix]):
-                                ax.text(ix, iy, f"{m[iy, ix]:+.0f}", ha="center", va="center", fontsize=6)
-            fig.colorbar(im, ax=list(axs), label=f"ISE({a}) − ISE({b}), % of ISE({b})")
+                                dark = abs(m[iy, ix]) > 0.6 * lim
+                                ax.text(ix, iy, f"{m[iy, ix]:+.0f}", ha="center", va="center", fontsize=6,
+                                        color="white" if dark else "black")
+            fig.colorbar(im, ax=list(axs), label=f"ISE({a}) − ISE({b}), % of ISE({b})",
+                         extend="both" if lim >= 100.0 else "neither")
             fig.suptitle(f"{expansion.sweep.name}: where {a} beats {b} (blue: {a} lower ISE; red: {b} lower)",
                          fontsize=10)
             path = folder / f"heatmap_{_safe(a)}_vs_{_safe(b)}.png"
@@ -371,6 +423,38 @@ def _values_text(values: list[Any]) -> str:
     if len(distinct) > 8 and all(_is_number(v) for v in distinct):
         return f"{distinct[0]:g} … {distinct[-1]:g} ({len(distinct)} values)"
     return ", ".join(f"{v:g}" if _is_number(v) else str(v) for v in distinct)
+
+
+def _region_table(expansion: Expansion, per_point: dict[int, str], a: str, b: str) -> list[str]:
+    """Where each controller wins: per value of each axis (within each facet, e.g. each
+    trajectory), the points won by ``a``, by ``b``, and undecided."""
+    points = {p.index: p for p in expansion.points}
+    rows = [{**points[p].values, "_p": p} for p in per_point]
+    facet_axes, facet_keys = _facets(expansion, rows, ())
+    axes = [ax for ax in expansion.sweep.axes if ax not in facet_axes
+            and len({short_label(r[ax]) for r in rows}) <= 12]
+    if not axes and not facet_axes:
+        return []
+    head = (["where"] if facet_axes else []) + ["axis", "value", f"{a} wins", f"{b} wins", "undecided"]
+    out = ["", "Where each wins (count of points at each axis value):", "",
+           "| " + " | ".join(head) + " |", "|" + "---|" * (len(head) - 3) + "---:|---:|---:|"]
+    for fk in facet_keys:
+        sub = [r for r in rows if tuple(short_label(r[f]) for f in facet_axes) == fk]
+        for ax in axes or facet_axes:
+            values = sorted({r[ax] for r in sub}) if all(_is_number(r[ax]) for r in sub) else None
+            groups: dict[str, list[int]] = defaultdict(list)
+            order: list[str] = []
+            for r in sorted(sub, key=lambda r: r[ax]) if values else sub:
+                key = short_label(r[ax])
+                if key not in groups:
+                    order.append(key)
+                groups[key].append(r["_p"])
+            for key in order:
+                pts = groups[key]
+                counts = [sum(per_point[p] == who for p in pts) for who in (a, b, "undecided")]
+                cells = ([", ".join(fk)] if facet_axes else []) + [f"`{ax}`", key] + [str(c) for c in counts]
+                out.append("| " + " | ".join(_cell(c) for c in cells) + " |")
+    return out + [""]
 
 
 def report_text(folder: Path, expansion: Expansion, rows: list[dict[str, Any]],
@@ -457,20 +541,14 @@ def report_text(folder: Path, expansion: Expansion, rows: list[dict[str, Any]],
                      f"**{b}** at **{len(wins_b)}**; undecided at {len(und)}. "
                      f"Mean paired difference ISE({a}) − ISE({b}) over the points: "
                      f"{sum(diffs) / len(diffs):+.4g} m²·s.")
-        for who, pts in ((a, wins_a), (b, wins_b)):
-            if not pts or not sw.axes:
-                continue
-            region = "; ".join(f"`{ax}` ∈ {{{_values_text([points[p].values[ax] for p in pts])}}}"
-                               for ax in sw.axes)
-            lines.append(f"- where **{who}** wins: {region}")
-        lines.append("")
+        lines += _region_table(expansion, per_point, a, b)
         shown = sorted(per_point)[:40]
         head = ["point"] + [f"`{ax}`" for ax in sw.axes] + [f"ISE({a}) − ISE({b})", "95 % CI", f"{a} win rate", "verdict"]
         lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         for p in shown:
             s = ise_paired[(a, b, p)]
             ci = "—" if s["ci_low"] is None else f"[{s['ci_low']:+.4g}, {s['ci_high']:+.4g}]"
-            cells = [str(p)] + [_cell(points[p].values[ax]) for ax in sw.axes] + [
+            cells = [str(p)] + [_cell(short_label(points[p].values[ax], 40)) for ax in sw.axes] + [
                 f"{s['mean']:+.4g}", ci, f"{s['win_rate']:.0%}", per_point[p]]
             lines.append("| " + " | ".join(cells) + " |")
         if len(per_point) > len(shown):
