@@ -425,6 +425,29 @@ def _values_text(values: list[Any]) -> str:
     return ", ".join(f"{v:g}" if _is_number(v) else str(v) for v in distinct)
 
 
+def _point_rankings(expansion: Expansion, ok: list[dict[str, Any]]) -> list[str]:
+    """Per point: the controllers ranked by mean ISE over the seeds, with the 95 % CI."""
+    out = ["## Ranking at each point (ISE over the seeds)", ""]
+    for p in expansion.points:
+        ranked = []
+        for ctrl in expansion.controllers:
+            vals = [float(r["ise"]) for r in ok if r["point"] == p.index and r["controller"] == ctrl
+                    and r.get("ise") is not None]
+            if vals:
+                ranked.append((mean_ci(vals), ctrl))
+        if not ranked:
+            continue
+        ranked.sort(key=lambda t: t[0]["mean"])
+        out += [f"{p.where()}:", "", "| rank | controller | seeds | ISE mean (m²·s) | 95 % CI | std |",
+                "|---:|---|---:|---:|---|---:|"]
+        for i, (st, ctrl) in enumerate(ranked, 1):
+            ci = "—" if st["ci_low"] is None else f"[{st['ci_low']:.4g}, {st['ci_high']:.4g}]"
+            std = "—" if st["std"] is None else f"{st['std']:.3g}"
+            out.append(f"| {i} | {ctrl} | {st['n']} | {st['mean']:.4g} | {ci} | {std} |")
+        out.append("")
+    return out
+
+
 def _region_table(expansion: Expansion, per_point: dict[int, str], a: str, b: str) -> list[str]:
     """Where each controller wins: per value of each axis (within each facet, e.g. each
     trajectory), the points won by ``a``, by ``b``, and undecided."""
@@ -517,6 +540,8 @@ def report_text(folder: Path, expansion: Expansion, rows: list[dict[str, Any]],
     for _, ctrl, n, cells in sorted(ranking, key=lambda t: t[0]):
         lines.append(f"| {ctrl} | {n} | " + " | ".join(cells) + " |")
     lines.append("")
+    if sw.seeds >= 2 and len(expansion.points) <= 12:
+        lines += _point_rankings(expansion, ok)
     # pairs
     verdict = verdicts(paired)
     points = {p.index: p for p in expansion.points}
