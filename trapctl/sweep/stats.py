@@ -278,7 +278,7 @@ def write_figures(folder: Path, expansion: Expansion, rows: list[dict[str, Any]]
             fig = Figure(figsize=(10, 7), layout="constrained")
             axs = fig.subplots(2, 2).ravel().reshape(4, 1)
         else:
-            fig = Figure(figsize=(3.0 * ncols + 0.8, 9.0), layout="constrained")
+            fig = Figure(figsize=(max(10.0, 3.0 * ncols + 0.8), 9.0), layout="constrained")
             axs = fig.subplots(len(PLOTTED), ncols, squeeze=False)
         FigureCanvasAgg(fig)
         xs = list(keys) if numeric else list(range(len(keys)))
@@ -318,7 +318,7 @@ def write_figures(folder: Path, expansion: Expansion, rows: list[dict[str, Any]]
                 ax.tick_params(labelsize=7)
                 ax.grid(alpha=0.3)
         axs[0, 0].legend(fontsize=7)
-        fig.suptitle(f"{expansion.sweep.name}: figures of merit vs {axis} (mean; band: 95 % CI of the "
+        fig.suptitle(f"{expansion.sweep.name}: figures of merit vs {axis}\n(mean; band: 95 % CI of the "
                      f"mean over the seeds and the other numeric axes)", fontsize=10)
         path = folder / f"vs_{_safe(axis)}.png"
         fig.savefig(path, dpi=80)
