@@ -345,3 +345,37 @@ def test_mean_ci_edge_cases() -> None:
     assert one["n"] == 1 and one["mean"] == 2.5 and one["ci_low"] is None
     flat = mean_ci([1.0, 1.0, 1.0])
     assert flat["std"] == 0.0 and flat["ci_low"] == flat["ci_high"] == 1.0
+
+
+def test_figures_and_heatmap_cells_on_a_2d_grid(tmp_path: Path) -> None:
+    from matplotlib.image import imread
+
+    from trapctl.sweep.stats import heatmap_cells, write_figures
+
+    grid = {"limits.v_max": [0.4, 0.5, 0.6], "limits.w_max": [0.3, 0.5], "trajectory": [{"type": "circle"}, {"type": "eight"}]}
+    exp = expand(sweep_of(grid=grid, controllers=["c1", "c2"], seeds=2), BASE)
+    rng = np.random.default_rng(1)
+    rows = []
+    for run in exp.runs:
+        p = exp.points[run.point].values
+        ise = float(rng.uniform(1, 3))
+        rows.append({"run_id": run.run_id, "point": run.point, **p, "controller": run.controller,
+                     "replica": run.replica, "status": "ok", "ise": ise, "iae": ise, "rmse": ise,
+                     "steady_state_max_error": ise, "clipped_samples": 1, "infeasible_samples": 0})
+    cells = heatmap_cells(exp, rows, "c1", "c2")
+    assert len(cells) == 2 and cells[0].shape == (2, 3)  # one panel per trajectory, [w_max, v_max]
+    for panel, traj in zip(cells, ("circle", "eight")):  # sorted facet labels
+        for iy, w in enumerate([0.3, 0.5]):
+            for ix, v in enumerate([0.4, 0.5, 0.6]):
+                sel = [r for r in rows if r["limits.v_max"] == v and r["limits.w_max"] == w
+                       and r["trajectory"]["type"] == traj]
+                a = {r["replica"]: r["ise"] for r in sel if r["controller"] == "c1"}
+                b = {r["replica"]: r["ise"] for r in sel if r["controller"] == "c2"}
+                expected = np.mean([100 * (a[k] - b[k]) / b[k] for k in a])
+                assert panel[iy, ix] == pytest.approx(expected, rel=1e-12)
+    files = write_figures(tmp_path, exp, rows, paired_stats(rows, ["c1", "c2"]))
+    names = sorted(f.name for f in files)
+    assert names == ["heatmap_c1_vs_c2.png", "vs_limits.v_max.png", "vs_limits.w_max.png", "vs_trajectory.png"]
+    for f in files:
+        img = imread(f)
+        assert img.shape[0] > 200 and float(img.std()) > 0.01

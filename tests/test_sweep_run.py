@@ -261,3 +261,20 @@ def test_sigint_mid_sweep_keeps_finished_runs_and_resume_completes_the_same_tabl
     assert resumed.returncode == 0, resumed.stderr
     assert (out / "results.csv").read_bytes() == (whole / "results.csv").read_bytes()
     assert (out / "stats.csv").read_bytes() == (whole / "stats.csv").read_bytes()
+
+
+def test_results_are_typed_for_pandas_polars_and_parquet(reference: tuple[Path, Any]) -> None:
+    # Optional readers (not in the test extra): skipped where they are not installed.
+    out, _ = reference
+    pd = pytest.importorskip("pandas")
+    frame = pd.read_csv(out / "results.csv")
+    assert frame["ise"].dtype == "float64" and frame["seed"].dtype == "int64"
+    assert frame["reference_admissible"].dropna().map(type).eq(bool).all()
+    assert frame["limits.w_max"].dtype == "float64" and len(frame) == TOTAL
+    pl = pytest.importorskip("polars")
+    assert pl.read_csv(out / "results.csv").schema["clipped_samples"] == pl.Int64
+    pytest.importorskip("pyarrow")
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(out / "results.parquet")
+    assert table.num_rows == TOTAL and str(table.schema.field("ise").type) == "double"

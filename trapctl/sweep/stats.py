@@ -327,6 +327,49 @@ def write_figures(folder: Path, expansion: Expansion, rows: list[dict[str, Any]]
     return written
 
 
+def heatmap_layout(expansion: Expansion, ok: list[dict[str, Any]]) -> tuple[str, str, list[str], list[tuple[str, ...]], list[Any], list[Any]] | None:
+    """(x axis, y axis, facet axes, facet keys, x values, y values) of the pairwise heatmaps:
+    the first two numeric grid axes with 2+ values, one panel per value of the other grid
+    axes (at most 8 panels, else one panel over everything); None without two such axes."""
+    grid = expansion.sweep.grid
+    numeric = [a for a, v in grid.items() if len(v) >= 2 and all(_is_number(x) for x in v)]
+    if len(numeric) < 2:
+        return None
+    ax_x, ax_y = numeric[0], numeric[1]
+    others = [a for a in grid if a not in (ax_x, ax_y) and len(grid[a]) >= 2]
+    facet_keys = sorted({tuple(short_label(r[a]) for a in others) for r in ok})
+    if len(facet_keys) > 8:
+        others, facet_keys = [], [()]
+    return ax_x, ax_y, others, facet_keys, sorted(grid[ax_x]), sorted(grid[ax_y])
+
+
+def heatmap_cells(expansion: Expansion, ok: list[dict[str, Any]], a: str, b: str) -> list[Any]:
+    """Per panel, the matrix [y, x] of the mean over matched runs (same point and replica)
+    of 100·(ISE(a) − ISE(b))/ISE(b); NaN where no pair exists."""
+    import numpy as np
+
+    layout = heatmap_layout(expansion, ok)
+    if layout is None:
+        return []
+    ax_x, ax_y, others, facet_keys, xv, yv = layout
+    by = {(r["point"], r["controller"], r["replica"]): r["ise"] for r in ok}
+    cells = []
+    for fk in facet_keys:
+        acc: dict[tuple[int, int], list[float]] = defaultdict(list)
+        for r in ok:
+            if r["controller"] != a or tuple(short_label(r[o]) for o in others) != fk:
+                continue
+            vb = by.get((r["point"], b, r["replica"]))
+            if vb is None or vb == 0:
+                continue
+            acc[(yv.index(r[ax_y]), xv.index(r[ax_x]))].append(100.0 * (r["ise"] - vb) / vb)
+        m = np.full((len(yv), len(xv)), np.nan)
+        for (iy, ix), vals in acc.items():
+            m[iy, ix] = float(np.mean(vals))
+        cells.append(m)
+    return cells
+
+
 def _heatmaps(folder: Path, expansion: Expansion, ok: list[dict[str, Any]],
               controllers: list[str]) -> list[Path]:
     import numpy as np
@@ -334,41 +377,17 @@ def _heatmaps(folder: Path, expansion: Expansion, ok: list[dict[str, Any]],
     from matplotlib.colors import TwoSlopeNorm
     from matplotlib.figure import Figure
 
-    from trapctl.sweep.expand import value_text
-
-    grid = expansion.sweep.grid
-    numeric = [a for a, v in grid.items() if len(v) >= 2 and all(_is_number(x) for x in v)]
-    if len(numeric) < 2:
+    layout = heatmap_layout(expansion, ok)
+    if layout is None:
         return []
-    ax_x, ax_y = numeric[0], numeric[1]
-    others = [a for a in grid if a not in (ax_x, ax_y) and len(grid[a]) >= 2]
-    facet_keys = sorted({tuple(short_label(r[a]) for a in others) for r in ok})
-    if len(facet_keys) > 8:
-        others, facet_keys = [], [()]
-    xv, yv = sorted(grid[ax_x]), sorted(grid[ax_y])
-    by: dict[tuple[Any, ...], float] = {}
-    for r in ok:
-        by[(r["point"], r["controller"], r["replica"])] = r["ise"]
+    ax_x, ax_y, others, facet_keys, xv, yv = layout
     written = []
     for i, a in enumerate(controllers):
         for b in controllers[i + 1:]:
             fig = Figure(figsize=(min(4.6 * len(facet_keys), 14) + 1.0, 4.4), layout="constrained")
             FigureCanvasAgg(fig)
             axs = np.atleast_1d(fig.subplots(1, len(facet_keys)))
-            cells = []
-            for fk in facet_keys:
-                acc: dict[tuple[int, int], list[float]] = defaultdict(list)
-                for r in ok:
-                    if r["controller"] != a or tuple(short_label(r[o]) for o in others) != fk:
-                        continue
-                    vb = by.get((r["point"], b, r["replica"]))
-                    if vb is None or vb == 0:
-                        continue
-                    acc[(yv.index(r[ax_y]), xv.index(r[ax_x]))].append(100.0 * (r["ise"] - vb) / vb)
-                m = np.full((len(yv), len(xv)), np.nan)
-                for (iy, ix), vals in acc.items():
-                    m[iy, ix] = float(np.mean(vals))
-                cells.append(m)
+            cells = heatmap_cells(expansion, ok, a, b)
             finite = np.concatenate([c[np.isfinite(c)] for c in cells]) if cells else np.array([])
             lim = float(np.max(np.abs(finite))) if finite.size else 1.0
             # Colours saturate at ±100 % (the numbers in the cells say the rest): a +3000 %

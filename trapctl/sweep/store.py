@@ -70,12 +70,14 @@ def _atomic_write(path: Path, data: bytes) -> None:
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
-    except OSError as exc:
+    except BaseException as exc:  # Ctrl-C mid-write included: no temporary file is left
         try:
             tmp.unlink()
         except OSError:
             pass
-        raise OutputError(f"{path}: cannot write ({exc.strerror or exc})") from None
+        if isinstance(exc, OSError):
+            raise OutputError(f"{path}: cannot write ({exc.strerror or exc})") from None
+        raise
 
 
 def _fsync_dir(path: Path) -> None:
@@ -186,6 +188,8 @@ class SweepStore:
                 f"undo the change, or start a new sweep (without --resume)"
             )
         (path / RUNS_DIR).mkdir(exist_ok=True)
+        for junk in (path / RUNS_DIR).glob(".*.tmp-*"):  # a write killed outright (SIGKILL)
+            junk.unlink(missing_ok=True)
         return cls(path)
 
     @staticmethod
