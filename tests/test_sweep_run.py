@@ -252,7 +252,7 @@ def test_sigint_mid_sweep_keeps_finished_runs_and_resume_completes_the_same_tabl
     os.killpg(proc.pid, signal.SIGINT)  # as Ctrl-C in a terminal: the driver and its workers
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
-    assert "--resume" in err
+    assert "--resume" in err and len(err.strip().splitlines()) == 1, err
     done = list((out / "runs").glob("*.json"))
     table = read_csv(out / "results.csv")
     assert 5 <= len(table) == len(done) < 60

@@ -685,11 +685,13 @@ def sweep(
         else:
             result = run_sweep(expansion, target, executor=executor, workers=n_workers, address=address,
                                resume=resume is not None, log=log)
-    except KeyboardInterrupt:
-        if (target / SWEEP_FILE).is_file():
-            _err(f"stopped: the finished runs are kept in {target}; continue with "
-                 f"`trapctl sweep --resume {target}`")
-        raise
+    except KeyboardInterrupt as exc:
+        if not (target / SWEEP_FILE).is_file():
+            raise
+        terminated = isinstance(exc, _Terminated)
+        _err(f"{'terminated' if terminated else 'interrupted'}: the finished runs are kept in {target}; "
+             f"continue with `trapctl sweep --resume {target}`")
+        raise typer.Exit(EXIT_TERMINATED if terminated else EXIT_INTERRUPTED) from None
     if quiet:
         typer.echo(str(result.path))
     else:
