@@ -154,7 +154,7 @@ def main() -> int:
             import ray as ray_mod
 
             t0 = time.perf_counter()
-            ray_mod.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+            ray_mod.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False)
             ray_start = time.perf_counter() - t0
             ray = ray_mod
             execs["ray"] = {"executor": "ray", "workers": 2}

@@ -22,11 +22,12 @@ import math
 import os
 import time
 from collections.abc import Iterable, Iterator
+from contextlib import contextmanager
 from typing import Any
 
 from trapctl.errors import RunError, SpecError
 
-__all__ = ["Task", "run_one", "run_batch", "batch_size", "batches", "execute", "usable_cores", "EXECUTORS"]
+__all__ = ["Task", "run_one", "run_batch", "batch_size", "batches", "execute", "usable_cores", "ray_session", "EXECUTORS"]
 
 Task = tuple[str, str]  # (run id, canonical spec JSON)
 EXECUTORS = ("local", "ray")
@@ -179,29 +180,76 @@ def _local(work: Iterator[list[Task]], workers: int, log: bool) -> Iterator[list
             pool.shutdown(wait=True, cancel_futures=True)
 
 
-def _ray(
-    work: Iterator[list[Task]], workers: int, address: str | None, log: bool
-) -> Iterator[list[dict[str, Any]]]:
+def _probe(address: str) -> None:
+    """Refuse an unreachable ``host:port`` (or ``ray://host:port``) in seconds: ``ray.init``
+    itself retries for minutes against an address where nothing listens."""
+    import socket
+    import tempfile
+    from pathlib import Path
+
+    where, given = "", address
+    if address == "auto":
+        # As ray.init resolves it: RAY_ADDRESS, else the cluster this machine started last.
+        # A stale record of a head that died would make ray.init wait forever.
+        current = Path(tempfile.gettempdir()) / "ray" / "ray_current_cluster"
+        if os.environ.get("RAY_ADDRESS"):
+            address, where = os.environ["RAY_ADDRESS"], " (RAY_ADDRESS)"
+        elif current.is_file():
+            lines = current.read_text(encoding="utf-8", errors="replace").split()
+            address, where = (lines[0] if lines else ""), f" (the last cluster recorded in {current})"
+        if not address or address == "auto":
+            return  # nothing recorded: ray.init says so at once
+    hostport = address[len("ray://"):] if address.startswith("ray://") else address
+    host, sep, port = hostport.rpartition(":")
+    if not sep or not port.isdigit() or not host:
+        raise SpecError(f"--address {address!r}: expected auto, HOST:PORT or ray://HOST:PORT")
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=5.0):
+            pass
+    except OSError as exc:
+        raise SpecError(
+            f"--address {given}: {address}{where}: nothing answers there ({exc.strerror or exc}); start the "
+            f"head with `ray start --head` and pass the address it prints"
+        ) from None
+
+
+@contextmanager
+def ray_session(address: str | None, workers: int) -> Iterator[Any]:
+    """Ray, initialised: joined at ``address`` or started locally with ``workers`` CPUs, and
+    shut down on exit if this call started it. An already initialised Ray is used as it is."""
     try:
         import ray
     except ImportError:
         raise SpecError("--executor ray needs Ray: pip install 'trapctl[ray]'") from None
     import logging
 
-    started = False
-    if not ray.is_initialized():
-        kwargs: dict[str, Any] = {
-            "include_dashboard": False, "log_to_driver": False, "logging_level": logging.ERROR,
-        }
-        try:
-            if address:
-                ray.init(address=address, **kwargs)
-            else:
-                ray.init(num_cpus=workers, **kwargs)
-        except (ConnectionError, ValueError, RuntimeError) as exc:
-            raise SpecError(f"--address {address}: cannot join the Ray cluster ({_one_line(exc)})") from None
-        started = True
+    if ray.is_initialized():
+        yield ray
+        return
+    kwargs: dict[str, Any] = {"log_to_driver": False, "logging_level": logging.ERROR}
+    if address:
+        _probe(address)
     try:
+        if address:
+            ray.init(address=address, **kwargs)
+        else:
+            # "local": always a new instance, never a cluster that RAY_ADDRESS or a stale
+            # /tmp/ray record points to.
+            ray.init(address="local", num_cpus=workers, include_dashboard=False, **kwargs)
+    except (ConnectionError, ValueError, RuntimeError) as exc:
+        if address:
+            raise SpecError(f"--address {address}: cannot join the Ray cluster ({_one_line(exc)})") from None
+        raise RunError(f"--executor ray: cannot start a local Ray instance ({_one_line(exc)})") from None
+    try:
+        yield ray
+    finally:
+        ray.shutdown()
+
+
+def _ray(
+    work: Iterator[list[Task]], workers: int, address: str | None, log: bool
+) -> Iterator[list[dict[str, Any]]]:
+    with ray_session(address, workers) as ray:
         cpus = max(1, int(ray.cluster_resources().get("CPU", workers)))
         remote = ray.remote(num_cpus=1, max_retries=0)(run_batch)
         pending: list[Any] = []
@@ -230,9 +278,6 @@ def _ray(
                     ray.cancel(ref, force=True)
                 except Exception:  # noqa: BLE001 - best effort on the way out
                     pass
-    finally:
-        if started:
-            ray.shutdown()
 
 
 def execute(

@@ -72,6 +72,20 @@ def run_sweep(
     OutputError
         The folder cannot be created or written.
     """
+    from contextlib import nullcontext
+
+    from trapctl.sweep.executors import ray_session
+
+    # Join (or start) Ray first: an unreachable cluster leaves nothing on disk.
+    with ray_session(address, workers or usable_cores()) if executor == "ray" else nullcontext():
+        return _run(expansion, out, executor=executor, workers=workers, address=address, resume=resume,
+                    log=log, analyse=analyse, progress=progress)
+
+
+def _run(
+    expansion: Expansion, out: str | Path, *, executor: str, workers: int | None, address: str | None,
+    resume: bool, log: bool, analyse: bool, progress: Progress | None,
+) -> SweepResult:
     t0 = time.perf_counter()
     document = expansion.document()
     store = SweepStore.resume(out, document) if resume else SweepStore.create(out, document)
