@@ -114,8 +114,19 @@ def replica_seed(sweep_seed: int, point: int, replica: int) -> int:
 
 def value_text(value: Any) -> str:
     """A value as ``--set`` reads it: one-line YAML (flow style), floats exactly (repr)."""
+    import math
+
     import yaml
 
+    # The common scalars without a YAML dump (expansion calls this per point and axis);
+    # the same text PyYAML's representer gives, so safe_load reads the same value back.
+    if isinstance(value, bool) or value is None:
+        pass
+    elif isinstance(value, int):
+        return str(value)
+    elif isinstance(value, float) and math.isfinite(value):
+        text = repr(value)
+        return text.replace("e", ".0e") if "e" in text and "." not in text else text
     text = yaml.safe_dump(value, default_flow_style=True, width=10**9, sort_keys=False)
     text = text.strip()
     if text.endswith("\n..."):
@@ -211,24 +222,41 @@ def expand(sweep: SweepFile, base: dict[str, Any], source: str = "<sweep>") -> E
     runs: list[Run] = []
     templates: dict[tuple[int, str], str] = {}
     seen: dict[str, Run] = {}
+    memo: dict[tuple[str, int], str] = {}  # grid values recur at many points: dump each once
+    blocks = {label: None if block is None else f"controller={value_text(block)}" for label, block in controllers}
+
+    def item(path: str, value: Any) -> str:
+        key = (path, id(value))
+        if key not in memo:
+            memo[key] = f"{path}={value_text(value)}"
+        return memo[key]
+
     index = 0
     for gvals in _grid_values(sweep):
         for rvals in randoms:
             values = {**gvals, **rvals}
             point = Point(index, values)
             points.append(point)
-            where = source
-            data = base
-            for path in order:
-                data = apply_overrides(
-                    data, [f"{path}={value_text(values[path])}"],
-                    source=f"{where}: {point.where()}: axis",
-                )
+            items = [item(path, values[path]) if path in gvals else f"{path}={value_text(values[path])}"
+                     for path in order]
+            # Messages are built only on failure (labels cost a YAML dump per axis): the
+            # failing call is repeated with its full source, and raises the same error.
+            try:
+                data = apply_overrides(base, items, source="")
+            except SpecError:
+                data = base
+                for it in items:
+                    data = apply_overrides(data, [it], source=f"{source}: {point.where()}: axis")
+                raise  # pragma: no cover - the loop above raises
             for label, block in controllers:
                 d = data if block is None else apply_overrides(
-                    data, [f"controller={value_text(block)}"], source=f"{where}: controller {label}:"
+                    data, [blocks[label]], source=f"{source}: controller {label}:"
                 )
-                exp = parse_spec(d, f"{where}: {point.where()}, controller {label}")
+                try:
+                    exp = parse_spec(d, "")
+                except SpecError:
+                    parse_spec(d, f"{source}: {point.where()}, controller {label}")
+                    raise  # pragma: no cover
                 dumped = exp.model_dump(mode="json")
                 templates[(index, label)] = canonical_json(dumped)
                 for replica in range(sweep.seeds):
@@ -239,7 +267,7 @@ def expand(sweep: SweepFile, base: dict[str, Any], source: str = "<sweep>") -> E
                     if rid in seen:
                         other = seen[rid]
                         raise SpecError(
-                            f"{where}: point {index} controller {label} and point {other.point} "
+                            f"{source}: point {index} controller {label} and point {other.point} "
                             f"controller {other.controller} resolve to the same run; remove the duplicate"
                         )
                     seen[rid] = run
