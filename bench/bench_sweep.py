@@ -84,7 +84,7 @@ def timed_sweep(path: Path, out: Path, tag: str = "", **kwargs: Any) -> float:
 
 
 def bench_single(repeat: int) -> dict[str, Any]:
-    from trapctl.simulate import simulate
+    from trapctl.closedloop import simulate
     from trapctl.spec import load_spec
     from trapctl.sweep.executors import run_one
     from trapctl.sweep.expand import canonical_json

@@ -22,7 +22,7 @@ from typer.testing import CliRunner
 from trapctl import reproduce as R
 from trapctl.cli import app
 from trapctl.errors import OutputError, SpecError
-from trapctl.simulate import simulate
+from trapctl.closedloop import simulate
 from trapctl.spec import load_spec, parse_spec
 
 ROOT = Path(__file__).resolve().parents[1]

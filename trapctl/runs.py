@@ -1,6 +1,7 @@
 """Run folders (DESIGN §5): one self-describing folder per run, written atomically.
 
-A run folder ``runs/<UTC YYYYmmdd-HHMMSS>-<name>-<controller>/`` holds
+A run folder ``runs/<UTC YYYYmmdd-HHMMSS>-<name>-<controller>[-<field>=<value>…]/`` (the
+overrides of the command line, :func:`override_tag`) holds
 
 - ``spec.yaml``: the resolved spec (every default filled in), enough to redo the run;
 - ``summary.json``: the reproducible figures (compute_metrics) with the trapctl version, seed,
@@ -29,7 +30,7 @@ import secrets
 import shutil
 import tempfile
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from datetime import datetime, timezone
@@ -53,6 +54,7 @@ __all__ = [
     "DEFAULT_ROOT",
     "RunResult",
     "run_folder_name",
+    "override_tag",
     "build_summary",
     "spec_yaml",
     "run_experiment",
@@ -95,11 +97,49 @@ class RunResult:
     trace: Trace
 
 
-def run_folder_name(experiment: Experiment, started: datetime) -> str:
-    """``<UTC YYYYmmdd-HHMMSS>-<name>-<controller>``; the name is already restricted to
-    ``[A-Za-z0-9._-]`` by the spec, so the result is one safe path component."""
+def run_folder_name(experiment: Experiment, started: datetime, tag: str = "") -> str:
+    """``<UTC YYYYmmdd-HHMMSS>-<name>-<controller>[<tag>]``; the name is already restricted to
+    ``[A-Za-z0-9._-]`` by the spec, and ``tag`` comes from :func:`override_tag`, so the result
+    is one safe path component."""
     stamp = started.astimezone(timezone.utc).strftime("%Y%m%d-%H%M%S")
-    return f"{stamp}-{experiment.name}-{experiment.controller.variant}"
+    return f"{stamp}-{experiment.name}-{experiment.controller.variant}{tag}"
+
+
+_TAG_MAX = 80  # characters of the override part of a folder name; longer: a digest instead
+# Overrides that the name already shows (name, controller variant) or that cannot change it.
+_UNTAGGED = {("name",), ("controller",), ("controller", "variant")}
+
+
+def override_tag(overrides: Sequence[str | tuple[str, str]]) -> str:
+    """The folder-name suffix that says which fields the command line overrode.
+
+    The spec's ``name`` names the scenario of the file; once ``--set trajectory.radius=2.0``
+    changes it, a folder called ``…-circle-r1.5-c1`` would lie. So every override except of the
+    name and the controller variant (the folder already shows both) adds
+    ``-<last path component>=<value>``, in the order given: ``--set trajectory.radius=2.0
+    --seed 3`` gives ``-radius=2.0-seed=3``. Characters outside ``[A-Za-z0-9._-]`` in a value
+    become ``_``; a suffix longer than 80 characters becomes ``-set-<8 hex digits>`` (a digest
+    of the overrides). ``overrides`` are ``path=value`` strings, as ``--set`` takes them, or
+    ``(label, "path=value")`` pairs as the command line labels them for its errors.
+    """
+    import hashlib
+    import re
+
+    texts = [item[1] if isinstance(item, tuple) else str(item) for item in overrides]
+    parts: list[str] = []
+    for text_item in texts:
+        path, sep, value = text_item.partition("=")
+        keys = tuple(k for k in path.strip().split(".") if k)
+        if not sep or not keys or keys in _UNTAGGED:
+            continue
+        text = re.sub(r"[^A-Za-z0-9._-]+", "_", value.strip()).strip("_") or "null"
+        key = re.sub(r"[^A-Za-z0-9._-]+", "_", keys[-1])
+        parts.append(f"-{key}={text}")
+    tag = "".join(parts)
+    if len(tag) > _TAG_MAX:
+        digest = hashlib.sha256("\n".join(texts).encode("utf-8")).hexdigest()[:8]
+        tag = f"-set-{digest}"
+    return tag
 
 
 def spec_yaml(experiment: Experiment) -> str:
@@ -167,15 +207,19 @@ def _is_replaceable(folder: Path) -> bool:
     )
 
 
-def _make_temp(final: Path, name: str) -> tuple[Path, list[Path]]:
+def _make_temp(final: Path, name: str, made: dict[str, Any] | None = None) -> tuple[Path, list[Path]]:
     """Create the temporary sibling of ``final``; every failure names ``final`` and the reason.
 
     Returns the temporary folder and the parent folders created for it (deepest first), which a
-    failed run removes again if they are still empty.
+    failed run removes again if they are still empty. ``made`` learns both (``"tmp"``,
+    ``"created"``) *before* they exist on disk, so a Ctrl-C that lands between the ``mkdir`` and
+    the caller's ``try`` still finds what to remove.
     """
     parent = final.parent
     what = f"{final}: cannot create the run folder"
     created = [p for p in (parent, *parent.parents) if not p.exists() and not p.is_symlink()]
+    made = {} if made is None else made
+    made["created"] = created
     try:
         parent.mkdir(parents=True, exist_ok=True)
     except FileExistsError:
@@ -187,10 +231,12 @@ def _make_temp(final: Path, name: str) -> tuple[Path, list[Path]]:
     retries = 3
     while True:
         tmp = parent / f"{PARTIAL_PREFIX}{name}-{secrets.token_hex(4)}"
+        made["tmp"] = tmp
         try:
             tmp.mkdir()
             return tmp, created
-        except FileExistsError:
+        except FileExistsError:  # another run's folder: not ours to remove
+            made["tmp"] = None
             continue
         except FileNotFoundError:  # a failed run next door just removed the empty parent
             if retries <= 0:
@@ -338,6 +384,9 @@ def run_experiment(
     root: str | Path = DEFAULT_ROOT,
     force: bool = False,
     progress: Progress | None = None,
+    trace: Trace | None = None,
+    tag: str = "",
+    before_place: Callable[[Path], None] | None = None,
 ) -> RunResult:
     """Simulate ``experiment`` and write its run folder atomically.
 
@@ -347,7 +396,13 @@ def run_experiment(
     out : the run folder to create; default ``<root>/<UTC stamp>-<name>-<controller>``.
     root : parent of automatically named run folders.
     force : replace an existing ``out`` if it is a run folder (never another directory).
-    progress : ``progress(done, total)`` passed on to :func:`trapctl.simulate.simulate`.
+    progress : ``progress(done, total)`` passed on to :func:`trapctl.closedloop.simulate`.
+    trace : a trace of ``experiment`` already simulated: write its folder, simulate nothing
+        (timing.json then has no ``simulate_wall_time_s``).
+    tag : appended to the automatic folder name (:func:`override_tag`); ignored with ``out``.
+    before_place : ``before_place(folder)`` is called with the temporary folder once every file
+        is written, before it is renamed into place (the live view streams ``run.mcap`` from
+        there); if it raises (Ctrl-C included), the run is discarded like any failed run.
 
     Raises
     ------
@@ -355,46 +410,55 @@ def run_experiment(
         The folder cannot be created or written, or ``out`` exists without ``force``.
     """
     from trapctl.metrics import timing_metrics
-    from trapctl.simulate import simulate
+    from trapctl.closedloop import simulate
 
     started = datetime.now(timezone.utc)
     if out is None:
-        final = Path(root) / run_folder_name(experiment, started)
+        final = Path(root) / run_folder_name(experiment, started, tag)
         numbered = True
     else:
         final = Path(out)
         numbered = False
         if (final.exists() or final.is_symlink()) and not force:
             raise _exists_error(final)  # before simulating: don't wait for a run that cannot land
-    # The temporary folder is a sibling, so the final rename stays on one file system.
-    tmp, created = _make_temp(final, experiment.name)
-    lock = _lock(tmp)
+    # The temporary folder is a sibling, so the final rename stays on one file system. It is
+    # made inside the try: a Ctrl-C right after its mkdir must remove it too (`made` knows it).
+    made: dict[str, Any] = {"tmp": None, "created": []}
+    lock = None
     try:
+        tmp, _created = _make_temp(final, experiment.name, made)
+        lock = _lock(tmp)
         t_start = time.perf_counter()
-        trace = simulate(experiment, progress=progress)
+        simulated = trace is None
+        if trace is None:
+            trace = simulate(experiment, progress=progress)
         t_simulated = time.perf_counter()
         summary = write_run(tmp, trace)
-        timing: dict[str, Any] = {
-            "started_utc": started.strftime("%Y-%m-%dT%H:%M:%SZ"),
-            "simulate_wall_time_s": t_simulated - t_start,
-            "run_wall_time_s": time.perf_counter() - t_start,
-            **timing_metrics(trace),
-        }
+        timing: dict[str, Any] = {"started_utc": started.strftime("%Y-%m-%dT%H:%M:%SZ")}
+        if simulated:
+            timing["simulate_wall_time_s"] = t_simulated - t_start
+        timing["run_wall_time_s"] = time.perf_counter() - t_start
+        timing.update(timing_metrics(trace))
         _write_text(tmp / TIMING_FILE, _json_text(timing, TIMING_FILE))
+        if before_place is not None:
+            before_place(tmp)
         for entry in sorted(tmp.iterdir()):
             _fsync(entry)
         _fsync(tmp)
         path = _place(tmp, final, force=force, numbered=numbered)
         _fsync(path.parent, strict=False)
     except BaseException as exc:
-        shutil.rmtree(tmp, ignore_errors=True)
-        _remove_empty(created)
+        tmp_made: Path | None = made["tmp"]
+        if tmp_made is not None:
+            shutil.rmtree(tmp_made, ignore_errors=True)
+        _remove_empty(made["created"])
+        tmp_text = str(tmp_made) if tmp_made is not None else str(final)
         if isinstance(exc, OutputError):
             # Name the run folder the user asked for, not the temporary one that is gone now.
-            raise OutputError(f"{str(exc).replace(str(tmp), str(final))}; nothing was kept") from None
+            raise OutputError(f"{str(exc).replace(tmp_text, str(final))}; nothing was kept") from None
         if isinstance(exc, OSError) and not isinstance(exc, TrapctlError):
             where = f"{exc.filename}: " if exc.filename else ""
-            where = where.replace(str(tmp), str(final))
+            where = where.replace(tmp_text, str(final))
             raise OutputError(f"{final}: cannot write the run: {where}{exc.strerror or exc}; nothing was kept") from None
         raise
     finally:

@@ -63,7 +63,7 @@ def run_one(spec_text: str, *, log: bool = False) -> dict[str, Any]:
 
     from trapctl.metrics import timing_metrics
     from trapctl.runs import build_summary
-    from trapctl.simulate import simulate
+    from trapctl.closedloop import simulate
     from trapctl.spec import Experiment
 
     t0 = time.perf_counter()
