@@ -878,13 +878,15 @@ def sweep(
         from trapctl.spec import format_validation_error
         from trapctl.sweep.model import SweepFile
 
-        stored = SweepStore.stored_document(resume)["sweep"]
+        document = SweepStore.stored_document(resume)
         source = str(resume / SWEEP_FILE)
         try:
-            sweep_def = SweepFile.model_validate(stored)
+            sweep_def = SweepFile.model_validate(document["sweep"])
         except ValidationError as err:
             raise SpecError(format_validation_error(err, source)) from None
-        expansion = expand(sweep_def, dict(sweep_def.base), source)  # type: ignore[arg-type]
+        base_input = document.get("base_input")
+        base_map = base_input if isinstance(base_input, dict) else dict(sweep_def.base)  # type: ignore[arg-type]
+        expansion = expand(sweep_def, base_map, source)
     else:
         raise SpecError("give a sweep file (or --resume DIR)")
     n_workers = workers or usable_cores()

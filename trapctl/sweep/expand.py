@@ -75,6 +75,7 @@ class Expansion:
     controllers: list[str]  # labels, in file order
     runs: list[Run]
     _templates: dict[tuple[int, str], str] = field(repr=False, default_factory=dict)
+    base_input: dict[str, Any] = field(default_factory=dict)  # the base as given: overrides apply to it
 
     def spec_json(self, run: Run) -> str:
         """The canonical resolved spec of ``run`` (what its id hashes)."""
@@ -88,6 +89,10 @@ class Expansion:
         sweep["base"] = self.base
         return {
             "sweep": sweep,
+            # The base as written (before defaults): what the axes were applied to, so that
+            # `--resume DIR` alone expands exactly the same runs (a resolved block can hold
+            # fields, e.g. a preset, that an axis value would conflict with).
+            "base_input": self.base_input,
             "runs": len(self.runs),
             "controllers": self.controllers,
             "axes": self.sweep.axes,
@@ -273,4 +278,5 @@ def expand(sweep: SweepFile, base: dict[str, Any], source: str = "<sweep>") -> E
                     seen[rid] = run
                     runs.append(run)
             index += 1
-    return Expansion(sweep, source, base_resolved, points, [c for c, _ in controllers], runs, templates)
+    return Expansion(sweep, source, base_resolved, points, [c for c, _ in controllers], runs, templates,
+                     base_input=base)
