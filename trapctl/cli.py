@@ -718,6 +718,9 @@ def compare(
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Print only the folder.")] = False,
     fig_format: Annotated[str, _FORMAT_OPTION] = "png",
     dpi: Annotated[float | None, _DPI_OPTION] = None,
+    bound: Annotated[
+        bool, typer.Option("--bound", help="Add gap_to_optimum (ISE / whole-run optimum − 1) to the rows; needs trapctl[mpc].")
+    ] = False,
     wide: Annotated[bool, typer.Option("--wide", help="Show every column of the table, however wide.")] = False,
     columns: Annotated[
         str | None,
@@ -739,6 +742,10 @@ def compare(
     from trapctl.compare import compare_runs, figure_names, run_comparison, select_columns
     from trapctl.errors import SpecError
 
+    if bound:
+        from trapctl.optimum import require_casadi
+
+        require_casadi()
     fig_format, dpi = _figure_options(fig_format, dpi)
     if columns is not None:  # a bad --columns must fail before anything runs or is written
         select_columns([dict.fromkeys(figure_names())], columns, wide)
@@ -769,16 +776,16 @@ def compare(
                 result = run_comparison(
                     experiment, variants, out=out, force=force, figures=plots,
                     progress=lambda v, d, t: bar.update(tasks[v], completed=d, total=t),
-                    fig_format=fig_format, dpi=dpi, tag=tag,
+                    fig_format=fig_format, dpi=dpi, tag=tag, bound=bound,
                 )
         else:
             result = run_comparison(experiment, variants, out=out, force=force, figures=plots,
-                                    fig_format=fig_format, dpi=dpi, tag=tag)
+                                    fig_format=fig_format, dpi=dpi, tag=tag, bound=bound)
         title = f"{experiment.name}: {len(variants)} controllers, ranked by ISE"
     else:
         if set_ or seed is not None:
             raise SpecError("compare: --set and --seed apply to a spec, not to finished runs")
-        result = compare_runs(targets, out=out, force=force, figures=plots, fig_format=fig_format, dpi=dpi)
+        result = compare_runs(targets, out=out, force=force, figures=plots, fig_format=fig_format, dpi=dpi, bound=bound)
         title = f"{len(result.rows)} runs (from their logs), ranked by ISE"
     if quiet:
         typer.echo(str(result.path))
@@ -1181,6 +1188,59 @@ def reproduce(
     console.print(table)
     console.print(f"report: {result.files[-1]}", soft_wrap=True)
     console.print(f"folder: {result.path}", soft_wrap=True)
+
+
+# --- bound (issue 14) -----------------------------------------------------------------------
+
+
+@app.command()
+@_handled
+def bound(
+    spec: Annotated[Path, typer.Argument(help="YAML experiment spec (its controller is ignored).", show_default=False)],
+    set_: Annotated[
+        list[str] | None,
+        typer.Option("--set", "-s", help="Override a field: path.to.field=value (value in YAML); repeatable."),
+    ] = None,
+    kinematic: Annotated[
+        bool,
+        typer.Option("--kinematic", help="pioneer3at specs: the kinematic ZOH optimum (a reference figure, not a bound) instead of the optimum through the velocity loop."),
+    ] = False,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the result as JSON.")] = False,
+) -> None:
+    """The whole-run optimum: the least ISE any command sequence within the limits can reach.
+
+    One NLP over the whole run (CasADi + IPOPT, multiple shooting, the plant's exact discrete
+    model), warm-started from a simulated C2 run; the optimal commands are re-simulated through
+    the plant and that ISE is reported. Needs pip install 'trapctl[mpc]'.
+
+    Example: trapctl bound configs/square.yaml --set robot.model=kinematic
+    """
+    from trapctl.optimum import require_casadi, whole_run_optimum
+    from trapctl.spec import load_spec
+
+    experiment = load_spec(spec, _overrides(None, None, set_))
+    require_casadi()
+    errors = _console(stderr=True)
+    if errors.is_terminal:
+        with errors.status(f"solving the whole-run optimum of {experiment.name} ({experiment.n_samples} samples)"):
+            opt = whole_run_optimum(experiment, model="kinematic" if kinematic else "auto")
+    else:
+        opt = whole_run_optimum(experiment, model="kinematic" if kinematic else "auto")
+    data = {"scenario": experiment.name, **opt.summary(), "label": opt.label, "solve_time_s": opt.solve_time}
+    if as_json:
+        typer.echo(json.dumps(data, indent=2, sort_keys=True, allow_nan=False))
+        return
+    from rich.table import Table
+
+    table = Table(title=f"{experiment.name} · whole-run optimum ({opt.label})", title_justify="left")
+    table.add_column("figure")
+    table.add_column("value", justify="right")
+    table.add_column("unit")
+    units = {"ise": "m²·s", "ise_nlp": "m²·s", "warm_ise": "m²·s", "max_abs_v": "m/s", "max_abs_w": "rad/s", "solve_time_s": "s"}
+    for key, value in data.items():
+        if key not in ("scenario", "label"):
+            table.add_row(key, _fmt(value), units.get(key, ""))
+    _console().print(table)
 
 
 def _usage_line(exc: Any) -> str:
