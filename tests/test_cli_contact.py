@@ -23,7 +23,7 @@ from typer.testing import CliRunner
 from trapctl.cli import app
 from trapctl.compare import run_comparison
 from trapctl.errors import SpecError
-from trapctl.spec import load_spec, parse_spec
+from trapctl.spec import load_spec, parse_spec, union_tags
 
 from conftest import paper_experiment
 
@@ -191,7 +191,7 @@ def test_md_cell_escapes_what_would_break_a_cell() -> None:
 @pytest.mark.parametrize("args, line", [
     (["--set", "duration=abc"], "trapctl: error: --set duration=abc: duration: expected a number"),
     (["--controller", "c9"], "trapctl: error: --controller c9: controller: unknown variant 'c9'; "
-                             "expected one of c1, c2, c3, c4, euler, tanh"),
+                             "expected one of " + ", ".join(union_tags()["controller"][1])),
     (["--seed", "-1"], "trapctl: error: --seed -1: seed: must be greater than or equal to 0"),
     (["--set", "controller.k_bounds=[0.99, 0.95]"],
      "trapctl: error: --set controller.k_bounds=[0.99, 0.95]: controller: k_bounds must be [k_min, k_max] "
@@ -417,3 +417,17 @@ def test_ctrl_c_just_after_the_compare_folder_is_made_leaves_nothing(
         run_comparison(paper_experiment("circle-r2", duration=1.0), ["c1"], out=tmp_path / "cmp", figures=False)
     monkeypatch.undo()
     assert list(tmp_path.iterdir()) == []
+
+
+def test_unknown_key_message_in_every_union_member_with_list_defaults():
+    """The did-you-mean lookup finds the block's model by its tag alone: a member whose other
+    defaults are lists (unhashable) or equal some tag must not crash or mislead it."""
+    from trapctl.errors import SpecError
+    from trapctl.spec import load_spec, union_tags
+
+    for block, (key, tags) in union_tags().items():
+        for tag in tags:
+            with pytest.raises(SpecError, match=r"unknown key") as info:
+                load_spec(ROOT / "configs" / "circle.yaml",
+                          [f"{block}.{key}={tag}", f"{block}.zzz_not_a_field=1"])
+            assert "internal" not in str(info.value)

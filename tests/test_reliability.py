@@ -979,32 +979,44 @@ def run_scenarios(variant: str, count: int, max_duration: float, max_samples: in
 # property in a faster form; c1's NLP makes 1 000 of its experiments cost ~20 s on 2 cores).
 # The second slow test adds more, and longer runs. TRAPCTL_SCENARIOS=N scales it to N short
 # experiments per variant for a soak run (e.g. 100000 overnight).
-PER_VARIANT = max(1000, math.ceil(10_000 / len(VARIANTS)))
+# Issue 14: variants that run a solver over a preview every sample cost far more per experiment
+# (nmpc and ltv-mpc ~0.5 s: IPOPT / OSQP; preview-gn ~30 ms): fixed counts each (default run,
+# the 10 000 split, the second slow test's short and longer runs); the split of the 10 000 is
+# over the other variants only, so their share is unchanged.
+COSTLY = {"nmpc": (8, 40, 60, 2), "ltv-mpc": (8, 40, 60, 2), "preview-gn": (150, 1000, 1000, 10)}
+PER_VARIANT = max(1000, math.ceil(10_000 / len([v for v in VARIANTS if v not in COSTLY])))
 FAST_PER_VARIANT = 150
 SLOW_PER_VARIANT = int(os.environ.get("TRAPCTL_SCENARIOS", "2000"))
 
 
+def _counts(variant: str) -> tuple[int, int, int, int]:
+    return COSTLY.get(variant, (FAST_PER_VARIANT, PER_VARIANT, SLOW_PER_VARIANT, 20))
+
+
 @pytest.mark.parametrize("variant", VARIANTS)
 def test_random_experiments_keep_the_limits_and_stay_finite(variant: str) -> None:
-    report = run_scenarios(variant, FAST_PER_VARIANT, max_duration=3.0, max_samples=60)
-    assert report["experiments"] == FAST_PER_VARIANT
+    count = _counts(variant)[0]
+    report = run_scenarios(variant, count, max_duration=3.0, max_samples=60)
+    assert report["experiments"] == count
     assert report["failures"] == [], "\n".join(report["failures"])
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("variant", VARIANTS)
 def test_10000_random_experiments_keep_the_limits_and_stay_finite(variant: str) -> None:
-    report = run_scenarios(variant, PER_VARIANT, max_duration=3.0, max_samples=60)
-    assert report["experiments"] == PER_VARIANT
+    count = _counts(variant)[1]
+    report = run_scenarios(variant, count, max_duration=3.0, max_samples=60)
+    assert report["experiments"] == count
     assert report["failures"] == [], "\n".join(report["failures"])
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("variant", VARIANTS)
 def test_random_experiments_more_and_longer(variant: str) -> None:
-    report = run_scenarios(variant, SLOW_PER_VARIANT, max_duration=3.0, max_samples=60, seed=SEED + 1)
+    _, _, more, longer_count = _counts(variant)
+    report = run_scenarios(variant, more, max_duration=3.0, max_samples=60, seed=SEED + 1)
     assert report["failures"] == [], "\n".join(report["failures"])
-    longer = run_scenarios(variant, 20, max_duration=60.0, max_samples=600, seed=SEED + 2)
+    longer = run_scenarios(variant, longer_count, max_duration=60.0, max_samples=600, seed=SEED + 2)
     assert longer["failures"] == [], "\n".join(longer["failures"])
 
 

@@ -377,14 +377,20 @@ def validate(
 
 @app.command()
 @_handled
-def schema() -> None:
+def schema(
+    sweep: Annotated[bool, typer.Option("--sweep", help="Print the sweep file's schema instead (trapctl sweep).")] = False,
+) -> None:
     """Print the JSON Schema of the experiment spec (for editors' YAML language servers).
 
     Example: trapctl schema > trapctl.schema.json
+    Example: trapctl schema --sweep > trapctl-sweep.schema.json
     """
-    from trapctl.spec import Experiment
+    if sweep:
+        from trapctl.sweep.model import SweepFile as Model
+    else:
+        from trapctl.spec import Experiment as Model
 
-    doc = {"$schema": "https://json-schema.org/draft/2020-12/schema", **Experiment.model_json_schema()}
+    doc = {"$schema": "https://json-schema.org/draft/2020-12/schema", **Model.model_json_schema()}
     typer.echo(json.dumps(doc, indent=2))
 
 
@@ -712,6 +718,9 @@ def compare(
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Print only the folder.")] = False,
     fig_format: Annotated[str, _FORMAT_OPTION] = "png",
     dpi: Annotated[float | None, _DPI_OPTION] = None,
+    bound: Annotated[
+        bool, typer.Option("--bound", help="Add gap_to_optimum (ISE / whole-run optimum − 1) to the rows; needs trapctl[mpc].")
+    ] = False,
     wide: Annotated[bool, typer.Option("--wide", help="Show every column of the table, however wide.")] = False,
     columns: Annotated[
         str | None,
@@ -733,6 +742,10 @@ def compare(
     from trapctl.compare import compare_runs, figure_names, run_comparison, select_columns
     from trapctl.errors import SpecError
 
+    if bound:
+        from trapctl.optimum import require_casadi
+
+        require_casadi()
     fig_format, dpi = _figure_options(fig_format, dpi)
     if columns is not None:  # a bad --columns must fail before anything runs or is written
         select_columns([dict.fromkeys(figure_names())], columns, wide)
@@ -763,16 +776,16 @@ def compare(
                 result = run_comparison(
                     experiment, variants, out=out, force=force, figures=plots,
                     progress=lambda v, d, t: bar.update(tasks[v], completed=d, total=t),
-                    fig_format=fig_format, dpi=dpi, tag=tag,
+                    fig_format=fig_format, dpi=dpi, tag=tag, bound=bound,
                 )
         else:
             result = run_comparison(experiment, variants, out=out, force=force, figures=plots,
-                                    fig_format=fig_format, dpi=dpi, tag=tag)
+                                    fig_format=fig_format, dpi=dpi, tag=tag, bound=bound)
         title = f"{experiment.name}: {len(variants)} controllers, ranked by ISE"
     else:
         if set_ or seed is not None:
             raise SpecError("compare: --set and --seed apply to a spec, not to finished runs")
-        result = compare_runs(targets, out=out, force=force, figures=plots, fig_format=fig_format, dpi=dpi)
+        result = compare_runs(targets, out=out, force=force, figures=plots, fig_format=fig_format, dpi=dpi, bound=bound)
         title = f"{len(result.rows)} runs (from their logs), ranked by ISE"
     if quiet:
         typer.echo(str(result.path))
@@ -806,6 +819,165 @@ def plot(
     trace = next(iter(load_runs([run_dir]).values()))
     for path in plot_run(trace, out or run_dir, fmt=fig_format, dpi=dpi):
         typer.echo(str(path))
+
+
+# --- sweep ------------------------------------------------------------------------------
+
+
+@app.command()
+@_handled
+def sweep(
+    sweep_file: Annotated[
+        Path | None,
+        typer.Argument(help="YAML sweep file (optional with --resume: the folder's own sweep.yaml).", show_default=False),
+    ] = None,
+    out: Annotated[
+        Path | None,
+        typer.Option("--out", "-o", help="Sweep folder to create \\[default: sweeps/<UTC time>-<name>]."),
+    ] = None,
+    executor: Annotated[str, typer.Option("--executor", "-e", help="local (process pool) or ray.")] = "local",
+    workers: Annotated[
+        int | None, typer.Option("--workers", "-w", help="Worker processes \\[default: the usable cores].")
+    ] = None,
+    address: Annotated[
+        str | None,
+        typer.Option("--address", help="Ray cluster to join: auto, or ray://host:port \\[default: a local Ray].")
+    ] = None,
+    resume: Annotated[
+        Path | None, typer.Option("--resume", help="Continue the sweep in this folder (done runs are skipped).")
+    ] = None,
+    log: Annotated[bool, typer.Option("--log", help="Also write each run's MCAP log (logs/<run id>.mcap).")] = False,
+    dry_run: Annotated[
+        bool, typer.Option("--dry-run", help="Print the runs, a time estimate and the first points; write nothing.")
+    ] = False,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar; print only the folder.")] = False,
+) -> None:
+    """Run a grid, random or Monte Carlo study: many runs from one sweep file, with statistics.
+
+    Writes a sweep folder as it goes: sweep.yaml, one record per run (runs/), results.csv
+    (one row per run, sorted by run id), timing.jsonl, and at the end stats.csv, figures and
+    report.md. Exit code 1 if any run failed (its row has status error), 130 on Ctrl-C (every
+    finished run is kept: continue with --resume).
+
+    Example: trapctl sweep configs/sweeps/speed-limits.yaml
+    Example: trapctl sweep configs/sweeps/noise.yaml --executor ray --address auto
+    """
+    from trapctl.errors import SpecError
+    from trapctl.sweep.executors import EXECUTORS, usable_cores
+    from trapctl.sweep.expand import expand, load_sweep
+    from trapctl.sweep.runner import calibrate, run_sweep
+    from trapctl.sweep.store import SWEEP_FILE, SweepStore, default_folder
+
+    if executor not in EXECUTORS:
+        raise SpecError(f"--executor {executor!r}: expected one of {', '.join(EXECUTORS)}")
+    if workers is not None and workers < 1:
+        raise SpecError("--workers: must be at least 1")
+    if address is not None and executor != "ray":
+        raise SpecError("--address: only with --executor ray")
+    if resume is not None and out is not None:
+        raise SpecError("--resume DIR continues in DIR; do not also give --out")
+    if sweep_file is not None:
+        sweep_def, base = load_sweep(sweep_file)
+        expansion = expand(sweep_def, base, str(sweep_file))
+    elif resume is not None:
+        from pydantic import ValidationError
+
+        from trapctl.spec import format_validation_error
+        from trapctl.sweep.model import SweepFile
+
+        document = SweepStore.stored_document(resume)
+        source = str(resume / SWEEP_FILE)
+        try:
+            sweep_def = SweepFile.model_validate(document["sweep"])
+        except ValidationError as err:
+            raise SpecError(format_validation_error(err, source)) from None
+        base_input = document.get("base_input")
+        base_map = base_input if isinstance(base_input, dict) else dict(sweep_def.base)  # type: ignore[arg-type]
+        expansion = expand(sweep_def, base_map, source)
+    else:
+        raise SpecError("give a sweep file (or --resume DIR)")
+    n_workers = workers or usable_cores()
+    name = expansion.sweep.name
+    if dry_run:
+        per_run = calibrate(expansion)
+        slots = n_workers
+        estimate = per_run * len(expansion.runs) / slots
+        typer.echo(f"{name}: {len(expansion.runs)} runs = {len(expansion.points)} points × "
+                   f"{len(expansion.controllers)} controllers ({', '.join(expansion.controllers)}) × "
+                   f"{expansion.sweep.seeds} {'seed' if expansion.sweep.seeds == 1 else 'seeds'}")
+        typer.echo(f"calibration: {per_run * 1e3:.1f} ms per run in a warm process; estimate "
+                   f"{_duration(estimate)} on {slots} worker(s) (plus a few seconds of start-up)")
+        for point in expansion.points[:5]:
+            typer.echo(f"  point {point.index}: {point.label() or '(the base)'}")
+        if len(expansion.points) > 5:
+            typer.echo(f"  … {len(expansion.points) - 5} more points")
+        return
+    target = resume if resume is not None else (out or default_folder(name))
+    total = len(expansion.runs)
+    errors = _console(stderr=True)
+    try:
+        if errors.is_terminal and not quiet:
+            result = _sweep_with_bar(run_sweep, expansion, target, errors, executor=executor,
+                                     workers=n_workers, address=address, resume=resume is not None, log=log)
+        else:
+            result = run_sweep(expansion, target, executor=executor, workers=n_workers, address=address,
+                               resume=resume is not None, log=log)
+    except KeyboardInterrupt as exc:
+        if not (target / SWEEP_FILE).is_file():
+            raise
+        terminated = isinstance(exc, _Terminated)
+        _err(f"{'terminated' if terminated else 'interrupted'}: the finished runs are kept in {target}; "
+             f"continue with `trapctl sweep --resume {target}`")
+        raise typer.Exit(EXIT_TERMINATED if terminated else EXIT_INTERRUPTED) from None
+    if quiet:
+        typer.echo(str(result.path))
+    else:
+        console = _console()
+        skipped = f" ({result.skipped} already done)" if result.skipped else ""
+        console.print(f"{name}: {result.total} runs{skipped}, {result.ran} run now in "
+                      f"{_duration(result.wall_s)}; {result.failed} failed")
+        for path in result.files:
+            console.print(f"  {path}", soft_wrap=True)
+        console.print(f"sweep folder: {result.path}", soft_wrap=True)
+    if result.failed:
+        _err(f"error: {result.failed} of {total} runs failed (status error in "
+             f"{result.path / 'results.csv'})")
+        raise typer.Exit(EXIT_FAILED)
+
+
+def _duration(seconds: float) -> str:
+    if seconds < 120:
+        return f"{seconds:.1f} s"
+    if seconds < 7200:
+        return f"{seconds / 60:.1f} min"
+    return f"{seconds / 3600:.1f} h"
+
+
+def _sweep_with_bar(run_sweep: Callable[..., Any], expansion: Any, target: Path, errors: Console,
+                    **kwargs: Any) -> Any:
+    import time
+
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    state = {"t0": time.perf_counter(), "first": None}
+
+    with Progress(
+        TextColumn(f"sweep {expansion.sweep.name}"), BarColumn(), MofNCompleteColumn(),
+        TextColumn("[red]{task.fields[failed]} failed[/red]"), TextColumn("{task.fields[rate]}"),
+        TextColumn("ETA"), TimeRemainingColumn(), console=errors, transient=True,
+    ) as bar:
+        task = bar.add_task("sweep", total=len(expansion.runs), failed=0, rate="")
+
+        def progress(done: int, failed: int, total: int) -> None:
+            if state["first"] is None:
+                state["first"] = done  # runs skipped by --resume do not count in the rate
+                state["t0"] = time.perf_counter()
+            elapsed = time.perf_counter() - state["t0"]
+            ran = done - state["first"]
+            rate = f"{ran / elapsed:.1f} runs/s" if ran and elapsed > 0 else ""
+            bar.update(task, completed=done, total=total, failed=failed, rate=rate)
+
+        return run_sweep(expansion, target, progress=progress, **kwargs)
 
 
 # --- live view and layout (issue 13) ------------------------------------------------------
@@ -1016,6 +1188,59 @@ def reproduce(
     console.print(table)
     console.print(f"report: {result.files[-1]}", soft_wrap=True)
     console.print(f"folder: {result.path}", soft_wrap=True)
+
+
+# --- bound (issue 14) -----------------------------------------------------------------------
+
+
+@app.command()
+@_handled
+def bound(
+    spec: Annotated[Path, typer.Argument(help="YAML experiment spec (its controller is ignored).", show_default=False)],
+    set_: Annotated[
+        list[str] | None,
+        typer.Option("--set", "-s", help="Override a field: path.to.field=value (value in YAML); repeatable."),
+    ] = None,
+    kinematic: Annotated[
+        bool,
+        typer.Option("--kinematic", help="pioneer3at specs: the kinematic ZOH optimum (a reference figure, not a bound) instead of the optimum through the velocity loop."),
+    ] = False,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the result as JSON.")] = False,
+) -> None:
+    """The whole-run optimum: the least ISE any command sequence within the limits can reach.
+
+    One NLP over the whole run (CasADi + IPOPT, multiple shooting, the plant's exact discrete
+    model), warm-started from a simulated C2 run; the optimal commands are re-simulated through
+    the plant and that ISE is reported. Needs pip install 'trapctl[mpc]'.
+
+    Example: trapctl bound configs/square.yaml --set robot.model=kinematic
+    """
+    from trapctl.optimum import require_casadi, whole_run_optimum
+    from trapctl.spec import load_spec
+
+    experiment = load_spec(spec, _overrides(None, None, set_))
+    require_casadi()
+    errors = _console(stderr=True)
+    if errors.is_terminal:
+        with errors.status(f"solving the whole-run optimum of {experiment.name} ({experiment.n_samples} samples)"):
+            opt = whole_run_optimum(experiment, model="kinematic" if kinematic else "auto")
+    else:
+        opt = whole_run_optimum(experiment, model="kinematic" if kinematic else "auto")
+    data = {"scenario": experiment.name, **opt.summary(), "label": opt.label, "solve_time_s": opt.solve_time}
+    if as_json:
+        typer.echo(json.dumps(data, indent=2, sort_keys=True, allow_nan=False))
+        return
+    from rich.table import Table
+
+    table = Table(title=f"{experiment.name} · whole-run optimum ({opt.label})", title_justify="left")
+    table.add_column("figure")
+    table.add_column("value", justify="right")
+    table.add_column("unit")
+    units = {"ise": "m²·s", "ise_nlp": "m²·s", "warm_ise": "m²·s", "max_abs_v": "m/s", "max_abs_w": "rad/s", "solve_time_s": "s"}
+    for key, value in data.items():
+        if key not in ("scenario", "label"):
+            table.add_row(key, _fmt(value), units.get(key, ""))
+    _console().print(table)
 
 
 def _usage_line(exc: Any) -> str:

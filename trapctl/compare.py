@@ -303,11 +303,14 @@ def run_comparison(
     fig_format: str = "png",
     dpi: float | None = None,
     tag: str = "",
+    bound: bool = False,
 ) -> Comparison:
     """Run every controller in ``variants`` on ``experiment``'s scenario and write the compare folder.
 
     ``progress(variant, done, total)`` reports each controller's simulation. ``fig_format``
     (png, svg, pdf) and ``dpi`` are the figures'; ``tag`` ends an automatic folder name.
+    ``bound``: add ``gap_to_optimum`` (ISE / whole-run optimum − 1) to every row
+    (:mod:`trapctl.optimum`).
     """
     from trapctl.runs import lock_partial, run_experiment
 
@@ -327,7 +330,7 @@ def run_comparison(
                 traces[v] = res.trace
             meta = {"scenario": experiment.name, "source": "spec", "controllers": list(variants)}
             return _finish(tmp, final, force, traces, f"Comparison: {experiment.name}", meta, figures,
-                           fig_format, dpi)
+                           fig_format, dpi, bound)
     except BaseException:
         if made.get("tmp") is not None:
             shutil.rmtree(made["tmp"], ignore_errors=True)
@@ -337,13 +340,25 @@ def run_comparison(
 def _finish(
     tmp: Path, final: Path, force: bool, traces: dict[str, Trace], title: str,
     meta: dict[str, Any], figures: bool, fig_format: str = "png", dpi: float | None = None,
+    bound: bool = False,
 ) -> Comparison:
     """Write the table, compare.mcap and figures into ``tmp``, then move it to ``final``."""
     rows = comparison_rows(traces)
+    opt = None
+    if bound:  # issue 14: the gap to the whole-run optimum, one NLP per scenario (cached)
+        from trapctl.optimum import add_gap_to_optimum, cached_optimum
+
+        opt = cached_optimum(next(iter(traces.values())).experiment)
+        add_gap_to_optimum(rows, opt)
+        meta = {**meta, "optimum": opt.summary()}
     files = _write_tables(tmp, rows, title, meta)
     files.append(_write_log(tmp, traces))
     if figures:
         files += _figures(tmp, traces, fig_format, dpi)
+        if opt is not None:
+            from trapctl.optimum import plot_optimum_path
+
+            files.append(plot_optimum_path(traces, opt, tmp / f"optimum_path.{fig_format}", dpi=dpi))
     _place(tmp, final, force)
     files = [final / f.relative_to(tmp) for f in files]
     return Comparison(rows=rows, traces=traces, path=final, files=files)
@@ -389,6 +404,7 @@ def compare_runs(
     figures: bool = True,
     fig_format: str = "png",
     dpi: float | None = None,
+    bound: bool = False,
 ) -> Comparison:
     """The comparison of finished runs, from their logs; refuses different scenarios unless ``force``."""
     if len(run_dirs) < 1:
@@ -409,7 +425,7 @@ def compare_runs(
         final, tmp = _new_folder(out, root, name, force, made)
         meta = {"scenario": name, "source": "logs", "runs": [str(Path(d)) for d in run_dirs]}
         return _finish(tmp, final, force, traces, f"Comparison: {name} (from logs)", meta, figures,
-                       fig_format, dpi)
+                       fig_format, dpi, bound)
     except BaseException:
         if made.get("tmp") is not None:
             shutil.rmtree(made["tmp"], ignore_errors=True)
