@@ -139,14 +139,27 @@ def override_tag(overrides: Sequence[str | tuple[str, str]]) -> str:
 
 
 def spec_yaml(experiment: Experiment) -> str:
-    """The resolved spec as YAML (every default filled in), readable by ``load_spec``."""
-    import yaml
+    """The resolved spec as YAML (every default filled in), readable by ``load_spec``.
 
-    # libyaml's emitter when present (4x faster for 70 000 waypoints); it writes the same bytes
-    # as the pure-Python one for every spec (tests/test_safety.py checks), so a run folder does
-    # not depend on which one the machine has.
-    dumper = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
-    return yaml.dump(experiment.model_dump(mode="json"), Dumper=dumper, sort_keys=False)
+    Remembered for the last few specs: a run writes it twice (spec.yaml and the log's
+    attachment), and PyYAML's dump is a few ms, a tenth of a short run's log."""
+    key = experiment.model_dump_json()
+    text = _SPEC_YAML.get(key)
+    if text is None:
+        import yaml
+
+        # libyaml's emitter when present (4x faster for 70 000 waypoints); it writes the same
+        # bytes as the pure-Python one for every spec (tests/test_safety.py checks), so a run
+        # folder does not depend on which one the machine has.
+        dumper = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
+        text = yaml.dump(experiment.model_dump(mode="json"), Dumper=dumper, sort_keys=False)
+        if len(_SPEC_YAML) >= 16:
+            _SPEC_YAML.clear()
+        _SPEC_YAML[key] = text
+    return text
+
+
+_SPEC_YAML: dict[str, str] = {}  # spec_yaml's memory: the spec as JSON -> its YAML text
 
 
 def build_summary(trace: Trace) -> dict[str, Any]:
