@@ -554,15 +554,15 @@ def test_the_specs_that_validated_and_then_crashed(tmp_path: Path, text: str, fi
 
 
 def test_the_longest_duration_the_log_can_time_runs(tmp_path: Path) -> None:
-    """The edge of the duration bound runs: 9 samples of 10^9 s, log times near 2^63 ns."""
+    """The edge of the duration bound runs: 4 samples of 10^9 s, log times near 2^32 s."""
     from trapctl.mcaplog import log_info
     from trapctl.runs import run_experiment
     from trapctl.spec import parse_spec
 
-    exp = parse_spec({"duration": 9e9, "sample_time": 1e9, "robot": {"model": "kinematic"}})
+    exp = parse_spec({"duration": 4.2e9, "sample_time": 1e9, "robot": {"model": "kinematic"}})
     res = run_experiment(exp, out=tmp_path / "o")
     info = log_info(res.path / "run.mcap")
-    assert info["end_ns"] == 9 * 10**18 < 2**63
+    assert info["end_ns"] == 4 * 10**18 and info["end_ns"] // 10**9 < 2**32
 
 
 # --- the property: whatever validates, runs ------------------------------------------------------

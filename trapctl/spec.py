@@ -535,7 +535,7 @@ Robot = Annotated[Union[KinematicRobot, Pioneer3ATRobot], Field(discriminator="m
 
 # --- experiment ----------------------------------------------------------------------------
 
-MAX_DURATION = 9e9  # s: log times are integer nanoseconds below 2**63 (~9.22e9 s)
+MAX_DURATION = 4.2e9  # s: log timestamps are (32-bit seconds, nanoseconds): below 2**32 s
 NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$"
 MAX_SAMPLES = 10_000_000
 
@@ -550,7 +550,7 @@ class Experiment(_Model):
         0.1, description="T0, s (>= 1 µs: the log times samples in whole nanoseconds)"
     )
     duration: _bounded(0.0, MAX_DURATION, gt=True) = Field(  # type: ignore[valid-type]
-        90.0, description="simulated time, s (>= sample_time; <= 9e9 s, the log's nanosecond clock)"
+        90.0, description="simulated time, s (>= sample_time; <= 4.2e9 s, the log's 32-bit seconds)"
     )
     limits: Limits = Field(default_factory=Limits)
     trajectory: Trajectory = Field(default_factory=CircleTrajectory)
