@@ -2,9 +2,13 @@
 failing runs, resume (after deleted records and after a real SIGINT), statistics against the
 raw rows, the report and figures (issue 11).
 
-One small sweep (pioneer3at, 3 s runs with odometry noise, 24 runs of which 8 fail by
-construction: a velocity-loop inertia of 1e-300 overflows the plant) is run once per executor;
-Ray starts once for the module.
+One small sweep (pioneer3at, 3 s runs with odometry noise, 24 runs of which 8 fail) is run
+once per executor; Ray starts once for the module. The 8 failures are real: the `ltv-mpc` runs
+need OSQP, which this module hides from every worker process (a package on PYTHONPATH that
+refuses to import), as on a cluster node where the `mpc` extra is missing. Validation in the
+driver never imports the solver, so the sweep starts and those runs fail in their workers.
+(Specs that validate but crash the closed loop no longer exist to build failures from: issue
+15 made validation refuse them.)
 """
 
 from __future__ import annotations
@@ -31,7 +35,6 @@ from trapctl.sweep.runner import run_sweep
 from trapctl.sweep.stats import METRICS
 
 P3DX = [0.5338, 0.2168, -0.0134, 0.9560, -0.0843, 1.0590]
-BAD = [1e-300, 0.2168, -0.0134, 0.9560, -0.0843, 1.0590]  # 1/θ1 overflows: math domain error
 SWEEP: dict[str, Any] = {
     "name": "tiny",
     "base": {
@@ -40,18 +43,38 @@ SWEEP: dict[str, Any] = {
         "trajectory": {"type": "circle", "radius": 1.5, "speed": 0.3},
         "robot": {"model": "pioneer3at", "substeps": 4, "noise": {"position_std": 0.01, "heading_std": 0.01}},
     },
-    "controllers": ["c1", "c2"],
-    "grid": {"robot.dynamics": [P3DX, [0.6, 0.2168, -0.0134, 0.9560, -0.0843, 1.0590], BAD],
+    "controllers": ["c1", "c2", "ltv-mpc"],
+    "grid": {"robot.dynamics": [P3DX, [0.6, 0.2168, -0.0134, 0.9560, -0.0843, 1.0590]],
              "limits.w_max": [0.3, 0.5]},
     "seeds": 2,
     "seed": 5,
 }
-TOTAL = 3 * 2 * 2 * 2
-FAILING = 1 * 2 * 2 * 2
+TOTAL = 2 * 2 * 3 * 2  # dynamics × w_max × controllers × seeds
+FAILING = 2 * 2 * 1 * 2  # the ltv-mpc runs
 
 
 def trapctl(*args: str, **kwargs: Any) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, "-m", "trapctl", *args], capture_output=True, text=True, **kwargs)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def workers_without_osqp(tmp_path_factory: pytest.TempPathFactory) -> Any:
+    """Every process started from here on (CLI subprocesses, spawned pool workers, Ray's
+    workers) finds an `osqp` that refuses to import. Spawned pool workers take this process's
+    sys.path rather than PYTHONPATH, so the folder goes first on both while the module runs;
+    nothing in this process imports osqp meanwhile (the ltv-mpc runs happen in workers)."""
+    hide = tmp_path_factory.mktemp("no-osqp")
+    (hide / "osqp").mkdir()
+    (hide / "osqp" / "__init__.py").write_text('raise ImportError("osqp is not installed on this worker")\n')
+    before = os.environ.get("PYTHONPATH")
+    os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (str(hide), before) if p)
+    sys.path.insert(0, str(hide))
+    yield hide
+    sys.path.remove(str(hide))
+    if before is None:
+        os.environ.pop("PYTHONPATH", None)
+    else:
+        os.environ["PYTHONPATH"] = before
 
 
 @pytest.fixture(scope="module")
@@ -75,7 +98,7 @@ def reference(sweep_file: Path, tmp_path_factory: pytest.TempPathFactory) -> tup
 
 
 @pytest.fixture(scope="module")
-def ray_instance() -> Any:
+def ray_instance(workers_without_osqp: Path) -> Any:
     ray = pytest.importorskip("ray")
     ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False)
     yield ray
@@ -98,7 +121,7 @@ def test_every_run_is_recorded_and_failures_are_rows(reference: tuple[Path, Any]
     assert [r["run_id"] for r in rows] == sorted(r["run_id"] for r in rows)
     bad = [r for r in rows if r["status"] == "error"]
     assert len(bad) == FAILING
-    assert all(yaml.safe_load(r["robot.dynamics"])[0] == 1e-300 for r in bad)
+    assert all(r["controller"] == "ltv-mpc" and "OSQP" in r["error"] for r in bad)
     assert all(r["error"] and "\n" not in r["error"] and r["ise"] == "" for r in bad)
     good = [r for r in rows if r["status"] == "ok"]
     assert all(float(r["ise"]) > 0 and r["error"] == "" for r in good)
