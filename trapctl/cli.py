@@ -851,6 +851,10 @@ def sweep(
         bool, typer.Option("--dry-run", help="Print the runs, a time estimate and the first points; write nothing.")
     ] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar; print only the folder.")] = False,
+    bound: Annotated[
+        bool, typer.Option("--bound", help="Also solve each scenario's whole-run optimum once and add gap_to_optimum "
+                           "(ISE / optimum − 1) to the tables; needs trapctl[mpc].")
+    ] = False,
 ) -> None:
     """Run a grid, random or Monte Carlo study: many runs from one sweep file, with statistics.
 
@@ -876,6 +880,10 @@ def sweep(
         raise SpecError("--address: only with --executor ray")
     if resume is not None and out is not None:
         raise SpecError("--resume DIR continues in DIR; do not also give --out")
+    if bound:
+        from trapctl.optimum import require_casadi
+
+        require_casadi()
     if sweep_file is not None:
         sweep_def, base = load_sweep(sweep_file)
         expansion = expand(sweep_def, base, str(sweep_file))
@@ -918,10 +926,11 @@ def sweep(
     try:
         if errors.is_terminal and not quiet:
             result = _sweep_with_bar(run_sweep, expansion, target, errors, executor=executor,
-                                     workers=n_workers, address=address, resume=resume is not None, log=log)
+                                     workers=n_workers, address=address, resume=resume is not None, log=log,
+                                     bound=bound)
         else:
             result = run_sweep(expansion, target, executor=executor, workers=n_workers, address=address,
-                               resume=resume is not None, log=log)
+                               resume=resume is not None, log=log, bound=bound)
     except KeyboardInterrupt as exc:
         if not (target / SWEEP_FILE).is_file():
             raise

@@ -54,6 +54,8 @@ __all__ = [
     "Optimum",
     "whole_run_optimum",
     "cached_optimum",
+    "scenario_key",
+    "scenario_experiment",
     "resimulate",
     "optimum_model",
     "require_casadi",
@@ -412,14 +414,36 @@ def whole_run_optimum(
 _CACHE: dict[str, Optimum] = {}
 
 
-def cached_optimum(experiment: Experiment, model: ModelChoice = "auto") -> Optimum:
-    """:func:`whole_run_optimum`, computed once per scenario (everything but controller and name)."""
-    data = experiment.model_dump(mode="json")
-    data.pop("controller")
+def scenario_key(experiment: Experiment, model: ModelChoice = "auto") -> str:
+    """What the optimum of ``experiment`` depends on, as canonical JSON: runs with equal keys
+    share one optimum.
+
+    That is the spec the NLP and its warm start are built from (:func:`_model_experiment`)
+    without its name and seed, plus the model. The controller is not in it (the warm start's
+    is), nor the seed, nor odometry noise: noise only disturbs the pose a controller *sees*
+    (ISE is of the true pose), and the command delay is a whole number of samples, so the
+    optimum is the same for every seed, and it bounds every seed's ISE, noisy runs included.
+    For a pioneer3at spec asked for its kinematic figure, the whole robot block reduces to the
+    start pose.
+    """
+    name = optimum_model(experiment, model)
+    data = _model_experiment(experiment, name, "c2").model_dump(mode="json")
     data.pop("name")
-    key = json.dumps({"scenario": data, "model": optimum_model(experiment, model)}, sort_keys=True)
+    data.pop("seed")
+    return json.dumps({"scenario": data, "model": name}, sort_keys=True, separators=(",", ":"))
+
+
+def scenario_experiment(experiment: Experiment) -> Experiment:
+    """``experiment`` with what :func:`scenario_key` leaves out fixed (name ``optimum``, seed 0),
+    so that the optimum solved from it is a function of the key alone."""
+    return experiment.model_copy(update={"name": "optimum", "seed": 0})
+
+
+def cached_optimum(experiment: Experiment, model: ModelChoice = "auto") -> Optimum:
+    """:func:`whole_run_optimum`, computed once per scenario (:func:`scenario_key`)."""
+    key = scenario_key(experiment, model)
     if key not in _CACHE:
-        _CACHE[key] = whole_run_optimum(experiment, model=model)
+        _CACHE[key] = whole_run_optimum(scenario_experiment(experiment), model=model)
     return _CACHE[key]
 
 

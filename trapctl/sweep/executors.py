@@ -102,10 +102,16 @@ def _mcap_bytes(trace: Any, summary: dict[str, Any]) -> bytes:
 
 
 def run_batch(tasks: list[Task], log: bool = False) -> list[dict[str, Any]]:
-    """Run a batch of tasks in this process; one result per task, ``run_id`` added."""
+    """Run a batch of tasks in this process; one result per task, ``run_id`` added. A task
+    whose id starts with ``optimum-`` solves that scenario's whole-run optimum instead."""
     results = []
     for rid, spec_text in tasks:
-        result = run_one(spec_text, log=log)
+        if rid.startswith("optimum-"):  # a scenario's whole-run optimum (--bound, trapctl.sweep.bound)
+            from trapctl.sweep.bound import optimum_one
+
+            result = optimum_one(spec_text)
+        else:
+            result = run_one(spec_text, log=log)
         result["run_id"] = rid
         results.append(result)
     return results

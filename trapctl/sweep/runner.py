@@ -6,6 +6,7 @@
 
 from __future__ import annotations
 
+import itertools
 import time
 from collections.abc import Callable
 from contextlib import closing
@@ -59,8 +60,13 @@ def run_sweep(
     log: bool = False,
     analyse: bool = True,
     progress: Progress | None = None,
+    bound: bool = False,
 ) -> SweepResult:
     """Run every run of ``expansion`` not yet done in ``out``, writing as results arrive.
+
+    ``bound``: also solve each scenario's whole-run optimum once, in the workers (needs
+    ``trapctl[mpc]``), and add ``gap_to_optimum`` and the optimum's columns to the tables
+    (:mod:`trapctl.sweep.bound`). A folder that already holds optima keeps them in its tables.
 
     On any interruption (Ctrl-C included) the finished runs stay and results.csv is rebuilt
     from them before the exception goes on; ``resume=True`` continues from there.
@@ -76,15 +82,19 @@ def run_sweep(
 
     from trapctl.sweep.executors import ray_session
 
+    if bound:  # before anything is written: a missing extra is one line, exit 2
+        from trapctl.optimum import require_casadi
+
+        require_casadi()
     # Join (or start) Ray first: an unreachable cluster leaves nothing on disk.
     with ray_session(address, workers or usable_cores()) if executor == "ray" else nullcontext():
         return _run(expansion, out, executor=executor, workers=workers, address=address, resume=resume,
-                    log=log, analyse=analyse, progress=progress)
+                    log=log, analyse=analyse, progress=progress, bound=bound)
 
 
 def _run(
     expansion: Expansion, out: str | Path, *, executor: str, workers: int | None, address: str | None,
-    resume: bool, log: bool, analyse: bool, progress: Progress | None,
+    resume: bool, log: bool, analyse: bool, progress: Progress | None, bound: bool = False,
 ) -> SweepResult:
     t0 = time.perf_counter()
     document = expansion.document()
@@ -99,15 +109,32 @@ def _run(
     complete = False
     if progress is not None:
         progress(skipped, 0, total)
+    if resume and not bound:
+        from trapctl.sweep.store import OPTIMA_DIR
+
+        bound = (store.path / OPTIMA_DIR).is_dir()  # a sweep started with --bound keeps its columns
+    optima: dict[str, str] | None = None
+    opt_todo: dict[str, str] = {}
+    if bound:
+        from trapctl.sweep.bound import plan_optima
+
+        opt_tasks, optima = plan_optima(expansion)
+        have = store.done_optima()
+        opt_todo = {oid: text for oid, text in opt_tasks.items() if oid not in have}
     tasks = ((rid, expansion.spec_json(run)) for rid, run in todo.items())
+    # Each optimum is a batch of its own, first: one solve costs many runs.
+    work = itertools.chain(([task] for task in opt_todo.items()), batches(tasks, batch_size(len(todo), n_workers)))
     try:
-        if todo:
-            stream = execute(
-                batches(tasks, batch_size(len(todo), n_workers)),
-                executor=executor, workers=n_workers, address=address, log=log,
-            )
+        if todo or opt_todo:
+            stream = execute(work, executor=executor, workers=n_workers, address=address, log=log)
             with closing(stream):
                 for results in stream:
+                    solved = [r for r in results if r["run_id"].startswith("optimum-")]
+                    if solved:
+                        store.write_optima(solved)
+                        results = [r for r in results if not r["run_id"].startswith("optimum-")]
+                        if not results:
+                            continue
                     store.write_results(todo, results)
                     finished += len(results)
                     failed += sum(r["status"] != "ok" for r in results)
@@ -116,7 +143,7 @@ def _run(
         complete = True
     finally:
         # Also on Ctrl-C: the table shows every finished run.
-        _, rows = store.write_table(expansion)
+        _, rows = store.write_table(expansion, optima)
     failed_total = sum(1 for r in rows if r["status"] != "ok")
     files: list[Path] = []
     if complete and analyse:

@@ -41,7 +41,13 @@ __all__ = [
 METRICS = ("ise", "iae", "rmse", "steady_state_max_error", "clipped_samples", "infeasible_samples")
 PLOTTED = ("ise", "rmse", "steady_state_max_error", "clipped_samples")
 UNITS = {"ise": "m²·s", "iae": "m·s", "rmse": "m", "steady_state_max_error": "m",
-         "clipped_samples": "samples", "infeasible_samples": "samples"}
+         "clipped_samples": "samples", "infeasible_samples": "samples", "gap_to_optimum": "ISE / optimum − 1"}
+GAP = "gap_to_optimum"  # with --bound (trapctl.sweep.bound): in the point statistics and the report
+
+
+def _metrics(rows: list[dict[str, Any]]) -> tuple[str, ...]:
+    """:data:`METRICS`, and the gap to the optimum when the rows carry it (``--bound``)."""
+    return METRICS + ((GAP,) if any(GAP in r for r in rows) else ())
 STATS_FILE = "stats.csv"
 REPORT_FILE = "report.md"
 FIGURES_DIR = "figures"
@@ -83,8 +89,9 @@ def point_stats(rows: list[dict[str, Any]], controllers: list[str]) -> list[dict
         groups[(r["point"], r["controller"])].append(r)
     order = {c: i for i, c in enumerate(controllers)}
     out = []
+    metrics = _metrics(rows)
     for (point, ctrl) in sorted(groups, key=lambda k: (k[0], order.get(k[1], 1 << 30), k[1])):
-        for metric in METRICS:
+        for metric in metrics:
             vals = [v for v in (_num(r.get(metric)) for r in groups[(point, ctrl)]) if v is not None]
             out.append({"kind": "point", "point": point, "controller": ctrl, "baseline": None,
                         "metric": metric, **mean_ci(vals), "win_rate": None})
@@ -537,14 +544,15 @@ def report_text(folder: Path, expansion: Expansion, rows: list[dict[str, Any]],
     lines += ["## Ranking over the whole sweep", "",
               "Mean over every point and seed (ok runs), with the 95 % t interval of that mean "
               "(the spread of the points dominates it: read the paired comparisons for verdicts).", ""]
-    head = ["controller", "runs"] + [f"{m} ({UNITS[m]})" for m in METRICS]
+    metrics = _metrics(rows)
+    head = ["controller", "runs"] + [f"{m} ({UNITS[m]})" for m in metrics]
     lines += ["| " + " | ".join(head) + " |", "|---|" + "---:|" * (len(head) - 1)]
     ranking = []
     for ctrl in expansion.controllers:
         rs = [r for r in ok if r["controller"] == ctrl]
         cells = []
         ise_mean = math.inf
-        for m in METRICS:
+        for m in metrics:
             vals = [v for v in (_num(r.get(m)) for r in rs) if v is not None]
             s = mean_ci(vals)
             if m == "ise" and s["mean"] is not None:
@@ -559,6 +567,8 @@ def report_text(folder: Path, expansion: Expansion, rows: list[dict[str, Any]],
     for _, ctrl, n, cells in sorted(ranking, key=lambda t: t[0]):
         lines.append(f"| {ctrl} | {n} | " + " | ".join(cells) + " |")
     lines.append("")
+    if GAP in metrics:
+        lines += _optimum_section(expansion, rows)
     if sw.seeds >= 2 and len(expansion.points) <= 12:
         lines += _point_rankings(expansion, ok)
     # pairs
@@ -607,3 +617,42 @@ def report_text(folder: Path, expansion: Expansion, rows: list[dict[str, Any]],
             rel = f.relative_to(folder).as_posix()
             lines += [f"![{f.stem}]({rel})", ""]
     return "\n".join(lines).rstrip() + "\n"
+
+
+def _optimum_section(expansion: Expansion, rows: list[dict[str, Any]]) -> list[str]:
+    """``--bound``: what the optimum is, and the gap per controller and point (mean over seeds)."""
+    scen: dict[Any, dict[str, Any]] = {}
+    for r in rows:
+        if r.get("optimum_ise") is not None:
+            scen.setdefault(r["optimum_ise"], r)
+    statuses = [r.get("optimum_status") for r in scen.values()]
+    not_conv = sum(1 for r in scen.values() if r.get("optimum_converged") is False)
+    missing = sum(1 for r in rows if r.get("optimum_ise") is None)
+    models = sorted({str(r.get("optimum_model")) for r in scen.values()})
+    lines = ["## Gap to the whole-run optimum", "",
+             "`gap_to_optimum` = ISE / optimum − 1, where the optimum is the least ISE that any command "
+             "sequence within |V| ≤ V_max, |W| ≤ W_max reaches on the run's scenario (plant model, start pose, "
+             f"limits, reference, duration): one NLP per scenario, solved once (`optima/`; model "
+             f"{', '.join(f'`{m}`' for m in models) or '—'}). It is of the true pose, so the same optimum "
+             "serves every seed of a scenario and bounds every seed's ISE, odometry noise included (noise "
+             "changes only what a controller sees; the command delay is deterministic).", ""]
+    lines.append(f"{len(scen)} distinct optima; IPOPT status: "
+                 + ", ".join(f"{s} ×{statuses.count(s)}" for s in sorted(set(map(str, statuses))))
+                 + (f"; **{not_conv} did not converge** (best of NLP and warm start, not a bound)." if not_conv else ".")
+                 + (f" {missing} rows have no optimum (a failed solve)." if missing else ""))
+    lines.append("")
+    ok = [r for r in _ok(rows) if r.get(GAP) is not None]
+    pts = sorted({r["point"] for r in ok})[:40]
+    if not pts:
+        return lines
+    head = ["point", "optimum ISE (m²·s)"] + [f"gap {c}" for c in expansion.controllers]
+    lines += ["| " + " | ".join(head) + " |", "|---:|" + "---:|" * (len(head) - 1)]
+    for p in pts:
+        rp = [r for r in ok if r["point"] == p]
+        cells = [str(p), f"{rp[0]['optimum_ise']:.4g}"]
+        for c in expansion.controllers:
+            g = [r[GAP] for r in rp if r["controller"] == c]
+            cells.append(f"{sum(g) / len(g):+.2%}" if g else "—")
+        lines.append("| " + " | ".join(cells) + " |")
+    lines.append("")
+    return lines

@@ -11,7 +11,9 @@
   wall-clock figure enters it, so it is byte-identical whatever the executor, the number of
   workers or the interruptions (also ``results.parquet`` when pyarrow is installed);
 - ``timing.jsonl``: the wall-clock figures, one JSON line per run, in completion order;
-- ``logs/<run id>.mcap`` with ``--log``.
+- ``logs/<run id>.mcap`` with ``--log``;
+- ``optima/<optimum id>.json`` with ``--bound``: each scenario's whole-run optimum, stored like a
+  run record (:mod:`trapctl.sweep.bound`).
 
 The statistics, figures and report (:mod:`trapctl.sweep.stats`) are written beside them.
 """
@@ -43,6 +45,7 @@ PARQUET_FILE = "results.parquet"
 TIMING_FILE = "timing.jsonl"
 RUNS_DIR = "runs"
 LOGS_DIR = "logs"
+OPTIMA_DIR = "optima"  # --bound: one record per scenario's whole-run optimum (trapctl.sweep.bound)
 DEFAULT_ROOT = Path("sweeps")
 BASE_COLUMNS = ("run_id", "point")  # then the axes, then RUN_COLUMNS, then the summary figures
 RUN_COLUMNS = ("controller", "replica", "seed", "status", "error")
@@ -248,6 +251,44 @@ class SweepStore:
         except OSError as exc:
             raise OutputError(f"{self.path / TIMING_FILE}: cannot write ({exc.strerror or exc})") from None
 
+    # --- optima (--bound) -------------------------------------------------------------------
+
+    def done_optima(self) -> set[str]:
+        """Optimum ids with a complete record in ``optima/``."""
+        d = self.path / OPTIMA_DIR
+        return {p.stem for p in d.glob("*.json") if not p.name.startswith(".")} if d.is_dir() else set()
+
+    def write_optima(self, results: list[dict[str, Any]]) -> None:
+        """Write each optimum's record atomically (as :meth:`write_results` writes runs)."""
+        d = self.path / OPTIMA_DIR
+        d.mkdir(exist_ok=True)
+        lines = []
+        for result in results:
+            oid = result["run_id"]
+            record = {"optimum_id": oid, "status": result["status"], "error": result.get("error"),
+                      "scenario": result.get("scenario"), "optimum": result.get("optimum")}
+            _atomic_write(d / f"{oid}.json", (json.dumps(record, allow_nan=False) + "\n").encode("utf-8"))
+            lines.append(json.dumps({"run_id": oid, **result.get("timing", {})}, sort_keys=True))
+        _fsync_dir(d)
+        try:
+            with open(self.path / TIMING_FILE, "a", encoding="utf-8") as f:
+                f.write("".join(line + "\n" for line in lines))
+        except OSError as exc:
+            raise OutputError(f"{self.path / TIMING_FILE}: cannot write ({exc.strerror or exc})") from None
+
+    def optimum_records(self) -> dict[str, dict[str, Any]]:
+        """Every optimum record, by optimum id."""
+        d = self.path / OPTIMA_DIR
+        out: dict[str, dict[str, Any]] = {}
+        for p in sorted(d.glob("*.json")) if d.is_dir() else []:
+            if p.name.startswith("."):
+                continue
+            try:
+                out[p.stem] = json.loads(p.read_text(encoding="utf-8"))
+            except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+                raise OutputError(f"{p}: unreadable optimum record ({exc}); delete it and --resume") from None
+        return out
+
     def records(self) -> list[dict[str, Any]]:
         """Every finished run's record, sorted by run id."""
         out = []
@@ -263,10 +304,15 @@ class SweepStore:
 
     # --- tables ---------------------------------------------------------------------------
 
-    def write_table(self, expansion: Expansion) -> tuple[Path, list[dict[str, Any]]]:
-        """Rebuild results.csv (and results.parquet with pyarrow) from the run records."""
+    def write_table(self, expansion: Expansion, optima: dict[str, str] | None = None) -> tuple[Path, list[dict[str, Any]]]:
+        """Rebuild results.csv (and results.parquet with pyarrow) from the run records; with
+        ``optima`` (run id → optimum id, ``--bound``), the optimum columns from ``optima/``."""
         records = self.records()
         rows = table_rows(expansion, records)
+        if optima is not None:
+            from trapctl.sweep.bound import add_optimum_columns
+
+            add_optimum_columns(rows, optima, self.optimum_records())
         path = self.path / RESULTS_FILE
         _atomic_write(path, table_text(rows).encode("utf-8"))
         try:
