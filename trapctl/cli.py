@@ -1143,6 +1143,10 @@ def reproduce(
                      "controller (c1.fallback=k_max, c3.k_x=2); repeatable."),
     ] = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Print only the folder.")] = False,
+    bound: Annotated[
+        bool, typer.Option("--bound", help="Add gap_to_optimum (ISE / whole-run optimum − 1) to every §V run and "
+                           "the optimum's path to Figs. 2, 7, 14; needs trapctl[mpc].")
+    ] = False,
 ) -> None:
     """Rerun the paper's experiments and judge each of its claims: reproduced, partly or not.
 
@@ -1162,7 +1166,12 @@ def reproduce(
     if format_ not in ("md", "html"):
         raise SpecError(f"--format {format_!r}: expected md or html")
     plants = PLANTS if choice == "both" else (choice,)
-    kwargs: dict[str, Any] = {"out": out, "plants": plants, "fmt": format_, "overrides": list(set_ or [])}
+    if bound:
+        from trapctl.optimum import require_casadi
+
+        require_casadi()
+    kwargs: dict[str, Any] = {"out": out, "plants": plants, "fmt": format_, "overrides": list(set_ or []),
+                              "bound": bound}
     errors = _console(stderr=True)
     if errors.is_terminal and not quiet:
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn

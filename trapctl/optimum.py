@@ -454,22 +454,28 @@ def add_gap_to_optimum(rows: list[dict[str, Any]], opt: Optimum) -> None:
         row["optimum_ise"] = opt.ise
 
 
-def figure_optimum_path(traces: dict[str, Any], opt: Optimum) -> Any:
+def figure_optimum_path(traces: dict[str, Any], opt: Optimum | dict[str, Optimum]) -> Any:
     """The paths figure of a comparison with the optimum's path drawn over it.
 
     The optimum's path is the re-simulated one (its poses through our plant), a thick grey
-    line with ``gid="optimum"``."""
+    line with ``gid="optimum"``. A mapping label → Optimum draws one optimum per scenario
+    (``gid="optimum/<label>"``), for a figure of several scenarios (the paper's Fig. 2)."""
     from trapctl.plots import figure_paths
 
+    opts = {"": opt} if isinstance(opt, Optimum) else dict(opt)
     fig = figure_paths(traces)
     ax = fig.axes[0]
-    ax.plot(opt.x, opt.y, color="0.35", lw=4.0, alpha=0.35, zorder=1, gid="optimum",
-            label=f"whole-run optimum (ISE {opt.ise:.4g}{'' if opt.converged else ', not converged'})")
+    for name, o in opts.items():
+        ax.plot(o.x, o.y, color="0.35", lw=4.0, alpha=0.35, zorder=1,
+                gid=f"optimum/{name}" if name else "optimum",
+                label=f"whole-run optimum{' ' + name if name else ''} "
+                      f"(ISE {o.ise:.4g}{'' if o.converged else ', not converged'})")
     ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize="small")
     return fig
 
 
-def plot_optimum_path(traces: dict[str, Any], opt: Optimum, path: Any, *, dpi: float | None = None) -> Any:
+def plot_optimum_path(traces: dict[str, Any], opt: Optimum | dict[str, Optimum], path: Any, *,
+                      dpi: float | None = None) -> Any:
     """Save :func:`figure_optimum_path` at ``path`` (format from its suffix); returns the path."""
     from trapctl.plots import _save
 

@@ -778,9 +778,10 @@ _FIG_SLUGS = {
 
 
 def _figures(plants: Sequence[str], traces: Mapping[str, Trace], folder: Path,
-             tick: Callable[[str], None]) -> list[dict[str, Any]]:
+             tick: Callable[[str], None], optima: Mapping[str, Any] | None = None) -> list[dict[str, Any]]:
     """Draw the figures into ``folder``; return [{file, paper, caption, plant}] (file relative
-    to the reproduce folder)."""
+    to the reproduce folder). With ``optima`` (``<plant>/<scenario>`` → Optimum, ``--bound``),
+    the paths figures (Figs. 2, 7, 14) also draw each scenario's optimum path."""
     from trapctl import plots
     from trapctl.paper_figures import figure_appendix, figure_velocity_panels, save_png
 
@@ -799,7 +800,16 @@ def _figures(plants: Sequence[str], traces: Mapping[str, Trace], folder: Path,
         circ = {_circle_label(sc): traces[f"{p}/{sc}/c1"] for sc in CIRCLES}
         sq = {"C1": traces[f"{p}/square/c1"]}
         eight = {_label(v): traces[f"{p}/eight/{v}"] for v in SCENARIO_VARIANTS["eight"]}
-        add("fig02", "Fig. 2", "Circles: reference and robot paths (C1).", p, lambda f: plots.plot_paths(circ, f))
+        def paths(ts: Mapping[str, Trace], scenarios: Sequence[str], plant: str) -> Callable[[Path], Any]:
+            if not optima:
+                return lambda f: plots.plot_paths(ts, f)
+            from trapctl.optimum import plot_optimum_path
+
+            opts = {_circle_label(sc) if len(scenarios) > 1 else "": optima[f"{plant}/{sc}"] for sc in scenarios}
+            return lambda f: plot_optimum_path(dict(ts), opts if len(opts) > 1 else opts[""], f)
+
+        opt_note = " The thick grey line is the whole-run optimum's path." if optima else ""
+        add("fig02", "Fig. 2", "Circles: reference and robot paths (C1)." + opt_note, p, paths(circ, CIRCLES, p))
         add("fig03", "Fig. 3", "Circles: tracking errors |e_x|, |e_y| and ‖e‖ vs time (C1).", p,
             lambda f: plots.plot_errors(circ, f))
         add("fig04", "Fig. 4", "Circles: V commanded, applied, achieved by the robot, and ±V_max (C1).", p,
@@ -807,7 +817,7 @@ def _figures(plants: Sequence[str], traces: Mapping[str, Trace], folder: Path,
         add("fig05", "Fig. 5", "Circles: W commanded, applied, achieved by the robot, and ±W_max (C1).", p,
             lambda f: save_png(figure_velocity_panels(circ, "w", f"Fig. 5 — circles, W (C1), plant {p}"), f))
         add("fig06", "Fig. 6", "Circles: gains k_v, k_w and their box (C1).", p, lambda f: plots.plot_gains(circ, f))
-        add("fig07", "Fig. 7", "Square: reference and robot path (C1).", p, lambda f: plots.plot_paths(sq, f))
+        add("fig07", "Fig. 7", "Square: reference and robot path (C1)." + opt_note, p, paths(sq, ("square",), p))
         add("fig08", "Fig. 8", "Square: tracking errors and ‖e‖ with the 1 cm band (C1).", p,
             lambda f: plots.plot_errors(sq, f))
         add("fig09", "Fig. 9", "Square: V commanded, applied, achieved, and ±V_max (C1).", p,
@@ -815,8 +825,8 @@ def _figures(plants: Sequence[str], traces: Mapping[str, Trace], folder: Path,
         add("fig10", "Fig. 10", "Square: W commanded, applied, achieved, and ±W_max (C1).", p,
             lambda f: save_png(figure_velocity_panels(sq, "w", f"Fig. 10 — square, W (C1), plant {p}"), f))
         add("fig11", "Fig. 11", "Square: gains k_v, k_w and their box (C1).", p, lambda f: plots.plot_gains(sq, f))
-        add("fig14", "Fig. 14", "Eight: reference and robot paths of every controller.", p,
-            lambda f: plots.plot_paths(eight, f))
+        add("fig14", "Fig. 14", "Eight: reference and robot paths of every controller." + opt_note, p,
+            paths(eight, ("eight",), p))
         add("fig15", "Fig. 15", "Eight: |e_x| vs time per controller.", p,
             lambda f: plots.plot_error_component(eight, f, "x"))
         add("fig16", "Fig. 16", "Eight: |e_y| vs time per controller.", p,
@@ -910,10 +920,11 @@ _SUMMARY_KEYS = ("ise", "iae", "rmse", "settle_50mm_s", "settle_10mm_s", "steady
                  "max_abs_w_robot", "clipped_samples", "infeasible_samples", "samples")
 
 
-def _command(plants: Sequence[str], fmt: str, overrides: Sequence[str]) -> str:
+def _command(plants: Sequence[str], fmt: str, overrides: Sequence[str], bound: bool = False) -> str:
     plant = "both" if tuple(plants) == PLANTS else ",".join(plants)
     parts = ["trapctl reproduce", f"--plant {plant}", f"--format {fmt}"]
     parts += [f"--set {o}" for o in overrides]
+    parts += ["--bound"] if bound else []
     return " ".join(parts)
 
 
@@ -1039,17 +1050,43 @@ def render_markdown(results: Mapping[str, Any]) -> str:
     L += _table(["choice", "ours", "how to change"], [[c["choice"], c["ours"], c["how"]] for c in results["choices"]])
     if results["overrides"]:
         L += ["Overrides in this report: " + ", ".join(f"`{o}`" for o in results["overrides"]) + ".", ""]
+    optima = results.get("optima")
+    if optima:
+        L += _optima_section(optima)
     L += ["## Every run", "",
           "`trapctl run configs/<x>.yaml --controller <variant> --set robot.model=<plant>` gives the same "
           "numbers as the §V runs here.", ""]
-    L += _table(["run", "ISE (m²·s)", "settle 5 cm (s)", "steady max ‖e‖ (m)", "max |V| cmd/applied/robot (m/s)",
+    gap_head = ["gap to optimum"] if optima else []
+
+    def gap(s: Mapping[str, Any]) -> list[Any]:
+        if not optima:
+            return []
+        return ["—" if s.get("gap_to_optimum") is None else f"{s['gap_to_optimum']:+.2%}"]
+
+    L += _table(["run", "ISE (m²·s)", *gap_head, "settle 5 cm (s)", "steady max ‖e‖ (m)", "max |V| cmd/applied/robot (m/s)",
                  "max |W| cmd/applied/robot (rad/s)", "clipped", "infeasible", "folder"],
-                [[k, s["ise"], s["settle_50mm_s"], s["steady_state_max_error"],
+                [[k, s["ise"], *gap(s), s["settle_50mm_s"], s["steady_state_max_error"],
                   f"{s['max_abs_v_cmd']:.4g} / {s['max_abs_v']:.4g} / {s['max_abs_v_robot']:.4g}",
                   f"{s['max_abs_w_cmd']:.4g} / {s['max_abs_w']:.4g} / {s['max_abs_w_robot']:.4g}",
                   s["clipped_samples"], s["infeasible_samples"], f"`{r['folder']}`"]
                  for k, r in results["runs"].items() for s in (r["summary"],)])
     return "\n".join(L).rstrip("\n") + "\n"
+
+
+def _optima_section(optima: Mapping[str, Any]) -> list[str]:
+    """``--bound``: each §V scenario's whole-run optimum (trapctl.optimum) and what it is."""
+    L = ["## The whole-run optimum of each scenario", "",
+         "The least ISE that any command sequence within the run's limits |V| ≤ V_max, |W| ≤ W_max reaches "
+         "on the scenario (same plant, start pose, reference and duration): one NLP per plant and scenario "
+         "(CasADi + IPOPT, warm-started from C2, never worse than it). `gap to optimum` in the table of every "
+         "run is ISE / optimum − 1; the paths figures (Figs. 2, 7, 14) draw the optimum's path. On the "
+         "pioneer3at plant the optimum is through the velocity loop (a bound within the robot's own "
+         "velocity limits).", ""]
+    L += _table(["scenario", "optimum ISE (m²·s)", "model", "bound", "IPOPT status", "iterations", "source"],
+                [[k, o["ise"], o["model"], "yes" if o["is_bound"] else "no (reference figure)",
+                  o["status"] if o["converged"] else f"**{o['status']} (not converged)**", o["iterations"], o["source"]]
+                 for k, o in optima.items()])
+    return L
 
 
 def _slug(heading: str) -> str:
@@ -1141,6 +1178,7 @@ def reproduce(
     fmt: str = "md",
     overrides: Sequence[str] = (),
     progress: Progress | None = None,
+    bound: bool = False,
 ) -> ReproduceResult:
     """Run the paper's experiments, judge every claim and write the reproduce folder.
 
@@ -1151,6 +1189,10 @@ def reproduce(
     fmt : ``"md"`` (report.md) or ``"html"`` (report.md and a self-contained report.html).
     overrides : ``--set`` items (see :func:`split_overrides`).
     progress : ``progress(step description, done, total)`` after each run and figure.
+    bound : also solve each §V scenario's whole-run optimum (:func:`trapctl.optimum.cached_optimum`,
+        once per plant and scenario; needs ``trapctl[mpc]``): ``optimum_ise`` and
+        ``gap_to_optimum`` (ISE / optimum − 1) in every §V run's summary, ``optima`` in
+        results.json, a gap column in the report, and the optimum's path on Figs. 2, 7 and 14.
 
     Raises
     ------
@@ -1165,6 +1207,11 @@ def reproduce(
     if not plants:
         raise SpecError("--plant: give kinematic, pioneer3at or both")
     plan = plan_runs(plants, overrides)  # validates everything before anything is written
+    if bound:
+        from trapctl.optimum import require_casadi
+
+        require_casadi()
+    scenarios = list(dict.fromkeys((rs.plant, rs.scenario) for rs in plan if not rs.key.startswith("appendix/")))
     import importlib.util
 
     if importlib.util.find_spec("matplotlib") is None:  # the figures need it: say so before running
@@ -1181,7 +1228,7 @@ def reproduce(
     except OSError as exc:
         raise OutputError(f"{final}: cannot create the folder ({exc.strerror or exc})") from None
     n_figs = 14 * len(plants) + 1
-    total = len(plan) + n_figs + 1
+    total = len(plan) + n_figs + 1 + (len(scenarios) if bound else 0)
     done = 0
 
     def tick(what: str) -> None:
@@ -1204,6 +1251,20 @@ def reproduce(
                                 "controller": rs.variant,
                                 "summary": {k: res.summary[k] for k in _SUMMARY_KEYS}}
                 tick(f"run {rs.key}")
+            optima: dict[str, Any] = {}
+            if bound:
+                from trapctl.optimum import cached_optimum
+
+                first = {(rs.plant, rs.scenario): rs for rs in reversed(plan)}
+                for plant_, scenario in scenarios:
+                    optima[f"{plant_}/{scenario}"] = cached_optimum(first[(plant_, scenario)].experiment)
+                    tick(f"optimum {plant_}/{scenario}")
+                for rs in plan:
+                    opt = optima.get(f"{rs.plant}/{rs.scenario}")
+                    if opt is not None and not rs.key.startswith("appendix/"):
+                        s = runs[rs.key]["summary"]
+                        s["optimum_ise"] = opt.ise
+                        s["gap_to_optimum"] = s["ise"] / opt.ise - 1.0 if opt.ise > 0 else None
             t_runs = time.perf_counter()
             _write_compare_logs(tmp, plants, traces)
             claims = []
@@ -1219,11 +1280,11 @@ def reproduce(
                 claims.append({"id": c.id, "number": c.number, "text": c.text, "where": c.where,
                                "rule": c.rule_text, "figures": list(c.figures), "results": per,
                                "verdict": overall([r["verdict"] for r in per.values()])})
-            figures = _figures(plants, traces, tmp / FIGURES_DIR, tick)
+            figures = _figures(plants, traces, tmp / FIGURES_DIR, tick, optima)
             t_figs = time.perf_counter()
             results: dict[str, Any] = {
                 "trapctl_version": __version__,
-                "command": _command(plants, fmt, overrides),
+                "command": _command(plants, fmt, overrides, bound),
                 "plants": list(plants),
                 "overrides": list(overrides),
                 "paper": {"limits": PAPER_LIMITS, "k_bounds": list(PAPER_K_BOUNDS)},
@@ -1232,6 +1293,8 @@ def reproduce(
                 "choices": _choices(plants, overrides),
                 "runs": runs,
             }
+            if bound:
+                results["optima"] = {k: o.summary() for k, o in optima.items()}
             files = [tmp / RESULTS_FILE, tmp / REPORT_MD]
             (tmp / RESULTS_FILE).write_text(_json(results), encoding="utf-8")
             markdown = render_markdown(results)
