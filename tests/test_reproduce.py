@@ -226,8 +226,10 @@ def test_appendix_measure_against_2k_minus_1_and_a_foh_plant() -> None:
 def short(tmp_path_factory: pytest.TempPathFactory) -> R.ReproduceResult:
     out = tmp_path_factory.mktemp("reproduce") / "out"
     steps: list[tuple[str, int, int]] = []
+    # With --bound (issue 14): the optimum costs ~0.1 s per scenario, so one reproduction
+    # serves both the report's tests and the gap's.
     res = R.reproduce(out, plants=("kinematic",), fmt="html", overrides=[f"duration={SHORT}"],
-                      progress=lambda what, d, t: steps.append((what, d, t)))
+                      progress=lambda what, d, t: steps.append((what, d, t)), bound=True)
     assert steps and steps[-1][1] == steps[-1][2]  # progress reaches its total
     return res
 
@@ -389,6 +391,82 @@ def test_cli_bad_input_is_one_line_exit_2(tmp_path: Path) -> None:
     assert r.exit_code == 1 and "already exists" in r.output
 
 
+# --- --bound: the gap to the whole-run optimum (issue 14) ------------------------------------
+
+
+def test_bound_gives_every_section_v_run_its_gap(short: R.ReproduceResult) -> None:
+    results = json.loads((short.path / R.RESULTS_FILE).read_text())
+    optima = results["optima"]
+    assert sorted(optima) == sorted(f"kinematic/{sc}" for sc in R.SCENARIO_VARIANTS)  # one per scenario
+    section_v = {k: r for k, r in results["runs"].items() if not k.startswith("appendix/")}
+    assert len(section_v) == 14
+    for key, r in section_v.items():
+        s, o = r["summary"], optima[f"{r['plant']}/{r['scenario']}"]
+        assert o["converged"] and o["is_bound"] and o["model"] == "kinematic-zoh"
+        assert s["optimum_ise"] == o["ise"]
+        assert s["gap_to_optimum"] == pytest.approx(s["ise"] / o["ise"] - 1.0, rel=0, abs=1e-15)
+        assert s["ise"] >= o["ise"] * (1 - 1e-9), key  # kinematic, no noise: a true lower bound
+    for key, r in results["runs"].items():
+        if key.startswith("appendix/"):
+            assert "gap_to_optimum" not in r["summary"]
+    # the report's table of every run carries the column, with these numbers
+    text = (short.path / R.REPORT_MD).read_text(encoding="utf-8")
+    lines = text.splitlines()
+    head = next(i for i, line in enumerate(lines) if line.startswith("| run | ISE (m²·s) | gap to optimum |"))
+    cells = {}
+    for line in lines[head + 2:]:
+        if not line.startswith("| "):
+            break
+        row = [c.strip() for c in line.strip("|").split("|")]
+        cells[row[0]] = row[2]
+    for key, r in section_v.items():
+        assert cells[key] == f"{r['summary']['gap_to_optimum']:+.2%}", key
+    assert "## The whole-run optimum of each scenario" in text and "--bound" in results["command"]
+    # the paths figures draw the optimum (Figs. 2, 7, 14) and say so
+    paths = [f for f in results["figures"] if f["id"] in ("fig02", "fig07", "fig14")]
+    assert len(paths) == 3
+    for f in paths:
+        assert "whole-run optimum" in f["caption"]
+        assert (short.path / f["file"]).read_bytes()[:8] == PNG_MAGIC
+
+
+def test_bound_figure_draws_each_scenarios_optimum_path(short: R.ReproduceResult) -> None:
+    """Fig. 2's optimum lines are the optima's own re-simulated paths, one per circle."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from trapctl.optimum import cached_optimum, figure_optimum_path
+
+    exps = {sc: R.paper_experiment(sc, "c1", "kinematic", [f"duration={SHORT}"]) for sc in R.CIRCLES}
+    opts = {sc: cached_optimum(e) for sc, e in exps.items()}
+    results = json.loads((short.path / R.RESULTS_FILE).read_text())
+    for sc, o in opts.items():
+        assert o.ise == results["optima"][f"kinematic/{sc}"]["ise"]  # the cache's key: the same scenario
+    traces = {sc: simulate(e) for sc, e in exps.items()}
+    fig = figure_optimum_path(traces, {sc: opts[sc] for sc in R.CIRCLES})
+    lines = {ln.get_gid(): ln for ln in fig.axes[0].get_lines() if str(ln.get_gid()).startswith("optimum/")}
+    assert sorted(lines) == sorted(f"optimum/{sc}" for sc in R.CIRCLES)
+    for sc, ln in lines.items():
+        o = opts[sc.split("/", 1)[1]]
+        assert np.array_equal(ln.get_xdata(), o.x) and np.array_equal(ln.get_ydata(), o.y)
+        assert len(o.x) == exps[sc.split("/", 1)[1]].n_samples + 1
+
+
+def test_bound_without_the_extra_is_one_line_exit_2(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    code = ("import sys; sys.modules['casadi'] = None\n"  # as if trapctl[mpc] were not installed
+            "from trapctl.cli import main; sys.argv = ['trapctl', *sys.argv[1:]]; main()")
+    out = tmp_path / "r"
+    proc = subprocess.run([sys.executable, "-c", code, "reproduce", "--bound", "--plant", "kinematic",
+                           "--out", str(out), "-q"], capture_output=True, text=True)
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "pip install 'trapctl[mpc]'" in lines[0] and "Traceback" not in proc.stderr
+    assert not out.exists()
+
+
 # --- the whole thing -----------------------------------------------------------------------
 
 
@@ -417,7 +495,8 @@ def test_full_reproduction_both_plants(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_same_inputs_same_bytes(short: R.ReproduceResult, tmp_path: Path) -> None:
-    again = R.reproduce(tmp_path / "again", plants=("kinematic",), fmt="html", overrides=[f"duration={SHORT}"])
+    again = R.reproduce(tmp_path / "again", plants=("kinematic",), fmt="html", overrides=[f"duration={SHORT}"],
+                        bound=True)
     for name in (R.RESULTS_FILE, R.REPORT_MD, R.REPORT_HTML):
         assert (again.path / name).read_bytes() == (short.path / name).read_bytes(), name
     for f in short.results["figures"]:
