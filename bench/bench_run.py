@@ -25,6 +25,7 @@ import pstats
 import shutil
 import sys
 import tempfile
+import time
 from collections import defaultdict
 from pathlib import Path
 from typing import Any
@@ -38,7 +39,7 @@ from trapctl.closedloop import simulate  # noqa: E402
 from trapctl.spec import Experiment, load_spec  # noqa: E402
 
 PLANTS = ("kinematic", "pioneer3at")
-GOALS = {"kinematic": 1000.0, "pioneer3at": 300.0}  # real-time factor, issue 5
+GOALS = {"kinematic": 2000.0, "pioneer3at": 1200.0}  # real-time factor, issues 13 and 16 (issue 5: 1000, 300)
 
 
 def experiments(spec: Path, duration: float | None) -> dict[str, dict[str, Experiment]]:
@@ -61,7 +62,11 @@ def measure(exps: dict[str, dict[str, Experiment]], repeat: int, tmp: Path) -> d
         first[plant], _ = timed(lambda: run_experiment(by_ctrl["c1"], out=tmp / f"warm-{plant}"))
     for r in range(repeat):
         for plant, by_ctrl in exps.items():
+            cpu0 = time.process_time()
             t, res = timed(lambda: run_experiment(by_ctrl["c1"], out=tmp / f"{r}-{plant}-c1"))
+            # This process's CPU seconds too: on a shared machine the wall time also counts the
+            # time other jobs held the cores (the CPU time leaves out waits, fsync's included).
+            times[plant]["run_cpu"].append(time.process_time() - cpu0)
             times[plant]["run"].append(t)
             times[plant]["run_simulate_part"].append(res.timing["simulate_wall_time_s"])
             t, trace = timed(lambda: simulate(by_ctrl["c1"]))
@@ -79,7 +84,8 @@ def measure(exps: dict[str, dict[str, Experiment]], repeat: int, tmp: Path) -> d
 
 
 def log_anatomy(path: Path, n_samples: int) -> dict[str, Any]:
-    """Messages and JSON payload bytes per topic, read back with the (independent) mcap reader."""
+    """Messages and payload bytes (JSON or protobuf) per topic, read back with the (independent)
+    mcap reader."""
     from mcap.reader import make_reader
 
     topics: dict[str, list[int]] = defaultdict(lambda: [0, 0])
@@ -213,9 +219,9 @@ def main() -> int:
         out["log"] = anatomy
         print(f"\nrun.mcap (kinematic): {anatomy['file_bytes']} B = {anatomy['file_bytes_per_sample']:.0f} B/sample, "
               f"{anatomy['messages']} messages ({anatomy['messages_per_sample']:.2f}/sample), "
-              f"{anatomy['json_bytes']} B of JSON (zstd {anatomy['compression_ratio']:.1f}:1)")
+              f"{anatomy['json_bytes']} B of payload, JSON and protobuf (zstd {anatomy['compression_ratio']:.1f}:1)")
         for topic, d in sorted(anatomy["topics"].items(), key=lambda kv: -kv[1]["json_bytes"]):
-            print(f"    {topic:18} {d['messages']:7d} msgs {d['json_bytes']:10d} B JSON "
+            print(f"    {topic:18} {d['messages']:7d} msgs {d['json_bytes']:10d} B "
                   f"({100 * d['json_bytes'] / anatomy['json_bytes']:4.1f}%)")
 
         if not args.no_profile:
@@ -237,8 +243,9 @@ def main() -> int:
             r = rtf[plant]
             note = (f"simulate alone {r['simulate_only']:.0f}×; writing the log is "
                     f"{100 * r['log_share']:.0f}% of the run ({r['per_sample_us']['write']:.0f} µs/sample, "
-                    f"{anatomy['messages_per_sample']:.1f} messages/sample, each filled into its JSON template "
-                    "then written by the pure-Python mcap writer; see the profile)")
+                    f"{anatomy['messages_per_sample']:.1f} messages/sample: the Foxglove types built as SDK "
+                    "message objects, ours filled into JSON templates, each logged on its SDK channel; see the "
+                    "profile)")
             goals.append(at_least(f"real-time factor, C1 {plant}, 90 s run with MCAP log (median)",
                                   r["run"], GOALS[plant], "×", note))
         out["goals"] = goals

@@ -551,7 +551,7 @@ def clean(
 def _print_log(console: Console, info: dict[str, Any]) -> None:
     from rich.table import Table
 
-    console.print(f"log: {info['path']}  ({info['library']})", soft_wrap=True)
+    console.print(f"log: {info['path']}  (log format {info['log_format']}, {info['library']})", soft_wrap=True)
     console.print(
         f"time: {info['start_ns'] / 1e9:g} s … {info['end_ns'] / 1e9:g} s "
         f"({info['duration_s']:g} s), {info['messages']} messages"
