@@ -915,6 +915,11 @@ def sweep(
                    f"{expansion.sweep.seeds} {'seed' if expansion.sweep.seeds == 1 else 'seeds'}")
         typer.echo(f"calibration: {per_run * 1e3:.1f} ms per run in a warm process; estimate "
                    f"{_duration(estimate)} on {slots} worker(s) (plus a few seconds of start-up)")
+        if bound:
+            from trapctl.sweep.bound import plan_optima
+
+            typer.echo(f"--bound: plus {len(plan_optima(expansion)[0])} whole-run optima, one per scenario "
+                       f"(0.1-0.5 s each for a 90 s kinematic run, a few s through the pioneer3at velocity loop)")
         for point in expansion.points[:5]:
             typer.echo(f"  point {point.index}: {point.label() or '(the base)'}")
         if len(expansion.points) > 5:
@@ -948,6 +953,9 @@ def sweep(
         for path in result.files:
             console.print(f"  {path}", soft_wrap=True)
         console.print(f"sweep folder: {result.path}", soft_wrap=True)
+    if result.optima_failed:
+        _err(f"warning: {result.optima_failed} of {result.optima} whole-run optima failed (optimum_status error "
+             f"in results.csv; the message in {result.path / 'optima'})")
     if result.failed:
         _err(f"error: {result.failed} of {total} runs failed (status error in "
              f"{result.path / 'results.csv'})")

@@ -37,6 +37,8 @@ class SweepResult:
     complete : every run has a record (false after an interruption).
     files : the statistics, figures and report written (empty when incomplete).
     wall_s : wall time of this call, s.
+    optima : with ``bound``, the scenarios' optima in the folder (``optima/``).
+    optima_failed : of those, the solves that raised (their rows' ``optimum_status`` is ``error``).
     """
 
     path: Path
@@ -47,6 +49,8 @@ class SweepResult:
     complete: bool
     files: list[Path]
     wall_s: float
+    optima: int = 0
+    optima_failed: int = 0
 
 
 def run_sweep(
@@ -63,6 +67,8 @@ def run_sweep(
     bound: bool = False,
 ) -> SweepResult:
     """Run every run of ``expansion`` not yet done in ``out``, writing as results arrive.
+
+    ``progress`` counts the optima as units of work too (they run first).
 
     ``bound``: also solve each scenario's whole-run optimum once, in the workers (needs
     ``trapctl[mpc]``), and add ``gap_to_optimum`` and the optimum's columns to the tables
@@ -98,6 +104,16 @@ def _run(
 ) -> SweepResult:
     t0 = time.perf_counter()
     document = expansion.document()
+    optima: dict[str, str] | None = None  # run id → optimum id, with --bound
+    opt_tasks: dict[str, str] = {}
+    if resume and not bound:
+        from trapctl.sweep.store import OPTIMA_DIR
+
+        bound = (Path(out) / OPTIMA_DIR).is_dir()  # a sweep started with --bound keeps its columns
+    if bound:  # planned before anything is written
+        from trapctl.sweep.bound import plan_optima
+
+        opt_tasks, optima = plan_optima(expansion)
     store = SweepStore.resume(out, document) if resume else SweepStore.create(out, document)
     done = store.done_ids()
     todo = {r.run_id: r for r in expansion.runs if r.run_id not in done}
@@ -107,20 +123,22 @@ def _run(
     failed = 0
     finished = 0
     complete = False
+    have = store.done_optima()
+    opt_todo = {oid: text for oid, text in opt_tasks.items() if oid not in have}
+    if opt_todo:
+        from trapctl.optimum import require_casadi
+
+        require_casadi()
+        if progress is not None:
+            runs_progress = progress
+            n_opt = len(opt_todo)
+            state = {"solved": 0}
+
+            def progress(done: int, failed: int, total: int) -> None:  # the optima count as work too
+                runs_progress(done + state["solved"], failed, total + n_opt)
+
     if progress is not None:
         progress(skipped, 0, total)
-    if resume and not bound:
-        from trapctl.sweep.store import OPTIMA_DIR
-
-        bound = (store.path / OPTIMA_DIR).is_dir()  # a sweep started with --bound keeps its columns
-    optima: dict[str, str] | None = None
-    opt_todo: dict[str, str] = {}
-    if bound:
-        from trapctl.sweep.bound import plan_optima
-
-        opt_tasks, optima = plan_optima(expansion)
-        have = store.done_optima()
-        opt_todo = {oid: text for oid, text in opt_tasks.items() if oid not in have}
     tasks = ((rid, expansion.spec_json(run)) for rid, run in todo.items())
     # Each optimum is a batch of its own, first: one solve costs many runs.
     work = itertools.chain(([task] for task in opt_todo.items()), batches(tasks, batch_size(len(todo), n_workers)))
@@ -132,6 +150,9 @@ def _run(
                     solved = [r for r in results if r["run_id"].startswith("optimum-")]
                     if solved:
                         store.write_optima(solved)
+                        if opt_todo and progress is not None:
+                            state["solved"] += len(solved)
+                            progress(skipped + finished, failed, total)
                         results = [r for r in results if not r["run_id"].startswith("optimum-")]
                         if not results:
                             continue
@@ -150,9 +171,11 @@ def _run(
         from trapctl.sweep.stats import write_analysis
 
         files = write_analysis(store.path, expansion, rows)
+    opt_records = store.optimum_records() if optima is not None else {}
     return SweepResult(
         path=store.path, total=total, skipped=skipped, ran=finished, failed=failed_total,
-        complete=complete, files=files, wall_s=time.perf_counter() - t0,
+        complete=complete, files=files, wall_s=time.perf_counter() - t0, optima=len(opt_records),
+        optima_failed=sum(1 for r in opt_records.values() if r.get("status") != "ok"),
     )
 
 
