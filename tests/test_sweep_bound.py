@@ -1,7 +1,7 @@
 """``trapctl sweep --bound`` for real (issue 14): one whole-run optimum per scenario, solved in
 the workers, and ``gap_to_optimum`` = ISE / optimum − 1 in results.csv, stats.csv and report.md.
 
-Two small sweeps (12 s runs): a kinematic one (circle and square × two W_max, three
+Two small sweeps (10 s runs): a kinematic one (circle and square × two W_max, three
 controllers, two seeds) run on 1 and 2 local workers, and a pioneer3at one with odometry noise
 on/off and a command delay of 0 or 2 samples (four points, but only two optima: noise and
 seed do not change the optimum of the true pose, the delay does).
@@ -29,7 +29,7 @@ CIRCLE = {"type": "circle", "radius": 1.5, "speed": 0.3}
 SQUARE = {"type": "square", "side": 2.0, "speed": 0.3, "start": [1.0, 1.0]}
 KIN: dict[str, Any] = {
     "name": "kin-bound",
-    "base": {"name": "kb", "duration": 12.0, "trajectory": CIRCLE, "robot": {"model": "kinematic"}},
+    "base": {"name": "kb", "duration": 10.0, "trajectory": CIRCLE, "robot": {"model": "kinematic"}},
     "controllers": ["c1", "c2", "c3"],
     "grid": {"trajectory": [CIRCLE, SQUARE], "limits.w_max": [0.3, 0.5]},
     "seeds": 2,
@@ -38,7 +38,7 @@ KIN: dict[str, Any] = {
 NOISE = {"position_std": 0.01, "heading_std": 0.02}
 P3: dict[str, Any] = {
     "name": "p3-bound",
-    "base": {"name": "pb", "duration": 12.0, "trajectory": CIRCLE,
+    "base": {"name": "pb", "duration": 10.0, "trajectory": CIRCLE,
              "robot": {"model": "pioneer3at", "substeps": 4}},
     "controllers": ["c1", "c2"],
     "grid": {"robot.noise": [{"position_std": 0.0, "heading_std": 0.0}, NOISE], "robot.delay_samples": [0, 2]},
@@ -72,8 +72,13 @@ def kin(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
 
 @pytest.fixture(scope="module")
 def p3(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    res = run_sweep(expansion(P3), tmp_path_factory.mktemp("p3") / "s", workers=2, bound=True)
-    assert res.complete and res.failed == 0
+    calls: list[tuple[int, int, int]] = []
+    res = run_sweep(expansion(P3), tmp_path_factory.mktemp("p3") / "s", workers=2, bound=True,
+                    progress=lambda *a: calls.append(a))
+    assert res.complete and res.failed == 0 and res.optima == 2 and res.optima_failed == 0
+    # progress counts the 2 optima as work beside the 24 runs, and reaches its total
+    assert calls[0] == (0, 0, 26) and calls[-1] == (26, 0, 26)
+    assert [c[0] for c in calls] == sorted(c[0] for c in calls)
     return res.path
 
 
@@ -194,6 +199,24 @@ def test_missing_extra_is_one_line_exit_2(tmp_path: Path) -> None:
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "pip install 'trapctl[mpc]'" in lines[0] and "Traceback" not in proc.stderr
     assert not out.exists()
+
+
+def test_a_failed_solve_is_a_record_and_empty_gaps() -> None:
+    """In this process (no pool): a plant whose θ1 = 1e-300 overflows makes the solve raise;
+    the worker returns an error record, and the rows get optimum_status error, no gap."""
+    from trapctl.sweep.bound import add_optimum_columns, optimum_id
+    from trapctl.sweep.executors import run_batch
+
+    doc = {**P3, "grid": {"robot.dynamics": [[1e-300, 0.2168, -0.0134, 0.9560, -0.0843, 1.0590]]}, "seeds": 1,
+           "controllers": ["c2"], "base": {**P3["base"], "duration": 2.0}}
+    ex = expansion(doc)
+    text = ex.spec_json(ex.runs[0])
+    [res] = run_batch([(optimum_id("x"), text)])
+    assert res["status"] == "error" and res["optimum"] is None and "\n" not in res["error"]
+    rows = [{"run_id": "r", "status": "ok", "ise": 1.0}]
+    add_optimum_columns(rows, {"r": "o"}, {"o": {"status": "error", "optimum": None}})
+    assert rows[0]["optimum_status"] == "error" and rows[0]["gap_to_optimum"] is None
+    assert rows[0]["optimum_ise"] is None
 
 
 @pytest.mark.slow  # Ray's start-up costs ~9 s on the shared machine
