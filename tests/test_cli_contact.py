@@ -379,7 +379,7 @@ def test_ctrl_c_just_after_the_temporary_folder_is_made_leaves_nothing(
 ) -> None:
     """The moment `test_ctrl_c_at_any_moment` hit once under load (delay 0.0): the .partial-*
     folder exists, the signal lands before the clean-up can know it. Made deterministic."""
-    import trapctl.runs
+    import trapctl.folders
 
     if where == "after mkdir":
         real_mkdir = Path.mkdir
@@ -394,7 +394,8 @@ def test_ctrl_c_just_after_the_temporary_folder_is_made_leaves_nothing(
         def lock(folder: Path) -> None:
             raise KeyboardInterrupt
 
-        monkeypatch.setattr(trapctl.runs, "_lock", lock)
+        # (the lock of a temporary folder is taken in trapctl.folders since issue 15)
+        monkeypatch.setattr(trapctl.folders, "try_flock", lock)
     (tmp_path / "spec.yaml").write_text("name: moment\nduration: 1\nrobot: {model: kinematic}\n")
     r = invoke(["run", "spec.yaml", "-q"], cwd=tmp_path)
     monkeypatch.undo()

@@ -62,7 +62,27 @@ NotBool = BeforeValidator(_not_bool)
 # Finite floats only: NaN and inf are rejected everywhere in a spec.
 Float = Annotated[float, Field(allow_inf_nan=False), NotBool]
 PosFloat = Annotated[float, Field(gt=0, allow_inf_nan=False), NotBool]
-Point2 = tuple[Float, Float]
+
+# Physical bounds (issue 15): a spec that validates must run. Beyond these, double precision
+# breaks down (an error of 1e300 m squares to inf) or the model means nothing (a 1 µm circle).
+def _bounded(lo: float, hi: float, *, gt: bool = False) -> Any:
+    low = {"gt": lo} if gt else {"ge": lo}
+    return Annotated[float, Field(**low, le=hi, allow_inf_nan=False), NotBool]
+
+
+MAX_COORD = 1e6  # m: every position within 1000 km of the origin
+Coord = _bounded(-MAX_COORD, MAX_COORD)
+Length = _bounded(1e-3, MAX_COORD)  # m: radius, side, amplitudes
+Speed = _bounded(1e-6, 1e3)  # m/s: reference speeds
+Gain = _bounded(0.0, 1e6, gt=True)  # feedback gains without a natural bound
+Point2 = tuple[Coord, Coord]
+
+
+def _field_error(field: str, text: str) -> Exception:
+    """A cross-field problem reported under ``field`` (not "(top level)"), in plain words."""
+    from pydantic_core import PydanticCustomError
+
+    return PydanticCustomError("spec_field", "{text}", {"field": field, "text": text})
 
 
 class _Model(BaseModel):
@@ -85,8 +105,8 @@ class CircleTrajectory(_Model):
     """A circle traversed at constant speed; the centre follows from start, heading, direction."""
 
     type: Literal["circle"] = "circle"
-    radius: PosFloat = Field(1.5, description="radius, m")
-    speed: PosFloat = Field(0.3, description="reference speed V_ref, m/s")
+    radius: Length = Field(1.5, description="radius, m")
+    speed: Speed = Field(0.3, description="reference speed V_ref, m/s")
     start: Point2 = Field((1.0, 0.5), description="reference position at t = 0, m")
     heading: Float = Field(0.0, description="reference heading at t = 0, rad (0 = +x)")
     direction: Direction = Field("ccw", description="ccw (turning left) or cw")
@@ -95,9 +115,15 @@ class CircleTrajectory(_Model):
 class SquareTrajectory(_Model):
     """A square at constant speed with abrupt (right-continuous) corners."""
 
+    @model_validator(mode="after")
+    def _within_reach(self) -> SquareTrajectory:
+        if max(map(abs, self.start)) + self.side * math.sqrt(2.0) > MAX_COORD:
+            raise ValueError(f"side: the square's corners must lie within ±{MAX_COORD:g} m of the origin")
+        return self
+
     type: Literal["square"] = "square"
-    side: PosFloat = Field(2.0, description="side length, m")
-    speed: PosFloat = Field(0.3, description="reference speed V_ref, m/s")
+    side: Length = Field(2.0, description="side length, m")
+    speed: Speed = Field(0.3, description="reference speed V_ref, m/s")
     start: Point2 = Field((1.0, 1.0), description="start corner, m")
     heading: Float = Field(0.0, description="heading of the first side, rad (0 = +x)")
     direction: Direction = Field("ccw", description="ccw (left turns) or cw")
@@ -108,9 +134,11 @@ class EightTrajectory(_Model):
 
     type: Literal["eight"] = "eight"
     start: Point2 = Field((1.0, -1.0), description="(x0, y0): position at t = 0, m")
-    amplitude_x: PosFloat = Field(1.5, description="A, half-width along x, m")
-    amplitude_y: PosFloat = Field(1.0, description="B, half-height of each lobe along y, m")
-    period: PosFloat = Field(60.0, description="time for one full figure eight, s")
+    amplitude_x: Length = Field(1.5, description="A, half-width along x, m")
+    amplitude_y: Length = Field(1.0, description="B, half-height of each lobe along y, m")
+    period: _bounded(0.0, 1e9, gt=True) = Field(  # type: ignore[valid-type]
+        60.0, description="time for one full figure eight, s (>= 2 sample_time)"
+    )
 
 
 class LineTrajectory(_Model):
@@ -119,7 +147,7 @@ class LineTrajectory(_Model):
     type: Literal["line"] = "line"
     start: Point2 = Field((1.0, 0.5), description="position at t = 0, m")
     heading: Float = Field(0.0, description="direction of travel, rad")
-    speed: PosFloat = Field(0.3, description="reference speed, m/s")
+    speed: Speed = Field(0.3, description="reference speed, m/s")
 
 
 class WaypointsTrajectory(_Model):
@@ -129,7 +157,7 @@ class WaypointsTrajectory(_Model):
     points: list[Point2] = Field(
         ..., min_length=2, description="waypoints [[x, y], ...], m; the first is the start"
     )
-    speed: PosFloat = Field(0.3, description="reference speed, m/s")
+    speed: Speed = Field(0.3, description="reference speed, m/s")
     loop: bool = Field(False, description="return to the first point and repeat")
 
     @model_validator(mode="after")
@@ -194,9 +222,9 @@ class C3Controller(_Model):
     """
 
     variant: Literal["c3"] = "c3"
-    k_x: PosFloat = Field(1.2, description="K_x, longitudinal gain, 1/s (2 ζ ω_n)")
-    k_y: PosFloat = Field(4.0, description="K_y, lateral gain, 1/m² (ω_n² / v_r²)")
-    k_theta: PosFloat = Field(4.0, description="K_θ, heading gain, 1/m (2 ζ ω_n / v_r)")
+    k_x: Gain = Field(1.2, description="K_x, longitudinal gain, 1/s (2 ζ ω_n)")
+    k_y: Gain = Field(4.0, description="K_y, lateral gain, 1/m² (ω_n² / v_r²)")
+    k_theta: Gain = Field(4.0, description="K_θ, heading gain, 1/m (2 ζ ω_n / v_r)")
 
 
 class C4Controller(_Model):
@@ -248,15 +276,23 @@ class TanhController(_Model):
     """
 
     variant: Literal["tanh"] = "tanh"
-    a: PosFloat = Field(1.1, description="distance of the control point ahead of the axle, m")
-    k1: PosFloat = Field(0.12, description="K1, saturation level of the feedback per axis, m/s")
-    k2: PosFloat = Field(5.0, description="K2, slope of the tanh, 1/m (linear gain K1·K2, 1/s)")
+    a: _bounded(1e-3, 1e3) = Field(  # type: ignore[valid-type]
+        1.1, description="distance of the control point ahead of the axle, m"
+    )
+    k1: _bounded(0.0, 1e3, gt=True) = Field(  # type: ignore[valid-type]
+        0.12, description="K1, saturation level of the feedback per axis, m/s"
+    )
+    k2: Gain = Field(5.0, description="K2, slope of the tanh, 1/m (linear gain K1·K2, 1/s)")
 
 
 # --- issue 14: MPC baselines (controllers/mpc.py) -------------------------------------------
 
 Horizon = Annotated[int, Field(ge=1, le=1000), NotBool]
 NonNegFloat = Annotated[float, Field(ge=0, allow_inf_nan=False), NotBool]
+# Bounds of issue 15 (whatever validates runs): weights up to 1e6, tolerances up to 1.
+Weight = _bounded(0.0, 1e6)
+PosWeight = _bounded(0.0, 1e6, gt=True)
+Tolerance = _bounded(0.0, 1.0, gt=True)
 
 
 class NMPCController(_Model):
@@ -270,14 +306,14 @@ class NMPCController(_Model):
 
     variant: Literal["nmpc"] = "nmpc"
     horizon: Horizon = Field(40, description="H, samples predicted (40 = 4 s at T0 = 0.1 s)")
-    q_position: PosFloat = Field(1.0, description="q, weight of the squared position error, 1/(m²·s)")
-    r_v: NonNegFloat = Field(1e-5, description="r_v, weight of V², s/m² (small: the limits do the work)")
-    r_w: NonNegFloat = Field(1e-5, description="r_w, weight of W², s/rad²")
+    q_position: PosWeight = Field(1.0, description="q, weight of the squared position error, 1/(m²·s)")
+    r_v: Weight = Field(1e-5, description="r_v, weight of V², s/m² (small: the limits do the work)")
+    r_w: Weight = Field(1e-5, description="r_w, weight of W², s/rad²")
     model: Literal["auto", "zoh", "foh"] = Field(
         "auto", description="prediction model: auto = the kinematic plant's hold (zoh for pioneer3at)"
     )
     max_iter: Annotated[int, Field(ge=1, le=10_000), NotBool] = Field(200, description="IPOPT iterations per sample")
-    tol: PosFloat = Field(1e-8, description="IPOPT tolerance")
+    tol: Tolerance = Field(1e-8, description="IPOPT tolerance")
 
 
 class LTVMPCController(_Model):
@@ -290,16 +326,16 @@ class LTVMPCController(_Model):
 
     variant: Literal["ltv-mpc"] = "ltv-mpc"
     horizon: Horizon = Field(40, description="H, samples predicted")
-    q_position: PosFloat = Field(1.0, description="q, weight of the squared position error, 1/(m²·s)")
-    r_v: NonNegFloat = Field(1e-5, description="r_v, weight of V², s/m²")
-    r_w: NonNegFloat = Field(1e-5, description="r_w, weight of W², s/rad²")
-    trust: NonNegFloat = Field(
+    q_position: PosWeight = Field(1.0, description="q, weight of the squared position error, 1/(m²·s)")
+    r_v: Weight = Field(1e-5, description="r_v, weight of V², s/m²")
+    r_w: Weight = Field(1e-5, description="r_w, weight of W², s/rad²")
+    trust: Weight = Field(
         1e-3, description="ρ, weight of the squared change from the linearisation point (keeps the QP where the model is valid)"
     )
     first_iterations: Annotated[int, Field(ge=1, le=100), NotBool] = Field(
         10, description="QP iterations at n = 0 (no previous plan to linearise along yet)"
     )
-    eps: PosFloat = Field(1e-7, description="OSQP absolute and relative tolerance")
+    eps: Tolerance = Field(1e-7, description="OSQP absolute and relative tolerance")
 
 
 # --- issue 14: ours (controllers/preview_gn.py) ---------------------------------------------
@@ -320,8 +356,8 @@ class PreviewGNController(_Model):
         (1, 1, 2, 4, 8, 12, 12), min_length=1, max_length=64, validate_default=True,
         description="samples per move block, nearest first (their sum is the preview H)",
     )
-    r: NonNegFloat = Field(1e-5, description="r, weight of ‖u‖² per sample, s·(m/s)⁻² (small: the limits do the work)")
-    trust: NonNegFloat = Field(1e-2, description="ρ, weight of the squared step ‖δ‖² (damps the step: keeps it where the model holds; 1e-2 also absorbs the pioneer3at velocity loop's lag)")
+    r: Weight = Field(1e-5, description="r, weight of ‖u‖² per sample, s·(m/s)⁻² (small: the limits do the work)")
+    trust: Weight = Field(1e-2, description="ρ, weight of the squared step ‖δ‖² (damps the step: keeps it where the model holds; 1e-2 also absorbs the pioneer3at velocity loop's lag)")
     first_iterations: Annotated[int, Field(ge=1, le=100), NotBool] = Field(
         10, description="Gauss–Newton steps at n = 0 (the plan starts from the reference's speeds)"
     )
@@ -337,7 +373,7 @@ Controller = Annotated[
 
 # --- robots --------------------------------------------------------------------------------
 
-Pose = tuple[Float, Float, Float]
+Pose = tuple[Coord, Coord, _bounded(-1e6, 1e6)]  # x, y within ±1e6 m; θ within ±1e6 rad
 
 
 class KinematicRobot(_Model):
@@ -353,10 +389,10 @@ class KinematicRobot(_Model):
 class OdometryNoise(_Model):
     """Seeded white noise added to the measured pose (the robot's true pose is unaffected)."""
 
-    position_std: Annotated[float, Field(ge=0, allow_inf_nan=False), NotBool] = Field(
+    position_std: _bounded(0.0, 1e3) = Field(  # type: ignore[valid-type]
         0.0, description="standard deviation of x and y noise, m"
     )
-    heading_std: Annotated[float, Field(ge=0, allow_inf_nan=False), NotBool] = Field(
+    heading_std: _bounded(0.0, 1e3) = Field(  # type: ignore[valid-type]
         0.0, description="standard deviation of heading noise, rad"
     )
 
@@ -393,7 +429,8 @@ _PRESET_HELP = "; ".join(
     for name, p in ROBOT_PRESETS.items()
 )
 
-Theta6 = tuple[Float, Float, Float, Float, Float, Float]
+Theta = _bounded(-1e3, 1e3)
+Theta6 = tuple[Theta, Theta, Theta, Theta, Theta, Theta]
 
 
 class Pioneer3ATRobot(_Model):
@@ -416,8 +453,10 @@ class Pioneer3ATRobot(_Model):
         description="θ1..θ6 of the velocity-input model (θ1, θ2 > 0), with preset: custom; "
         "null: the preset's values",
     )
-    v_limit: PosFloat = Field(0.7, description="robot's own maximum |u|, m/s (datasheet)")
-    w_limit: PosFloat = Field(
+    v_limit: _bounded(0.0, 1e3, gt=True) = Field(  # type: ignore[valid-type]
+        0.7, description="robot's own maximum |u|, m/s (datasheet)"
+    )
+    w_limit: _bounded(0.0, 1e3, gt=True) = Field(  # type: ignore[valid-type]
         math.radians(140.0), description="robot's own maximum |omega|, rad/s (datasheet 140 deg/s)"
     )
     substeps: Annotated[int, Field(ge=1, le=10_000), NotBool] = Field(
@@ -470,10 +509,33 @@ class Pioneer3ATRobot(_Model):
         return ROBOT_PRESETS[self.preset].theta
 
 
+RK4_LIMIT = 2.5  # h·|λ| below RK4's stability bound on the real axis (2.785), with a margin
+
+
+def _check_rk4(robot: Pioneer3ATRobot, sample_time: float) -> None:
+    """Refuse dynamics too fast for the RK4 step T0/substeps (the run would blow up to NaN).
+
+    The rate is a bound on the Jacobian of the velocity model over |u| <= v_limit and
+    |ω| <= w_limit (row sums): θ4/θ1 and 2|θ3/θ1|·w_limit for u̇, θ6/θ2 + |θ5/θ2|·(v_limit +
+    w_limit) for ω̇.
+    """
+    t1, t2, t3, t4, t5, t6 = robot.theta
+    rate = max(abs(t4 / t1) + 2 * abs(t3 / t1) * robot.w_limit,
+               abs(t6 / t2) + abs(t5 / t2) * (robot.v_limit + robot.w_limit))
+    h = sample_time / robot.substeps
+    if h * rate > RK4_LIMIT:
+        need = math.ceil(sample_time * rate / RK4_LIMIT)
+        hint = (f"raise robot.substeps to at least {need}" if need <= 10_000
+                else "check robot.dynamics (theta1, theta2 are inertias, ~0.1-1)")
+        raise _field_error("robot.dynamics", f"the velocity loop (rate {rate:.3g} 1/s) is too fast for "
+                           f"{robot.substeps} RK4 substeps per sample of {sample_time:g} s; {hint}")
+
+
 Robot = Annotated[Union[KinematicRobot, Pioneer3ATRobot], Field(discriminator="model")]
 
 # --- experiment ----------------------------------------------------------------------------
 
+MAX_DURATION = 4.2e9  # s: log timestamps are (32-bit seconds, nanoseconds): below 2**32 s
 NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$"
 MAX_SAMPLES = 10_000_000
 
@@ -487,7 +549,9 @@ class Experiment(_Model):
     sample_time: Annotated[float, Field(ge=1e-6, allow_inf_nan=False), NotBool] = Field(
         0.1, description="T0, s (>= 1 µs: the log times samples in whole nanoseconds)"
     )
-    duration: PosFloat = Field(90.0, description="simulated time, s (>= sample_time)")
+    duration: _bounded(0.0, MAX_DURATION, gt=True) = Field(  # type: ignore[valid-type]
+        90.0, description="simulated time, s (>= sample_time; <= 4.2e9 s, the log's 32-bit seconds)"
+    )
     limits: Limits = Field(default_factory=Limits)
     trajectory: Trajectory = Field(default_factory=CircleTrajectory)
     controller: Controller = Field(default_factory=C1Controller)
@@ -500,6 +564,12 @@ class Experiment(_Model):
             raise ValueError("duration must be >= sample_time")
         if self.duration / self.sample_time > MAX_SAMPLES:
             raise ValueError(f"duration / sample_time exceeds {MAX_SAMPLES} samples")
+        period = getattr(self.trajectory, "period", None)
+        if period is not None and period < 2 * self.sample_time:
+            raise _field_error("trajectory.period", f"{period:g} s is shorter than two samples "
+                               f"(2 sample_time = {2 * self.sample_time:g} s): the eight would be aliased")
+        if isinstance(self.robot, Pioneer3ATRobot):
+            _check_rk4(self.robot, self.sample_time)
         return self
 
     @property
@@ -668,6 +738,8 @@ def validation_problems(
             break
         raw = tuple(e["loc"])
         loc = _clean_loc(raw)
+        if e["type"] == "spec_field":  # a cross-field check of ours: reported under its field
+            loc = tuple(e["ctx"]["field"].split("."))
         msg = _message(e, raw, loc)
         where = (blame(loc, msg) if blame is not None else None) or _where(loc, source, lines)
         out.append(f"{where}: {_loc_str(loc)}: {msg}")
@@ -707,29 +779,57 @@ def parse_spec(
 MAX_SPEC_BYTES = 1_000_000
 
 
-def _read_yaml(path: Path) -> tuple[Any, dict[tuple[Any, ...], int]]:
-    import yaml
+def _read_regular(path: Path, source: str) -> bytes:
+    """At most MAX_SPEC_BYTES + 1 bytes of a regular file; a FIFO, device or socket is refused
+    before anything is read (opening a FIFO would wait forever for a writer)."""
+    import os
+    import stat
 
-    source = str(path)
     try:
-        with path.open("rb") as f:
-            # Read one byte past the limit, no more: /dev/zero or a FIFO must not hang us.
-            raw = f.read(MAX_SPEC_BYTES + 1)
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
     except FileNotFoundError:
         raise SpecError(f"{source}: file not found; give the path of a YAML spec") from None
     except IsADirectoryError:
         raise SpecError(f"{source}: is a directory; give the path of a YAML spec file") from None
     except OSError as exc:
-        raise SpecError(f"{source}: cannot read ({exc.strerror})") from None
+        raise SpecError(f"{source}: cannot read ({exc.strerror or exc})") from None
+    with os.fdopen(fd, "rb") as f:
+        mode = os.fstat(fd).st_mode
+        if stat.S_ISDIR(mode):
+            raise SpecError(f"{source}: is a directory; give the path of a YAML spec file")
+        if not stat.S_ISREG(mode):
+            kind = ("a FIFO" if stat.S_ISFIFO(mode) else "a socket" if stat.S_ISSOCK(mode)
+                    else "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode) else "a special file")
+            raise SpecError(f"{source}: {kind}, not a regular file; give the path of a YAML spec file")
+        os.set_blocking(fd, True)
+        try:
+            # Read one byte past the limit, no more: a huge file must not be read whole.
+            return f.read(MAX_SPEC_BYTES + 1)
+        except OSError as exc:
+            raise SpecError(f"{source}: cannot read ({exc.strerror or exc})") from None
+
+
+def _read_yaml(path: Path) -> tuple[Any, dict[tuple[Any, ...], int]]:
+    import yaml
+
+    source = str(path)
+    raw = _read_regular(path, source)
     if len(raw) > MAX_SPEC_BYTES:
         raise SpecError(f"{source}: more than {MAX_SPEC_BYTES} bytes is too large for a spec")
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError:
         raise SpecError(f"{source}: not a text file (not UTF-8); give a YAML spec") from None
+    # One parse (libyaml when present: linear and light even for 70 000 waypoints): the node
+    # tree gives the data, then the line map and the duplicate-key check. Where libyaml refuses
+    # a text, the pure-Python parser decides (it accepts a little more, e.g. escaped
+    # surrogates, and words its errors as before).
     try:
-        node = yaml.compose(text, Loader=yaml.SafeLoader)
-        data = yaml.safe_load(text)
+        return _parse_yaml(text, source, getattr(yaml, "CSafeLoader", yaml.SafeLoader))
+    except yaml.YAMLError:
+        pass
+    try:
+        return _parse_yaml(text, source, yaml.SafeLoader)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f"{source}:{mark.line + 1}" if mark is not None else source
@@ -739,11 +839,21 @@ def _read_yaml(path: Path) -> tuple[Any, dict[tuple[Any, ...], int]]:
         raise SpecError(f"{where}: not valid YAML: {problem}") from None
     except RecursionError:
         raise SpecError(f"{source}: nested too deeply to be a spec") from None
-    return data, _line_map(node)
 
 
-def _line_map(node: Any) -> dict[tuple[Any, ...], int]:
-    """Map field paths to 1-based line numbers of the YAML nodes."""
+def _parse_yaml(text: str, source: str, loader_class: Any) -> tuple[Any, dict[tuple[Any, ...], int]]:
+    loader = loader_class(text)
+    try:
+        node = loader.get_single_node()
+        data = loader.construct_document(node) if node is not None else None
+    finally:
+        loader.dispose()
+    return data, _line_map(node, source)
+
+
+def _line_map(node: Any, source: str = "<spec>") -> dict[tuple[Any, ...], int]:
+    """Map field paths to 1-based line numbers of the YAML nodes; refuse a key given twice in
+    one mapping (YAML would silently keep the last), naming the key and both lines."""
     import yaml
 
     out: dict[tuple[Any, ...], int] = {}
@@ -756,9 +866,16 @@ def _line_map(node: Any) -> dict[tuple[Any, ...], int]:
             return
         seen.add(id(n))
         if isinstance(n, yaml.MappingNode):
+            first: dict[tuple[str, Any], int] = {}
             for k, v in n.value:
                 key = k.value
-                out[path + (key,)] = k.start_mark.line + 1
+                line = k.start_mark.line + 1
+                if isinstance(k, yaml.ScalarNode) and key != "<<":
+                    if (k.tag, key) in first:
+                        raise SpecError(f"{source}:{line}: {_loc_str(path + (key,))}: duplicate key "
+                                        f"(first on line {first[(k.tag, key)]}); give each key once")
+                    first[(k.tag, key)] = line
+                out[path + (key,)] = line
                 walk(v, path + (key,))
         elif isinstance(n, yaml.SequenceNode):
             for i, v in enumerate(n.value):
@@ -858,6 +975,52 @@ def apply_overrides(data: dict[str, Any], overrides: list[Override], source: str
     return out
 
 
+# --- the cost of a run ---------------------------------------------------------------------
+
+# Limits of a run that trapctl starts without --allow-large (README, "Limits"). Measured on the
+# reference machine: ~120 µs per sample and ~2 µs per RK4 substep of the Pioneer model, and
+# ~1.9 kB of run.mcap per sample; the limits are about 2 minutes and 1 GB of log.
+MAX_LOG_BYTES = 1_000_000_000
+MAX_STEPS = 50_000_000
+LOG_BYTES_PER_SAMPLE = 1_900
+
+
+def run_cost(experiment: Experiment) -> dict[str, int]:
+    """What a run of ``experiment`` costs, estimated before it starts.
+
+    Returns ``samples`` (duration / sample_time + 1), ``substeps`` (RK4 steps per sample of
+    the Pioneer model, 1 for the kinematic one), ``steps`` (samples × substeps) and
+    ``log_bytes`` (samples × LOG_BYTES_PER_SAMPLE, the size of run.mcap).
+    """
+    samples = experiment.n_samples + 1
+    substeps = int(getattr(experiment.robot, "substeps", 1))
+    return {"samples": samples, "substeps": substeps, "steps": samples * substeps,
+            "log_bytes": samples * LOG_BYTES_PER_SAMPLE}
+
+
+def _si(value: float, unit: str) -> str:
+    for factor, prefix in ((1e12, "T"), (1e9, "G"), (1e6, "M"), (1e3, "k")):
+        if value >= factor:
+            return f"{value / factor:.3g} {prefix}{unit}"
+    return f"{value:.3g} {unit}"
+
+
+def check_cost(experiment: Experiment, source: str) -> None:
+    """Refuse a run above the limits (MAX_STEPS integration steps, MAX_LOG_BYTES of log), in
+    one line naming the fields and the estimate; ``--allow-large`` skips this check."""
+    cost = run_cost(experiment)
+    if cost["steps"] <= MAX_STEPS and cost["log_bytes"] <= MAX_LOG_BYTES:
+        return
+    steps = (f" × {cost['substeps']} robot.substeps = {cost['steps']:.3g} integration steps"
+             if cost["substeps"] > 1 else "")
+    raise SpecError(
+        f"{source}: a very large run: {cost['samples']} samples (duration {experiment.duration:g} s "
+        f"/ sample_time {experiment.sample_time:g} s){steps}, ≈ {_si(cost['log_bytes'], 'B')} of log; "
+        f"the limits are {MAX_STEPS:.3g} integration steps and {_si(MAX_LOG_BYTES, 'B')} of log: "
+        f"shorten duration, raise sample_time or lower robot.substeps, or pass --allow-large"
+    )
+
+
 def _blamer(overrides: list[Override]) -> Any:
     """``blame`` for :func:`format_validation_error`: the last override that set the field at
     ``loc`` (or a field inside it, or the block it belongs to) is what the user must fix."""
@@ -876,14 +1039,20 @@ def _blamer(overrides: list[Override]) -> Any:
     return blame
 
 
-def load_spec(path: str | Path, overrides: list[Override] | None = None) -> Experiment:
+def load_spec(
+    path: str | Path, overrides: list[Override] | None = None, *, allow_large: bool = False
+) -> Experiment:
     """Read, parse and validate a YAML spec file; ``--set`` style overrides validated the same
     way (see :func:`apply_overrides`). A problem in a field an override set names the override,
-    not the file."""
+    not the file. A run above the cost limits (:func:`check_cost`) is refused unless
+    ``allow_large``."""
     path = Path(path)
     data, lines = _read_yaml(path)
     if overrides:
         if not isinstance(data, dict):
             parse_spec(data, str(path))  # raises the "not a mapping" error
         data = apply_overrides(data, overrides)
-    return parse_spec(data, str(path), lines, _blamer(overrides) if overrides else None)
+    experiment = parse_spec(data, str(path), lines, _blamer(overrides) if overrides else None)
+    if not allow_large:
+        check_cost(experiment, str(path))
+    return experiment
