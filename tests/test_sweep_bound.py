@@ -202,16 +202,15 @@ def test_missing_extra_is_one_line_exit_2(tmp_path: Path) -> None:
 
 
 def test_a_failed_solve_is_a_record_and_empty_gaps() -> None:
-    """In this process (no pool): a plant whose θ1 = 1e-300 overflows makes the solve raise;
-    the worker returns an error record, and the rows get optimum_status error, no gap."""
+    """In this process (no pool): a solve that raises (here: a spec the worker cannot read)
+    is an error record with one line, and the rows get optimum_status error, no gap."""
     from trapctl.sweep.bound import add_optimum_columns, optimum_id
     from trapctl.sweep.executors import run_batch
 
-    doc = {**P3, "grid": {"robot.dynamics": [[1e-300, 0.2168, -0.0134, 0.9560, -0.0843, 1.0590]]}, "seeds": 1,
-           "controllers": ["c2"], "base": {**P3["base"], "duration": 2.0}}
-    ex = expansion(doc)
-    text = ex.spec_json(ex.runs[0])
-    [res] = run_batch([(optimum_id("x"), text)])
+    ex = expansion(P3)
+    data = json.loads(ex.spec_json(ex.runs[0]))
+    data["limits"]["v_max"] = -1.0
+    [res] = run_batch([(optimum_id("x"), json.dumps(data))])
     assert res["status"] == "error" and res["optimum"] is None and "\n" not in res["error"]
     rows = [{"run_id": "r", "status": "ok", "ise": 1.0}]
     add_optimum_columns(rows, {"r": "o"}, {"o": {"status": "error", "optimum": None}})
