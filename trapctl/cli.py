@@ -1017,6 +1017,10 @@ def sweep(
         bool, typer.Option("--dry-run", help="Print the runs, a time estimate and the first points; write nothing.")
     ] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar; print only the folder.")] = False,
+    bound: Annotated[
+        bool, typer.Option("--bound", help="Also solve each scenario's whole-run optimum once and add gap_to_optimum "
+                           "(ISE / optimum − 1) to the tables; needs trapctl[mpc].")
+    ] = False,
 ) -> None:
     """Run a grid, random or Monte Carlo study: many runs from one sweep file, with statistics.
 
@@ -1042,6 +1046,10 @@ def sweep(
         raise SpecError("--address: only with --executor ray")
     if resume is not None and out is not None:
         raise SpecError("--resume DIR continues in DIR; do not also give --out")
+    if bound:
+        from trapctl.optimum import require_casadi
+
+        require_casadi()
     if sweep_file is not None:
         sweep_def, base = load_sweep(sweep_file)
         expansion = expand(sweep_def, base, str(sweep_file))
@@ -1073,6 +1081,11 @@ def sweep(
                    f"{expansion.sweep.seeds} {'seed' if expansion.sweep.seeds == 1 else 'seeds'}")
         typer.echo(f"calibration: {per_run * 1e3:.1f} ms per run in a warm process; estimate "
                    f"{_duration(estimate)} on {slots} worker(s) (plus a few seconds of start-up)")
+        if bound:
+            from trapctl.sweep.bound import plan_optima
+
+            typer.echo(f"--bound: plus {len(plan_optima(expansion)[0])} whole-run optima, one per scenario "
+                       f"(0.1-0.5 s each for a 90 s kinematic run, a few s through the pioneer3at velocity loop)")
         for point in expansion.points[:5]:
             typer.echo(f"  point {point.index}: {point.label() or '(the base)'}")
         if len(expansion.points) > 5:
@@ -1084,10 +1097,11 @@ def sweep(
     try:
         if errors.is_terminal and not quiet:
             result = _sweep_with_bar(run_sweep, expansion, target, errors, executor=executor,
-                                     workers=n_workers, address=address, resume=resume is not None, log=log)
+                                     workers=n_workers, address=address, resume=resume is not None, log=log,
+                                     bound=bound)
         else:
             result = run_sweep(expansion, target, executor=executor, workers=n_workers, address=address,
-                               resume=resume is not None, log=log)
+                               resume=resume is not None, log=log, bound=bound)
     except KeyboardInterrupt as exc:
         if not (target / SWEEP_FILE).is_file():
             raise
@@ -1105,6 +1119,9 @@ def sweep(
         for path in result.files:
             console.print(f"  {path}", soft_wrap=True)
         console.print(f"sweep folder: {result.path}", soft_wrap=True)
+    if result.optima_failed:
+        _err(f"warning: {result.optima_failed} of {result.optima} whole-run optima failed (optimum_status error "
+             f"in results.csv; the message in {result.path / 'optima'})")
     if result.failed:
         _err(f"error: {result.failed} of {total} runs failed (status error in "
              f"{result.path / 'results.csv'})")
@@ -1300,6 +1317,10 @@ def reproduce(
                      "controller (c1.fallback=k_max, c3.k_x=2); repeatable."),
     ] = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Print only the folder.")] = False,
+    bound: Annotated[
+        bool, typer.Option("--bound", help="Add gap_to_optimum (ISE / whole-run optimum − 1) to every §V run and "
+                           "the optimum's path to Figs. 2, 7, 14; needs trapctl[mpc].")
+    ] = False,
 ) -> None:
     """Rerun the paper's experiments and judge each of its claims: reproduced, partly or not.
 
@@ -1319,7 +1340,12 @@ def reproduce(
     if format_ not in ("md", "html"):
         raise SpecError(f"--format {format_!r}: expected md or html")
     plants = PLANTS if choice == "both" else (choice,)
-    kwargs: dict[str, Any] = {"out": out, "plants": plants, "fmt": format_, "overrides": list(set_ or [])}
+    if bound:
+        from trapctl.optimum import require_casadi
+
+        require_casadi()
+    kwargs: dict[str, Any] = {"out": out, "plants": plants, "fmt": format_, "overrides": list(set_ or []),
+                              "bound": bound}
     errors = _console(stderr=True)
     if errors.is_terminal and not quiet:
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
