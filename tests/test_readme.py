@@ -3,8 +3,9 @@
 Every ``trapctl …`` line of every ```sh block is run by bash, in order, exactly as written (with
 its comments, redirections and globs), from a folder holding a copy of ``configs/``, with the
 test environment's ``trapctl`` first on PATH. The install lines (``python3 -m venv …``) are the
-business of ``.ci/run`` and tests/test_package.py. The one exception is ``run --live``, which waits for a viewer
-(tests/test_live.py serves it to a real WebSocket client). The whole list simulates several 90 s runs
+business of ``.ci/run`` and tests/test_package.py. Two exceptions: ``run --live``, which waits for a viewer
+(tests/test_live.py serves it to a real WebSocket client), and the Ray cluster recipe, which needs a
+Ray head on another machine. The whole list simulates several 90 s runs
 and comparisons, so it is in the slow set; a fast subset runs by default.
 """
 
@@ -25,6 +26,10 @@ README = ROOT / "README.md"
 # `run --live` waits for a Foxglove client to connect: tests/test_live.py runs it with a real
 # WebSocket client instead.
 NEEDS_A_VIEWER = ("trapctl run configs/square.yaml --live",)
+# The cluster recipe joins a Ray head started on another machine (`ray start --head` first, and
+# HEAD_IP is that machine): tests/test_sweep_run.py runs the Ray executor against a real local
+# Ray instance instead, and the `--address` handling was tried by hand against `ray start --head`.
+NEEDS_A_CLUSTER = ("trapctl sweep configs/sweeps/noise.yaml --executor ray --address",)
 FAST = ("trapctl run configs/circle.yaml --out results/circle", "trapctl inspect results/circle")
 
 
@@ -33,7 +38,7 @@ def readme_commands() -> list[str]:
     lines = []
     for block in re.findall(r"^[ \t]*```sh\n(.*?)^[ \t]*```", text, re.S | re.M):
         lines += [ln.strip() for ln in block.splitlines() if ln.strip().startswith("trapctl ")]
-    return [ln for ln in lines if not ln.startswith(NEEDS_A_VIEWER)]
+    return [ln for ln in lines if not ln.startswith(NEEDS_A_VIEWER + NEEDS_A_CLUSTER)]
 
 
 def run_as_written(lines: list[str], cwd: Path) -> None:
@@ -55,7 +60,7 @@ def test_the_readme_has_shell_examples_and_no_placeholders() -> None:
         assert not re.search(r"RUN_DIR|SPEC\b|<[a-z]|runs/20\d{6}", ln.split("#")[0]), ln
     assert all(any(ln.startswith(f) for ln in lines) for f in FAST)
     text = README.read_text(encoding="utf-8")
-    assert all(v in text for v in NEEDS_A_VIEWER)  # the exception still exists
+    assert all(v in text for v in NEEDS_A_VIEWER + NEEDS_A_CLUSTER)  # the exceptions still exist
 
 
 def test_readme_examples_fast_subset(tmp_path: Path) -> None:
