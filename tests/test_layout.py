@@ -179,12 +179,6 @@ def compare_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return path
 
 
-def test_topic_names_match_the_writer() -> None:
-    for name in ("TF", "ROBOT_POSE", "REFERENCE_POSE", "REFERENCE_PATH", "ROBOT_BODY", "ROBOT_PATH",
-                 "ROBOT_STATE", "REFERENCE_STATE", "CONTROL", "TRACKING_ERROR", "LOG", "WORLD_FRAME"):
-        assert getattr(lay, name) == getattr(mcaplog, name), name
-
-
 def test_run_layout_resolves_in_a_real_run_log(run_log: Path) -> None:
     log = read_log(run_log / "run.mcap")
     doc = lay.build_layout(v_max=0.5, w_max=0.45)

@@ -168,14 +168,17 @@ def select_columns(
     return out
 
 
-def _fmt(value: Any) -> str:
+def format_value(value: Any) -> str:
+    """A figure as the tables write it: numbers to 4 significant digits, — for None."""
     if value is None:
         return "—"
     if isinstance(value, bool):
         return "yes" if value else "no"
     if isinstance(value, int):
         return str(value)
-    return f"{value:.4g}"
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    return str(value)
 
 
 def md_cell(text: str) -> str:
@@ -190,7 +193,7 @@ def table_markdown(rows: Sequence[dict[str, Any]], title: str) -> str:
     lines = [f"# {md_cell(title)}", "", "| " + " | ".join(map(md_cell, head)) + " |",
              "|" + "---|" * len(head)]
     for r in rows:
-        cells = [md_cell(str(r["rank"])), md_cell(str(r["controller"]))] + [_fmt(r[k]) for k, _, _ in COLUMNS]
+        cells = [md_cell(str(r["rank"])), md_cell(str(r["controller"]))] + [format_value(r[k]) for k, _, _ in COLUMNS]
         lines.append("| " + " | ".join(cells) + " |")
     lines.append("")
     lines.append("Ranked by ISE (eq. 28: T0·Σ over every sample from n = 0 of the squared "

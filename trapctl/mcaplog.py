@@ -53,6 +53,10 @@ import numpy as np
 
 from trapctl import __version__
 from trapctl.errors import LogError, OutputError, RunError, SpecError, TrapctlError
+from trapctl.topics import (  # noqa: F401 - re-exported: the names stay mcaplog's too
+    CONTROL, LOG, REFERENCE_PATH, REFERENCE_POSE, REFERENCE_STATE, ROBOT_BODY, ROBOT_PATH,
+    ROBOT_POSE, ROBOT_STATE, TF, TRACKING_ERROR, WORLD_FRAME,
+)
 from trapctl.trace import TRACE_ARRAYS, Trace
 
 __all__ = [
@@ -88,19 +92,7 @@ __all__ = [
     "ns_of",
 ]
 
-# --- names: topics, schemas, frames, metadata (one place) ------------------------------------
-
-TF = "/tf"
-ROBOT_POSE = "/robot/pose"
-REFERENCE_POSE = "/reference/pose"
-REFERENCE_PATH = "/reference/path"
-ROBOT_BODY = "/robot/body"
-ROBOT_PATH = "/robot/path"
-ROBOT_STATE = "/robot/state"
-REFERENCE_STATE = "/reference/state"
-CONTROL = "/control"
-TRACKING_ERROR = "/tracking/error"
-LOG = "/log"
+# --- names: schemas, frames, metadata (topic names: trapctl.topics) ---------------------------
 
 FRAME_TRANSFORMS = "foxglove.FrameTransforms"
 POSE_IN_FRAME = "foxglove.PoseInFrame"
@@ -129,7 +121,6 @@ TOPIC_SCHEMAS: dict[str, str] = {
 }
 """Every topic (before the prefix) and the name of its schema."""
 
-WORLD_FRAME = "world"
 SPEC_METADATA = "trapctl.spec"
 SUMMARY_METADATA = "trapctl.summary"
 PREFIX_KEY = "trapctl.topic_prefix"  # in every trapctl metadata record: which prefix it describes

@@ -929,16 +929,11 @@ def _command(plants: Sequence[str], fmt: str, overrides: Sequence[str], bound: b
 
 
 def _cell(value: Any) -> str:
-    """A Markdown table cell: numbers to 4 significant digits, '|' escaped."""
-    if value is None:
-        return "—"
-    if isinstance(value, bool):
-        return "yes" if value else "no"
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        return f"{value:.4g}"
-    return str(value).replace("|", "\\|")
+    """A Markdown table cell, as comparison.md writes one: numbers to 4 significant digits,
+    ``|`` escaped."""
+    from trapctl.compare import format_value, md_cell
+
+    return md_cell(format_value(value))
 
 
 def _table(head: Sequence[str], rows: Sequence[Sequence[Any]]) -> list[str]:

@@ -32,6 +32,10 @@ from pathlib import Path
 from typing import Any
 
 from trapctl.errors import LogError, SpecError
+from trapctl.topics import (  # noqa: F401 - topic names before the prefix (trapctl.topics imports nothing)
+    CONTROL, LOG, REFERENCE_PATH, REFERENCE_POSE, REFERENCE_STATE, ROBOT_BODY, ROBOT_PATH,
+    ROBOT_POSE, ROBOT_STATE, TF, TRACKING_ERROR, WORLD_FRAME,
+)
 
 __all__ = [
     "SHIPPED_LAYOUT",
@@ -52,20 +56,6 @@ SHIPPED_LAYOUT = "foxglove-layout.json"  # package data beside this module
 DEFAULT_V_MAX = 0.55
 DEFAULT_W_MAX = 0.5
 
-# Topic names (before the prefix), as trapctl.mcaplog names them; kept literal here so that
-# `trapctl layout` imports no numpy. tests/test_layout.py checks they match mcaplog's.
-TF = "/tf"
-ROBOT_POSE = "/robot/pose"
-REFERENCE_POSE = "/reference/pose"
-REFERENCE_PATH = "/reference/path"
-ROBOT_BODY = "/robot/body"
-ROBOT_PATH = "/robot/path"
-ROBOT_STATE = "/robot/state"
-REFERENCE_STATE = "/reference/state"
-CONTROL = "/control"
-TRACKING_ERROR = "/tracking/error"
-LOG = "/log"
-WORLD_FRAME = "world"
 
 _PREFIX_NAME_RE = re.compile(r"^[A-Za-z0-9_-]+$")  # no '.': a dot would end the topic in a path
 
