@@ -116,9 +116,11 @@ def _box_min_feasible(p: GainProblem) -> bool:
     return bool(V[0] <= p.v_max and abs(W[0, 0]) <= p.w_max)
 
 
-def test_exact_matches_brute_force(problems: list[GainProblem]) -> None:
+@pytest.mark.parametrize("every", [pytest.param(4, id="a quarter"), pytest.param(1, id="all", marks=pytest.mark.slow)])
+def test_exact_matches_brute_force(problems: list[GainProblem], every: int) -> None:
+    # The default run takes every 4th problem (hard and easy alike); the slow set all of them.
     mismatched, worse = [], []
-    for p in problems:
+    for p in problems[::every]:
         sol = solve_exact(p)
         feasible, best, res = brute_force(p)
         if sol.feasible != feasible:
@@ -136,23 +138,32 @@ def test_exact_matches_brute_force(problems: list[GainProblem]) -> None:
     assert not worse, f"{len(worse)} exact optima worse than the grid, e.g. {worse[:2]}"
 
 
-def test_slsqp_multistart_agrees_with_exact(problems: list[GainProblem]) -> None:
+@pytest.mark.parametrize("size", [pytest.param(100, id="100"), pytest.param(300, id="300", marks=pytest.mark.slow)])
+def test_slsqp_multistart_agrees_with_exact(problems: list[GainProblem], size: int) -> None:
     rng = np.random.default_rng(3)
-    idx = rng.choice(len(problems), size=300, replace=False)
-    compared = 0
+    idx = rng.choice(len(problems), size=size, replace=False)
+    compared = failures = 0
     for i in idx:
         p = problems[int(i)]
         ex = solve_exact(p)
         sq = solve_slsqp(p, warm=None, multistart=9)
+        f_ex, f_sq = ex.k_v**2 + ex.k_w**2, sq.k_v**2 + sq.k_w**2
+        if ex.feasible and sq.feasible:
+            # exact is the global optimum: never worse than any feasible point SLSQP returns
+            assert f_ex <= f_sq + 1e-6
+        if sq.solver_failure:
+            # No start converged: the sample says so (issue 10) and is not a converged solve
+            # to compare; the exact solver certified the problem feasible.
+            assert ex.feasible
+            failures += 1
+            continue
         if not (ex.feasible and sq.feasible):
             continue
         compared += 1
-        f_ex, f_sq = ex.k_v**2 + ex.k_w**2, sq.k_v**2 + sq.k_w**2
-        # exact is the global optimum: never worse than a converged local solve
-        assert f_ex <= f_sq + 1e-6
-        # with multistart, SLSQP finds the same optimum
+        # where SLSQP converges, with multistart it finds the same optimum
         assert abs(f_ex - f_sq) <= 1e-6, (p, ex, sq)
-    assert compared >= 100
+    assert compared >= size // 3
+    assert failures <= max(1, size // 50), f"{failures} SLSQP solver failures in {size} problems"
 
 
 def test_infeasible_fallbacks_are_flagged_and_in_box() -> None:
