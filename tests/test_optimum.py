@@ -230,6 +230,33 @@ def test_compare_bound_adds_gap(tmp_path):
     assert "gap_to_optimum" in (out / "comparison.csv").read_text().splitlines()[0]
 
 
+def test_compare_bound_prints_the_gap_at_80_columns(tmp_path):
+    """The printed table shows the gap beside the ISE by default (a narrow terminal drops other
+    columns first), and `--columns gap` is accepted before anything runs."""
+    import os
+    import subprocess
+    import sys
+
+    spec = tmp_path / "s.yaml"
+    spec.write_text("name: s\nduration: 6\nrobot: {model: kinematic}\ntrajectory: {type: square}\n")
+    env = {**os.environ, "COLUMNS": "80"}
+    p = subprocess.run([sys.executable, "-m", "trapctl", "compare", str(spec), "--controllers", "c1,c2",
+                        "--bound", "--no-plots", "-o", str(tmp_path / "cmp")],
+                       capture_output=True, text=True, env=env)
+    assert p.returncode == 0, p.stderr
+    rows = json.loads((tmp_path / "cmp" / "comparison.json").read_text())["rows"]
+    lines = [ln for ln in p.stdout.splitlines() if not ln.startswith("compare folder:")]  # a path may be long
+    assert max(map(len, lines)) <= 80 and any("gap to" in ln for ln in lines), p.stdout
+    for row in rows:  # each controller's line carries its gap, whole (4 significant digits)
+        line = next(ln for ln in lines if f" {row['controller']} " in ln)
+        assert f"{row['gap_to_optimum']:.4g}" in line.split(), line
+    q = subprocess.run([sys.executable, "-m", "trapctl", "compare", str(spec), "--controllers", "c1",
+                        "--bound", "--no-plots", "--columns", "ise,gap", "-o", str(tmp_path / "cmp2")],
+                       capture_output=True, text=True, env=env)
+    assert q.returncode == 0, q.stderr
+    assert "gap to" in q.stdout and "IAE" not in q.stdout
+
+
 def test_optimum_path_figure_shows_the_resimulated_path(tmp_path):
     pytest.importorskip("matplotlib")
     from trapctl.optimum import figure_optimum_path, plot_optimum_path

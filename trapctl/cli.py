@@ -908,7 +908,10 @@ def compare(
         require_casadi()
     fig_format, dpi = _figure_options(fig_format, dpi)
     if columns is not None:  # a bad --columns must fail before anything runs or is written
-        select_columns([dict.fromkeys(figure_names())], columns, wide)
+        from trapctl.compare import BOUND_COLUMNS
+
+        extra = [k for k, _, _ in BOUND_COLUMNS] if bound else []
+        select_columns([dict.fromkeys(figure_names() + extra)], columns, wide)
 
     specs = [t for t in targets if t.suffix in (".yaml", ".yml") or t.is_file() and t.suffix != ".mcap"]
     if specs and len(targets) > 1:

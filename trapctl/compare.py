@@ -77,7 +77,13 @@ COLUMN_ALIASES: dict[str, str] = {
     "max_w": "max_abs_w",
     "clipped": "clipped_samples",
     "infeasible": "infeasible_samples",
+    "gap": "gap_to_optimum",
 }
+# Columns a comparison with --bound adds (ISE / whole-run optimum − 1, and the optimum).
+BOUND_COLUMNS: tuple[tuple[str, str, str], ...] = (
+    ("gap_to_optimum", "gap to optimum", "ISE/opt − 1"),
+    ("optimum_ise", "optimum ISE", "m²·s"),
+)
 
 COMPARE_LOG = "compare.mcap"
 Progress = Callable[[str, int, int], None]
@@ -144,9 +150,15 @@ def select_columns(
     ``wide``: every column of :data:`COLUMNS`; neither: :data:`DEFAULT_COLUMNS`.
     Unknown names raise a :class:`SpecError` naming ``--columns`` with the closest name.
     """
-    known = {k: (k, h, u) for k, h, u in COLUMNS}
+    known = {k: (k, h, u) for k, h, u in COLUMNS + BOUND_COLUMNS}
     if columns is None:
         keys = [k for k, _, _ in COLUMNS] if wide else list(DEFAULT_COLUMNS)
+        # With --bound the gap to the optimum is the table's point: shown by default too, next
+        # to the ISE it is measured on (so a narrow terminal drops other columns first).
+        if rows and "gap_to_optimum" in rows[0]:
+            keys.insert(keys.index("ise") + 1, "gap_to_optimum")
+            if wide:
+                keys.insert(keys.index("gap_to_optimum") + 1, "optimum_ise")
         return [known[k] for k in keys]
     available = [k for k in (rows[0] if rows else known) if k not in ("rank", "controller")]
     out = []
