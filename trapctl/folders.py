@@ -46,6 +46,7 @@ from trapctl.errors import OutputError
 
 __all__ = [
     "PARTIAL_PREFIX",
+    "special_kind",
     "Kind",
     "locked_temp",
     "still_there",
@@ -153,6 +154,22 @@ def still_there(tmp: Path, fd: int | None, what: str) -> None:
 
 
 # --- what is ours ---------------------------------------------------------------------------
+
+
+def special_kind(mode: int) -> str | None:
+    """What a file of this ``st_mode`` is when it is not a regular file ("a FIFO", "a socket",
+    "a device", "a special file"), or None for a regular one: opening or reading the others can
+    block forever or never end, so every reader refuses them by this one rule. A folder is the
+    caller's own case (its message says what to give instead)."""
+    if stat.S_ISREG(mode):
+        return None
+    if stat.S_ISFIFO(mode):
+        return "a FIFO"
+    if stat.S_ISSOCK(mode):
+        return "a socket"
+    if stat.S_ISCHR(mode) or stat.S_ISBLK(mode):
+        return "a device"
+    return "a special file"
 
 
 def _regular(path: Path) -> os.stat_result | None:

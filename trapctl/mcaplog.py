@@ -1065,6 +1065,8 @@ def _open(path: str | Path) -> IO[bytes]:
     like an MCAP file."""
     import stat
 
+    from trapctl.folders import special_kind
+
     path = Path(path)
     try:
         # O_NONBLOCK: opening a FIFO for reading waits for a writer; this way it returns, and
@@ -1080,9 +1082,8 @@ def _open(path: str | Path) -> IO[bytes]:
         mode = os.fstat(fd).st_mode
         if stat.S_ISDIR(mode):
             raise LogError(f"{path}: is a directory; give an .mcap file")
-        if not stat.S_ISREG(mode):
-            kind = ("a FIFO" if stat.S_ISFIFO(mode) else "a socket" if stat.S_ISSOCK(mode)
-                    else "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode) else "a special file")
+        kind = special_kind(mode)
+        if kind is not None:
             raise LogError(f"{path}: {kind}, not a log file; give a run folder or a run.mcap log")
         os.set_blocking(fd, True)
         f = os.fdopen(fd, "rb")

@@ -785,6 +785,8 @@ def _read_regular(path: Path, source: str) -> bytes:
     import os
     import stat
 
+    from trapctl.folders import special_kind
+
     try:
         fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
     except FileNotFoundError:
@@ -797,9 +799,8 @@ def _read_regular(path: Path, source: str) -> bytes:
         mode = os.fstat(fd).st_mode
         if stat.S_ISDIR(mode):
             raise SpecError(f"{source}: is a directory; give the path of a YAML spec file")
-        if not stat.S_ISREG(mode):
-            kind = ("a FIFO" if stat.S_ISFIFO(mode) else "a socket" if stat.S_ISSOCK(mode)
-                    else "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode) else "a special file")
+        kind = special_kind(mode)
+        if kind is not None:
             raise SpecError(f"{source}: {kind}, not a regular file; give the path of a YAML spec file")
         os.set_blocking(fd, True)
         try:
