@@ -104,13 +104,16 @@ def test_a_signal_during_a_long_run_leaves_nothing(tmp_path: Path, sig: int, cod
     assert sorted(p.name for p in tmp_path.iterdir()) == ["spec.yaml"]
 
 
-def test_ctrl_c_at_any_moment_leaves_a_complete_run_or_nothing(tmp_path: Path) -> None:
+@pytest.mark.parametrize("delays", [
+    pytest.param([0.0, 0.15, 0.6, 1.6], id="4 moments"),
+    pytest.param([0.0, 0.05, 0.15, 0.3, 0.6, 1.0, 1.6, 3.0], id="8 moments", marks=pytest.mark.slow),
+])
+def test_ctrl_c_at_any_moment_leaves_a_complete_run_or_nothing(tmp_path: Path, delays: list[float]) -> None:
     """SIGINT at increasing delays, so that some land while simulating, some while writing the
     log, some after the end. Whatever the moment, no temporary folder is left and any run folder
     is complete (``inspect`` verifies it): exit 0 with the folder, or exit 130 with no folder
     (or, for a signal after the final rename, the finished folder)."""
     spec = "name: moment\nduration: 400\ncontroller: {variant: c2}\nrobot: {model: kinematic}\n"
-    delays = [0.0, 0.05, 0.15, 0.3, 0.6, 1.0, 1.6, 3.0]
 
     def one(delay: float) -> tuple[float, int, str, Path]:
         cwd = tmp_path / f"at-{delay}"
