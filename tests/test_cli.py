@@ -54,6 +54,15 @@ def cli(request: pytest.FixtureRequest):
     return invoke_runner if request.param == "runner" else invoke_subprocess
 
 
+@pytest.fixture(params=["runner", pytest.param("subprocess", marks=pytest.mark.slow)])
+def cli_runner_first(request: pytest.FixtureRequest):
+    """In-process by default, a real process too in the slow set. The default run still meets the
+    real process for these paths: one line and exit 2 from a bad spec or option
+    (test_reliability's test_bad_specs_through_a_real_process), usage errors and the main job
+    (the tests above that take ``cli``)."""
+    return invoke_runner if request.param == "runner" else invoke_subprocess
+
+
 def run_folders(cwd: Path) -> list[Path]:
     runs = cwd / "runs"
     return sorted(runs.iterdir()) if runs.exists() else []
@@ -269,12 +278,12 @@ BAD_SPECS = {
 
 
 @pytest.mark.parametrize("case", list(BAD_SPECS))
-def test_bad_input_gives_one_line_and_exit_2(cli, case: str, tmp_path: Path) -> None:
+def test_bad_input_gives_one_line_and_exit_2(cli_runner_first, case: str, tmp_path: Path) -> None:
     text, extra, needles = BAD_SPECS[case]
     spec = tmp_path / ("missing.yaml" if text is None else "spec.yaml")
     if text is not None:
         spec.write_text(text)
-    r = cli(["run", str(spec), *extra, *SHORT], tmp_path)
+    r = cli_runner_first(["run", str(spec), *extra, *SHORT], tmp_path)
     assert r.exit_code == 2, (r.stdout, r.stderr)
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("trapctl: error: "), r.stderr
@@ -284,14 +293,14 @@ def test_bad_input_gives_one_line_and_exit_2(cli, case: str, tmp_path: Path) -> 
     assert run_folders(tmp_path) == []
     assert not (tmp_path / "pwned").exists()
     if text is not None:
-        v = cli(["validate", str(spec)], tmp_path)
+        v = cli_runner_first(["validate", str(spec)], tmp_path)
         assert v.exit_code == (0 if extra else 2)
 
 
-def test_unwritable_out_gives_exit_1_and_leaves_nothing(cli, tmp_path: Path) -> None:
+def test_unwritable_out_gives_exit_1_and_leaves_nothing(cli_runner_first, tmp_path: Path) -> None:
     blocker = tmp_path / "file.txt"
     blocker.write_text("a file, not a folder")
-    r = cli(["run", str(CONFIGS / "circle.yaml"), *SHORT, "--out", str(blocker / "run")], tmp_path)
+    r = cli_runner_first(["run", str(CONFIGS / "circle.yaml"), *SHORT, "--out", str(blocker / "run")], tmp_path)
     assert r.exit_code == 1, r.stderr
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "file.txt" in lines[0] and "cannot create" in lines[0], r.stderr
@@ -299,18 +308,18 @@ def test_unwritable_out_gives_exit_1_and_leaves_nothing(cli, tmp_path: Path) -> 
     assert sorted(p.name for p in tmp_path.iterdir()) == ["file.txt"]
 
 
-def test_unwritable_runs_root_gives_exit_1(cli, tmp_path: Path) -> None:
+def test_unwritable_runs_root_gives_exit_1(cli_runner_first, tmp_path: Path) -> None:
     (tmp_path / "runs").write_text("a file where the runs folder should be")
-    r = cli(["run", str(CONFIGS / "circle.yaml"), *SHORT], tmp_path)
+    r = cli_runner_first(["run", str(CONFIGS / "circle.yaml"), *SHORT], tmp_path)
     assert r.exit_code == 1 and "runs" in r.stderr and "Traceback" not in r.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["runs"]
 
 
 @pytest.mark.parametrize("target", ["nothing-here", "file.mcap", "emptydir"])
-def test_inspect_bad_targets(cli, target: str, tmp_path: Path) -> None:
+def test_inspect_bad_targets(cli_runner_first, target: str, tmp_path: Path) -> None:
     (tmp_path / "file.mcap").write_text("not mcap")
     (tmp_path / "emptydir").mkdir()
-    r = cli(["inspect", str(tmp_path / target)], tmp_path)
+    r = cli_runner_first(["inspect", str(tmp_path / target)], tmp_path)
     assert r.exit_code == 2 and target in r.stderr and "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
 

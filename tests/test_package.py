@@ -1,9 +1,10 @@
 """The built wheel installs into a clean virtual environment and gives a working ``trapctl``.
 
-Two checks: a fast one (the wheel with ``--no-deps`` in a fresh venv that borrows the test
-environment's dependencies through a ``.pth`` file, so only the wheel's own contents are
-tested) and a full one, marked slow, that installs the wheel with its dependencies from the
-package index as a user would.
+In the default run, the built wheel is read: it holds every module and data file of the
+package, the ``trapctl`` command, and matplotlib as a plain dependency. The slow set installs
+it twice: with ``--no-deps`` in a fresh venv that borrows the test environment's dependencies
+through a ``.pth`` file (only the wheel's own contents are tested), and with its dependencies
+from the package index as a user would.
 """
 
 from __future__ import annotations
@@ -79,6 +80,25 @@ def test_wheel_requires_matplotlib_unconditionally(wheel: Path) -> None:
     assert requires and not any("extra ==" in ln for ln in requires), requires
 
 
+def test_wheel_holds_every_file_of_the_package_and_the_command(wheel: Path) -> None:
+    """The fast form of the install tests below: a module or data file left out of the wheel
+    (the Foxglove layout, py.typed) or a lost entry point shows here without installing."""
+    import zipfile
+
+    package = ROOT / "trapctl"
+    expected = {f"trapctl/{p.relative_to(package).as_posix()}" for p in package.rglob("*")
+                if p.is_file() and "__pycache__" not in p.parts}
+    assert "trapctl/viewers/foxglove-layout.json" in expected and "trapctl/cli.py" in expected
+    with zipfile.ZipFile(wheel) as z:
+        names = set(z.namelist())
+        (entry,) = [n for n in names if n.endswith(".dist-info/entry_points.txt")]
+        entry_points = z.read(entry).decode("utf-8")
+    assert expected - names == set()
+    assert {n for n in names if n.startswith("trapctl/")} - expected == set()  # nothing stray
+    assert "[console_scripts]\ntrapctl = trapctl.cli:main" in entry_points, entry_points
+
+
+@pytest.mark.slow
 def test_wheel_installs_without_deps_and_runs(wheel: Path, tmp_path: Path) -> None:
     env = tmp_path / "env"
     venv.EnvBuilder(with_pip=False).create(env)

@@ -982,7 +982,8 @@ def run_scenarios(variant: str, count: int, max_duration: float, max_samples: in
 
 # 10 000 experiments in the slow set, split evenly over the variants (at least 1 000 each), and
 # the first 150 of each variant in the default run (the same generator, the same checks: the
-# property in a faster form; c1's NLP makes 1 000 of its experiments cost ~20 s on 2 cores).
+# property in a faster form; c1's NLP makes 1 000 of its experiments cost ~20 s on 2 cores, so
+# the default run takes c1's first 50: 1 s, where 150 took 3 s of the 2-minute budget).
 # The second slow test adds more, and longer runs. TRAPCTL_SCENARIOS=N scales it to N short
 # experiments per variant for a soak run (e.g. 100000 overnight).
 # Issue 14: variants that run a solver over a preview every sample cost far more per experiment
@@ -995,8 +996,12 @@ FAST_PER_VARIANT = 150
 SLOW_PER_VARIANT = int(os.environ.get("TRAPCTL_SCENARIOS", "2000"))
 
 
+FAST_C1 = 50
+
+
 def _counts(variant: str) -> tuple[int, int, int, int]:
-    return COSTLY.get(variant, (FAST_PER_VARIANT, PER_VARIANT, SLOW_PER_VARIANT, 20))
+    fast = FAST_C1 if variant == "c1" else FAST_PER_VARIANT
+    return COSTLY.get(variant, (fast, PER_VARIANT, SLOW_PER_VARIANT, 20))
 
 
 @pytest.mark.parametrize("variant", VARIANTS)
