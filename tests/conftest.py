@@ -1,8 +1,13 @@
-"""Shared fixtures: the paper's five scenarios (§V) as experiments."""
+"""Shared fixtures: the paper's five scenarios (§V) as experiments, and ``trapctl`` run in this process."""
 
 from __future__ import annotations
 
-from typing import Any
+import os
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import pytest
 
 from trapctl.spec import Experiment, parse_spec
 
@@ -37,3 +42,51 @@ def paper_experiment(
             "robot": {"model": model, "initial_pose": [0.0, 0.0, 0.0], **robot},
         }
     )
+
+
+# --- running the command line in this process ---------------------------------------------------
+
+
+class Result(NamedTuple):
+    """What a ``trapctl`` command gave: unpacks as ``code, out, err`` too."""
+
+    exit_code: int
+    stdout: str
+    stderr: str
+
+
+def in_process(args: list[str], cwd: Path) -> Result:
+    """``trapctl ARGS`` through Typer's CliRunner, with ``cwd`` as the working folder (so
+    ``runs/`` lands there, as for a user)."""
+    from typer.testing import CliRunner
+
+    from trapctl.cli import app
+
+    old = Path.cwd()
+    os.chdir(cwd)
+    try:
+        r = CliRunner().invoke(app, args)
+    finally:
+        os.chdir(old)
+    return Result(r.exit_code, r.stdout, r.stderr)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _cli_command_built_once() -> Iterator[None]:
+    """Build the Click command of the Typer app once for the session: CliRunner otherwise
+    rebuilds it on every invoke (~10 ms, two thirds of a bad-spec example)."""
+    import typer.main
+    import typer.testing
+
+    from trapctl.cli import app
+
+    original = getattr(typer.testing, "_get_command", None)
+    if original is None:  # another Typer: just slower
+        yield
+        return
+    command = typer.main.get_command(app)
+    typer.testing._get_command = lambda a: command if a is app else original(a)  # type: ignore[attr-defined]
+    try:
+        yield
+    finally:
+        typer.testing._get_command = original  # type: ignore[attr-defined]

@@ -6,37 +6,19 @@ import json
 import os
 import subprocess
 import sys
-from dataclasses import dataclass
 from pathlib import Path
 
 import jsonschema
 import pytest
 import yaml
-from typer.testing import CliRunner
 
 from trapctl import __version__
-from trapctl.cli import app
+from conftest import Result
+from conftest import in_process as invoke_runner
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ROOT / "configs"
 SHORT = ["--set", "duration=5"]  # keep CLI runs fast
-
-
-@dataclass
-class Result:
-    exit_code: int
-    stdout: str
-    stderr: str
-
-
-def invoke_runner(args: list[str], cwd: Path) -> Result:
-    old = Path.cwd()
-    os.chdir(cwd)  # run folders land in ./runs, as for a user
-    try:
-        r = CliRunner().invoke(app, args)
-    finally:
-        os.chdir(old)
-    return Result(r.exit_code, r.stdout, r.stderr)
 
 
 def invoke_subprocess(args: list[str], cwd: Path) -> Result:

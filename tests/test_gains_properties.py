@@ -77,7 +77,7 @@ def kw_window(p: GainProblem, th: np.ndarray, w_lim: float) -> tuple[np.ndarray,
     prev = th if p.theta_ez_prev is None else np.full_like(th, p.theta_ez_prev)
     w0 = (2.0 / p.T0) * (th - p.theta) - (th - prev) / p.T0  # W at k_w = 0
     slope = (2.0 / p.T0) * (prev - p.theta)  # W = w0 − slope·k_w
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # a tiny slope: an unbounded window
         a = (w0 - w_lim) / slope
         b = (w0 + w_lim) / slope
     lo = np.where(slope > 0, a, np.where(slope < 0, b, np.where(np.abs(w0) <= w_lim, -np.inf, np.inf)))

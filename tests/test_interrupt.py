@@ -19,9 +19,8 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from typer.testing import CliRunner
 
-from trapctl.cli import app
+from conftest import in_process as cli
 
 # The kinematic plant keeps each C1 sample cheap; 45 000 s is 450 000 samples, far more than
 # any test waits for, and still below the size limit that needs --allow-large.
@@ -77,16 +76,6 @@ def wait_for_partial(p: subprocess.Popen[str], runs: Path, timeout: float = 60) 
         time.sleep(0.02)
     p.kill()
     pytest.fail("no .partial-* folder appeared")
-
-
-def cli(args: list[str], cwd: Path) -> tuple[int, str, str]:
-    old = Path.cwd()
-    os.chdir(cwd)
-    try:
-        r = CliRunner().invoke(app, args)
-    finally:
-        os.chdir(old)
-    return r.exit_code, r.stdout, r.stderr
 
 
 @pytest.mark.parametrize("sig, code, word", [(signal.SIGINT, 130, "interrupted"), (signal.SIGTERM, 143, "terminated")])

@@ -37,9 +37,9 @@ import yaml
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from pydantic import BaseModel
-from typer.testing import CliRunner
 
-from trapctl.cli import app
+from conftest import Result
+from conftest import in_process as invoke
 from trapctl.errors import SpecError
 from trapctl.spec import Controller, Experiment, parse_spec
 
@@ -54,46 +54,6 @@ def prop(max_examples: int) -> settings:
 
 
 # --- running the CLI ------------------------------------------------------------------------
-
-
-@dataclass
-class Result:
-    exit_code: int
-    stdout: str
-    stderr: str
-
-
-_RUNNER = CliRunner()
-
-
-@pytest.fixture(scope="module", autouse=True)
-def _cached_cli_command() -> Iterator[None]:
-    """Build the click command of the Typer app once for the module (CliRunner otherwise
-    rebuilds it on every invoke: 10 ms, two thirds of a bad-spec example)."""
-    import typer.main
-    import typer.testing
-
-    original = getattr(typer.testing, "_get_command", None)
-    if original is None:  # another typer: just slower
-        yield
-        return
-    command = typer.main.get_command(app)
-    typer.testing._get_command = lambda a: command if a is app else original(a)  # type: ignore[attr-defined]
-    try:
-        yield
-    finally:
-        typer.testing._get_command = original  # type: ignore[attr-defined]
-
-
-def invoke(args: list[str], cwd: Path) -> Result:
-    """``trapctl ARGS`` in this process, with ``cwd`` as the working folder (runs/ lands there)."""
-    old = Path.cwd()
-    os.chdir(cwd)
-    try:
-        r = _RUNNER.invoke(app, args)
-    finally:
-        os.chdir(old)
-    return Result(r.exit_code, r.stdout, r.stderr)
 
 
 def subprocess_env(**extra: str) -> dict[str, str]:

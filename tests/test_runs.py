@@ -6,7 +6,6 @@ import json
 import os
 from pathlib import Path
 
-import pytest
 from typer.testing import CliRunner
 
 from trapctl.cli import app
