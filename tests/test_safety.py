@@ -11,10 +11,8 @@ from __future__ import annotations
 import json
 import math
 import os
-import resource
 import subprocess
 import sys
-import threading
 import typing
 from pathlib import Path
 from typing import Any
@@ -24,9 +22,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from pydantic import BaseModel
-from typer.testing import CliRunner
 
-from trapctl.cli import app
+from conftest import in_process as invoke
 from trapctl.errors import SpecError, TrapctlError
 
 SPEC = "name: s\nduration: 2\nrobot: {model: kinematic}\n"
@@ -41,16 +38,6 @@ def trapctl(args: list[str], cwd: Path, *, timeout: float = 120, env: dict[str, 
         kw["capture_output"] = True
     return subprocess.run([sys.executable, "-m", "trapctl", *args], cwd=cwd, text=True,
                           stdin=subprocess.DEVNULL, env=full, timeout=timeout, **kw)
-
-
-def invoke(args: list[str], cwd: Path) -> tuple[int, str, str]:
-    old = Path.cwd()
-    os.chdir(cwd)
-    try:
-        r = CliRunner().invoke(app, args)
-    finally:
-        os.chdir(old)
-    return r.exit_code, r.stdout, r.stderr
 
 
 def one_line(err: str) -> str:
@@ -318,6 +305,18 @@ def test_head_of_validate_is_quiet(work: Path) -> None:
     finally:
         os.close(w)
     assert r.returncode in (0, 141) and r.stderr == ""
+
+
+@pytest.mark.parametrize("args", [["--help"], ["run", "--help"]])
+def test_head_of_help_is_quiet(work: Path, args: list[str]) -> None:
+    """`trapctl --help | head -1`: Typer's help printer (rich) met the closed pipe and exited 1."""
+    w = _closed_pipe()
+    try:
+        r = trapctl(args, work, stdout=w, stderr=subprocess.PIPE)
+    finally:
+        os.close(w)
+    assert r.returncode == 141 and r.stderr == "", (r.returncode, r.stderr)
+    assert trapctl(args, work, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE).returncode == 0
 
 
 @pytest.mark.slow

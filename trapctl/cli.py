@@ -136,6 +136,26 @@ def _stdout_broken() -> bool:
     return False
 
 
+def _stdout_file() -> tuple[int, int] | None:
+    """(device, inode) of what stdout is now, or None when it has no file."""
+    try:
+        st = os.fstat(sys.stdout.fileno())
+    except (OSError, ValueError, AttributeError, io.UnsupportedOperation):
+        return None
+    return st.st_dev, st.st_ino
+
+
+def _silenced_by_rich(before: tuple[int, int] | None) -> bool:
+    """Rich (Typer's help printer) met a closed pipe: it pointed stdout at /dev/null and raised
+    SystemExit(1). Told apart from any other exit by stdout having become /dev/null."""
+    try:
+        null = os.stat(os.devnull)
+    except OSError:
+        return False
+    now = _stdout_file()
+    return before is not None and now != before and now == (null.st_dev, null.st_ino)
+
+
 def _silence_stdout() -> None:
     """Point stdout at /dev/null, so nothing is written (or fails) at exit any more."""
     try:
@@ -1475,6 +1495,7 @@ def main() -> None:
 
     code: Any = 0
     _forgiving_streams()
+    stdout_was = _stdout_file()
     try:
         # Not standalone: Click's usage errors come here, to be said in one line like ours.
         code = app(prog_name="trapctl", standalone_mode=False) or 0
@@ -1491,7 +1512,8 @@ def main() -> None:
         _err("aborted")
         code = EXIT_FAILED
     except SystemExit as exc:
-        code = exc.code
+        # `trapctl --help | head -1`: a closed pipe is quiet and exits 141, as for our commands.
+        code = EXIT_PIPE if exc.code == 1 and _silenced_by_rich(stdout_was) else exc.code
     except KeyboardInterrupt:  # outside a command (e.g. during start-up)
         _err("interrupted")
         code = EXIT_INTERRUPTED
