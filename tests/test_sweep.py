@@ -229,6 +229,31 @@ def test_a_bad_sweep_file_exits_2_with_one_line(tmp_path: Path, doc: dict[str, A
     assert not (tmp_path / "out").exists()
 
 
+def test_a_run_above_the_limits_of_one_run_is_refused_before_any_starts(tmp_path: Path) -> None:
+    # 10⁵ s at T0 = 0.1 s: 10⁶ + 1 samples, above the 1 GB log / memory bound of `run`
+    # (5.3·10⁵ samples); the first point (10 s) is fine. The same limit as `trapctl run`, by
+    # the same rule: its message, naming the point and controller.
+    path = write_sweep(tmp_path, {"name": "big", "base": BASE, "grid": {"duration": [10.0, 1.0e5]}})
+    result = invoke("sweep", str(path), "--out", str(tmp_path / "out"), "--dry-run")
+    assert result.exit_code == 2, result.output
+    line = result.output.strip()
+    assert len(line.splitlines()) == 1 and "Traceback" not in line
+    for needle in ("point 1 (duration=100000.0)", "controller c1", "a very large run", "1000001 samples",
+                   "--allow-large"):
+        assert needle in line, (needle, line)
+    assert not (tmp_path / "out").exists()
+    # the run command refuses the same run by the same rule
+    spec = tmp_path / "one.yaml"
+    spec.write_text(yaml.safe_dump({**BASE, "duration": 1.0e5}))
+    one = invoke("run", str(spec), "--out", str(tmp_path / "r"))
+    assert one.exit_code == 2 and "1000001 samples" in one.output, one.output
+    # --allow-large lifts it, as for `run` (expanded only: a dry run would time the long run)
+    big = sweep_of(grid={"duration": [10.0, 1.0e5]})
+    assert len(expand(big, BASE, allow_large=True).runs) == 2
+    with pytest.raises(SpecError, match="point 1"):
+        expand(big, BASE, allow_large=False)
+
+
 def test_base_path_is_relative_to_the_sweep_file(tmp_path: Path) -> None:
     (tmp_path / "specs").mkdir()
     (tmp_path / "specs" / "b.yaml").write_text(yaml.safe_dump(BASE))

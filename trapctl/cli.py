@@ -1044,6 +1044,9 @@ def sweep(
         bool, typer.Option("--bound", help="Also solve each scenario's whole-run optimum once and add gap_to_optimum "
                            "(ISE / optimum − 1) to the tables; needs trapctl[mpc].")
     ] = False,
+    allow_large: Annotated[
+        bool, typer.Option("--allow-large", help="Allow runs above the size limits of one run (README, Limits).")
+    ] = False,
 ) -> None:
     """Run a grid, random or Monte Carlo study: many runs from one sweep file, with statistics.
 
@@ -1075,7 +1078,7 @@ def sweep(
         require_casadi()
     if sweep_file is not None:
         sweep_def, base = load_sweep(sweep_file)
-        expansion = expand(sweep_def, base, str(sweep_file))
+        expansion = expand(sweep_def, base, str(sweep_file), allow_large=allow_large)
     elif resume is not None:
         from pydantic import ValidationError
 
@@ -1090,7 +1093,7 @@ def sweep(
             raise SpecError(format_validation_error(err, source)) from None
         base_input = document.get("base_input")
         base_map = base_input if isinstance(base_input, dict) else dict(sweep_def.base)  # type: ignore[arg-type]
-        expansion = expand(sweep_def, base_map, source)
+        expansion = expand(sweep_def, base_map, source, allow_large=allow_large)
     else:
         raise SpecError("give a sweep file (or --resume DIR)")
     n_workers = workers or usable_cores()

@@ -28,7 +28,7 @@ from typing import Any
 from pydantic import ValidationError
 
 from trapctl.errors import SpecError
-from trapctl.spec import _read_yaml, apply_overrides, format_validation_error, parse_spec
+from trapctl.spec import _read_yaml, apply_overrides, check_cost, format_validation_error, parse_spec
 from trapctl.sweep.model import SweepFile
 
 __all__ = ["Point", "Run", "Expansion", "load_sweep", "expand", "canonical_json", "run_id", "replica_seed", "value_text"]
@@ -208,8 +208,12 @@ def _controller_blocks(sweep: SweepFile, base_variant: str) -> list[tuple[str, A
     return out
 
 
-def expand(sweep: SweepFile, base: dict[str, Any], source: str = "<sweep>") -> Expansion:
+def expand(sweep: SweepFile, base: dict[str, Any], source: str = "<sweep>", *, allow_large: bool = True) -> Expansion:
     """Every point and run of ``sweep`` over ``base``, each validated as a spec.
+
+    With ``allow_large=False`` each run is also held to the limits of ``trapctl run``
+    (:func:`trapctl.spec.check_cost`: integration steps, and samples through the log size that
+    also bounds a worker's memory), before anything executes.
 
     Raises
     ------
@@ -262,6 +266,8 @@ def expand(sweep: SweepFile, base: dict[str, Any], source: str = "<sweep>") -> E
                 except SpecError:
                     parse_spec(d, f"{source}: {point.where()}, controller {label}")
                     raise  # pragma: no cover
+                if not allow_large:
+                    check_cost(exp, f"{source}: {point.where()}, controller {label}")
                 dumped = exp.model_dump(mode="json")
                 templates[(index, label)] = canonical_json(dumped)
                 for replica in range(sweep.seeds):
