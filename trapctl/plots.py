@@ -497,7 +497,6 @@ def _velocity_panel(ax: Axes, d: dict[str, Any], q: str, label: str, t_max: floa
     """Draw one V or W panel (commanded, applied, achieved, reference, limits); return the
     commanded peak |value| off the axis range (0 when on scale)."""
     Q = q.upper()
-    unit = "m/s" if q == "v" else "rad/s"
     lim = d[f"{q}_max"]
     t = d["t"]
     cmd = d[f"{q}_cmd"]
