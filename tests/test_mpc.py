@@ -78,6 +78,24 @@ def test_non_converged_solve_is_a_solver_failure_not_silent():
     assert compute_metrics(tr)["solver_failures"] == int(tr.solver_failure.sum())
 
 
+def test_ltv_mpc_qp_not_solved_is_a_solver_failure_and_keeps_the_plan():
+    # A tolerance below double precision: OSQP can never declare the QP solved and stops at its
+    # iteration limit, every sample. The sample says so; the command comes from the kept
+    # (shifted) plan, still within the limits.
+    e = paper_experiment("square", controller={"variant": "ltv-mpc", "horizon": 3, "eps": 5e-324,
+                                               "first_iterations": 1}, duration=0.5)
+    tr = simulate(e)
+    assert tr.solver_failure.all()
+    assert tr.feasible.all() and np.isfinite(tr.x).all() and np.isfinite(tr.v_cmd).all()
+    assert np.all(np.abs(tr.v_cmd) <= 0.55) and np.all(np.abs(tr.w_cmd) <= 0.5)
+    from trapctl.metrics import compute_metrics
+
+    assert compute_metrics(tr)["solver_failures"] == len(tr)
+    # the same scenario with the default tolerance: every QP solved
+    ok = simulate(paper_experiment("square", controller={"variant": "ltv-mpc", "horizon": 3}, duration=0.5))
+    assert not ok.solver_failure.any()
+
+
 def test_ltv_mpc_longer_horizon_is_no_worse_on_the_square():
     short = ise(simulate(paper_experiment("square", controller={"variant": "ltv-mpc", "horizon": 5}, duration=15.0)))
     long_ = ise(simulate(paper_experiment("square", controller={"variant": "ltv-mpc", "horizon": 40}, duration=15.0)))
