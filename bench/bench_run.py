@@ -143,7 +143,7 @@ def profile_run(exp: Experiment, out: Path) -> dict[str, Any]:
             if any(suffix in _norm(f) for suffix, names in specs if n in names)
         )
     sim = sum(ct for (f, _l, n), (*_x, ct, _c) in entries.items() if _norm(f).endswith("trapctl/closedloop.py") and n == "simulate")
-    groups["closed loop (simulate.py bookkeeping, reference, setup)"] = max(0.0, sim - groups["controller"] - groups["plant"])
+    groups["closed loop (closedloop.py bookkeeping, reference, setup)"] = max(0.0, sim - groups["controller"] - groups["plant"])
     groups["other (run folder, temp dir, rename)"] = max(0.0, total - sum(groups.values()))
     top = sorted(
         ((ct, tt, nc, f"{Path(f).parent.name}/{Path(f).name}:{n}") for (f, _l, n), (_cc, nc, tt, ct, _c) in entries.items()),

@@ -1,6 +1,6 @@
 """Sweep benchmarks (issue 11), every ratio measured side by side in one run.
 
-    python bench/bench_sweep.py [--repeat 7] [--runs 1000] [--big 10000] [--json out.json] [--md out.md]
+    python bench/bench_sweep.py [--repeat 7] [--runs 1000] [--big 10000] [--no-ray] [--json out.json]
 
 1. Summary-only run: ``run_one`` (validate the spec JSON, simulate, build_summary; no MCAP)
    against ``simulate`` alone on the 90 s C1 circle (configs/circle.yaml, kinematic plant: the

@@ -35,6 +35,9 @@ FULL = {
     "startup": ["bench_startup.py", "--repeat", "15"],
     "growth": ["bench_growth.py", "--repeat", "3", "--repeat-long", "2"],
 }
+# Marked sections of RESULTS.md that this script keeps: bench_controllers.py (issue 14) and
+# bench_sweep.py (issue 11) results, in this order.
+KEPT_SECTIONS = ("bench_controllers", "bench_sweep")
 QUICK = {
     "gains": ["bench_gains.py", "--duration", "25", "--repeat", "3"],
     "run": ["bench_run.py", "--repeat", "3"],
@@ -123,7 +126,7 @@ def section_gains(d: dict[str, Any]) -> str:
             out.append(f"| {kind} | {k['count']} | {k['exact_median_us']:.1f} µs | {k['slsqp_median_us']:.0f} µs | "
                        f"**{k['ratio']:.0f}×** | {k['exact_max_us']:.0f} µs |")
     out += ["", f"`exact`'s objective is never worse than SLSQP's (checked on all {d['problems']}; the script stops if "
-            f"it ever is). SLSQP is worse on {len(d['slsqp_worse'])} samples: on {d['slsqp_no_feasible_point']} it "
+            f"it ever is). SLSQP is worse on {len(d['slsqp_worse'])} sample{'' if len(d['slsqp_worse']) == 1 else 's'}: on {d['slsqp_no_feasible_point']} it "
             f"finds no feasible point where one exists, and on {d['slsqp_worse_local_optimum']} it returns a worse "
             "local optimum (listed in the raw output below). `exact max` is a single worst call, not "
             "representative on a shared machine (a preemption costs milliseconds)."]
@@ -145,8 +148,8 @@ def section_run(d: dict[str, Any]) -> str:
                    f"{r['c2_run']:.0f}× | {100 * r['log_share']:.0f} % |")
     lg = d["log"]
     out += ["", f"The log: {lg['file_bytes']} B ({lg['file_bytes_per_sample']:.0f} B/sample), {lg['messages']} messages "
-            f"({lg['messages_per_sample']:.2f} per sample), {lg['json_bytes']} B of JSON before zstd ({lg['compression_ratio']:.1f}:1).", "",
-            "| topic | messages | JSON bytes | share |", "|---|---:|---:|---:|"]
+            f"({lg['messages_per_sample']:.2f} per sample), {lg['json_bytes']} B of payload (protobuf and JSON) before zstd ({lg['compression_ratio']:.1f}:1).", "",
+            "| topic | messages | payload bytes | share |", "|---|---:|---:|---:|"]
     for topic, t in sorted(lg["topics"].items(), key=lambda kv: -kv[1]["json_bytes"]):
         out.append(f"| `{topic}` | {t['messages']} | {t['json_bytes']} | {100 * t['json_bytes'] / lg['json_bytes']:.1f} % |")
     if "profile" in d:
@@ -220,31 +223,26 @@ def section_growth(d: dict[str, Any]) -> str:
 
 
 def section_changes(run: dict[str, Any], startup: dict[str, Any]) -> str:
-    out = ["## Log writer: what changed, what is left", "",
-           "Applied in `trapctl/mcaplog.py` (every figure above is with them):", "",
-           "- **Per-sample JSON templates.** Each per-sample message (/tf ×2, the two poses, the four trapctl.* "
-           "records) is encoded once by `_dumps` as a template, with a slot for each per-sample value, and "
-           "filled with the JSON text of each value: a float is formatted once per sample (`repr`, what `json` "
-           "writes) and shared by every message carrying it; the /reference/path points and the /robot/path trail "
-           "are filled the same way. `allow_nan=False` is kept by one `np.isfinite` per logged column and trace. "
-           "Byte-identical to the dict + `json.dumps` encoder it replaced.",
-           "- **A lean message loop** in `TraceLogWriter.add_many`: no `heapq.merge` for a single trace, one "
-           "`try` around the loop instead of `_guard` per message. Same bytes.",
+    out = ["## Log writer: how it works, what is left", "",
+           "`trapctl/mcaplog.py` writes log format 2 through the Foxglove SDK (every figure above is with it):", "",
+           "- **The Foxglove well-known types** (/tf as one `foxglove.FrameTransforms` per sample with both "
+           "frames, /robot/pose and /reference/pose, the /robot/path and /reference/path `PosesInFrame`, "
+           "/robot/body, /log) are the SDK's own message classes on its typed channels, encoded in protobuf in "
+           "Rust, with the SDK's descriptors embedded as their schemas; one position and one quaternion object "
+           "per pose serve /tf and the pose topics.",
+           "- **trapctl's own types** (/control, /robot/state, /reference/state, /tracking/error) are JSON with "
+           "a JSON Schema on the SDK's generic channel, each filled from a per-sample template: a float is "
+           "formatted once per sample (`repr`, what `json` writes) and shared by every message carrying it. "
+           "`allow_nan=False` is kept by one `np.isfinite` per logged column.",
            "- **A bounded /robot/path trail.** At most `_TRAIL_MAX_POSES` (500) poses: on overflow every other "
            "pose is dropped and the trail is sampled half as often, so it spans the whole run evenly and "
            "/robot/path costs the same per simulated second in any run (section 4); each message ends at the "
-           "robot's current pose. At T0 = 0.1 s a run shorter than 250 s logs the same bytes as before.", ""]
-    prof = run.get("profile", {}).get("kinematic")
-    if prof:
-        top = [r for r in prof["top_cumulative"] if "mcap/writer.py" in r["function"] and "add_message" in r["function"]]
-        if top:
-            out += [f"What remains of the log time is mostly the mcap library's pure-Python writer: "
-                    f"`Writer.add_message` is {top[0]['cum_s'] * 1e3:.0f} ms of the profiled "
-                    f"{prof['total_s'] * 1e3:.0f} ms kinematic run ({top[0]['calls']} calls; section 2).", ""]
+           "robot's current pose.",
+           "- zstd runs on the writing thread and no wall-clock time is written, so the bytes never depend on "
+           "the machine (the same spec and seed give the same file).", ""]
     out += ["Left, optional:", "",
-            "- **One `foxglove.FrameTransforms` message per sample on /tf** instead of two `foxglove.FrameTransform` "
-            "(changes the log): one message per sample fewer; needs the FrameTransforms schema and DESIGN §6's table "
-            "changed. Likewise /robot/pose and /reference/pose repeat what /tf carries: two more messages per sample."]
+            "- /robot/pose and /reference/pose repeat what /tf carries: two messages per sample that a "
+            "viewer could do without (kept: removing them changes the topics of DESIGN §6 and of the shipped layout)."]
     help_cost = startup["rich_help_cost_s"]
     out += [f"- **`trapctl/cli.py`, `typer.Typer(..., rich_markup_mode=None)`:** plain Click help instead of rich panels "
             f"saves {help_cost * 1e3:.0f} ms of `trapctl --help` (measured with `TYPER_USE_RICH=0`). Not needed for the "
@@ -299,12 +297,13 @@ def main() -> int:
         section_growth(results["growth"]), "",
         section_changes(results["run"], results["startup"]), "",
     ]
-    # bench/bench_controllers.py (issue 14) writes its own marked section (minutes of MPC runs);
-    # keep the last one it wrote.
+    # Sections that other scripts write (minutes of MPC runs or of sweeps) are marked
+    # <!-- NAME:start --> … <!-- NAME:end -->: keep the last of each, in order.
     old = args.out.read_text(encoding="utf-8") if args.out.exists() else ""
-    start, end = "<!-- bench_controllers:start -->", "<!-- bench_controllers:end -->"
-    if start in old and end in old:
-        lines += [old[old.index(start) : old.index(end) + len(end)], ""]
+    for name in KEPT_SECTIONS:
+        start, end = f"<!-- {name}:start -->", f"<!-- {name}:end -->"
+        if start in old and end in old:
+            lines += [old[old.index(start) : old.index(end) + len(end)], ""]
     lines += [
         "## Raw output", "",
         "Each script's console output from this session, verbatim.", "",
