@@ -97,43 +97,52 @@ def main() -> int:
     rows: list[dict[str, Any]] = []
     optima: list[dict[str, Any]] = []
     t_all = time.perf_counter()
-    for model in ("kinematic", "pioneer3at"):
-        for scen in PAPER_SCENARIOS:
-            base = paper_experiment(scen, model=model, duration=args.duration)
-            opt = whole_run_optimum(base)
-            kin = opt if model == "kinematic" else whole_run_optimum(base, model="kinematic")
-            optima.append({"scenario": scen, "plant": model, "optimum": opt.ise, "model": opt.model,
-                           "converged": opt.converged, "iterations": opt.iterations, "solve_s": opt.solve_time,
-                           "kinematic_reference": kin.ise})
-            per: dict[str, dict[str, Any]] = {c: {"times": []} for c in CONTROLLERS}
-            for r in range(args.rounds):
-                order = CONTROLLERS[r % len(CONTROLLERS):] + CONTROLLERS[: r % len(CONTROLLERS)]
-                for c in order:
-                    exp = paper_experiment(scen, model=model, duration=args.duration, controller={"variant": c})
-                    j, times, clipped, fails, raw_ok = timed_run(exp)
-                    per[c]["times"].append(times)
-                    per[c].update(ise=j, clipped=clipped, failures=fails, raw_ok=raw_ok)
-            for c in CONTROLLERS:
+    scenarios = [(model, scen) for model in ("kinematic", "pioneer3at") for scen in PAPER_SCENARIOS]
+    # Every timed run first, every optimum after, so that no timing follows a large IPOPT solve
+    # (seen once: preview-gn on the pioneer3at square at 147 and 129 µs per step in the two
+    # runs after that optimum, 83 µs before and 79 µs later; not seen again in later tries:
+    # this VM's own timing noise is as large).
+    timed: dict[tuple[str, str], dict[str, dict[str, Any]]] = {}
+    for model, scen in scenarios:
+        per: dict[str, dict[str, Any]] = {c: {"times": []} for c in CONTROLLERS}
+        for r in range(args.rounds):
+            order = CONTROLLERS[r % len(CONTROLLERS):] + CONTROLLERS[: r % len(CONTROLLERS)]
+            for c in order:
                 exp = paper_experiment(scen, model=model, duration=args.duration, controller={"variant": c})
-                tr = simulate(exp)
-                j_sim = ise(tr)
-                assert abs(j_sim - per[c]["ise"]) <= 1e-12 * max(1.0, j_sim), (scen, model, c, j_sim, per[c]["ise"])
-                if c == OURS:
-                    again = simulate(exp)
-                    per[c]["deterministic"] = all(np.array_equal(a, getattr(again, k))
-                                                  for k, a in tr.arrays().items() if k != "solve_time")
-                t = np.concatenate(per[c]["times"])
-                rows.append({
-                    "scenario": scen, "plant": model, "controller": c, "ise": j_sim,
-                    "gap_to_optimum": j_sim / opt.ise - 1.0, "gap_to_kinematic": j_sim / kin.ise - 1.0,
-                    "median_us": float(np.median(t) * 1e6), "p95_us": float(np.percentile(t, 95) * 1e6),
-                    "clipped": per[c]["clipped"], "failures": per[c]["failures"], "raw_within_limits": per[c]["raw_ok"],
-                    "deterministic": per[c].get("deterministic"),
-                })
-                print(f"{model:10} {scen:12} {c:10} ISE {j_sim:8.4f}  gap {rows[-1]['gap_to_optimum']:+8.3%}  "
-                      f"median {rows[-1]['median_us']:8.1f} µs  p95 {rows[-1]['p95_us']:8.1f} µs  clipped {per[c]['clipped']:3d}"
-                      f"  failures {per[c]['failures']}", flush=True)
-            loads.append(load_average())
+                j, times, clipped, fails, raw_ok = timed_run(exp)
+                per[c]["times"].append(times)
+                per[c].update(ise=j, clipped=clipped, failures=fails, raw_ok=raw_ok)
+        timed[(model, scen)] = per
+        loads.append(load_average())
+    for model, scen in scenarios:
+        per = timed[(model, scen)]
+        base = paper_experiment(scen, model=model, duration=args.duration)
+        opt = whole_run_optimum(base)
+        kin = opt if model == "kinematic" else whole_run_optimum(base, model="kinematic")
+        optima.append({"scenario": scen, "plant": model, "optimum": opt.ise, "model": opt.model,
+                       "converged": opt.converged, "iterations": opt.iterations, "solve_s": opt.solve_time,
+                       "kinematic_reference": kin.ise})
+        for c in CONTROLLERS:
+            exp = paper_experiment(scen, model=model, duration=args.duration, controller={"variant": c})
+            tr = simulate(exp)
+            j_sim = ise(tr)
+            assert abs(j_sim - per[c]["ise"]) <= 1e-12 * max(1.0, j_sim), (scen, model, c, j_sim, per[c]["ise"])
+            if c == OURS:
+                again = simulate(exp)
+                per[c]["deterministic"] = all(np.array_equal(a, getattr(again, k))
+                                              for k, a in tr.arrays().items() if k != "solve_time")
+            t = np.concatenate(per[c]["times"])
+            rows.append({
+                "scenario": scen, "plant": model, "controller": c, "ise": j_sim,
+                "gap_to_optimum": j_sim / opt.ise - 1.0, "gap_to_kinematic": j_sim / kin.ise - 1.0,
+                "median_us": float(np.median(t) * 1e6), "p95_us": float(np.percentile(t, 95) * 1e6),
+                "clipped": per[c]["clipped"], "failures": per[c]["failures"], "raw_within_limits": per[c]["raw_ok"],
+                "deterministic": per[c].get("deterministic"),
+            })
+            print(f"{model:10} {scen:12} {c:10} ISE {j_sim:8.4f}  gap {rows[-1]['gap_to_optimum']:+8.3%}  "
+                  f"median {rows[-1]['median_us']:8.1f} µs  p95 {rows[-1]['p95_us']:8.1f} µs  clipped {per[c]['clipped']:3d}"
+                  f"  failures {per[c]['failures']}", flush=True)
+    loads.append(load_average())
     total = time.perf_counter() - t_all
     goals = evaluate(rows)
     data = {"started": started, "rounds": args.rounds, "duration_s": args.duration, "rows": rows,

@@ -132,6 +132,9 @@ def block_sensitivities(
 #: Most linear solves of one box QP: a guard against cycling (1.1–1.9 on average per sample on
 #: the paper's scenarios).
 _QP_MAX_SOLVES = 64
+#: Active sets whose index arrays :func:`_solve_on` keeps (a few dozen recur on the paper's
+#: square; 2·7 variables allow 3¹⁴, so the cache is bounded).
+_INDEX_CACHE = 256
 #: |W T0/2| below which the sinc series to h⁶ is exact to rounding (error h⁸/9! < 3e-14).
 _SERIES_MAX = 0.1
 
@@ -274,7 +277,7 @@ def box_qp_warm(
 
     Returns (δ, linear solves, the final active set). The guess only changes the path, not
     the answer: the loop ends at the KKT point of the strictly convex QP. ``cache`` keeps the
-    index arrays of the last active set (it usually persists from one sample to the next)."""
+    index arrays of the active sets met before (:func:`_solve_on`)."""
     x, solves, at = _active_set(Hm, g, lo, hi, active.copy(), max_iter, {} if cache is None else cache)
     return x, solves, at
 
@@ -307,19 +310,23 @@ def _solve_on(
 ) -> np.ndarray:
     """The minimiser with the variables of ``at`` fixed at their bounds and the others free.
 
-    ``cache`` keeps the index arrays of the last active set: it usually persists from one
-    sample to the next."""
+    ``cache`` maps an active set to its index arrays (free, fixed, and the two submatrix
+    gathers). The sets recur: from one sample to the next, and from one corner of a path to
+    the next, so up to :data:`_INDEX_CACHE` of them are kept (then the cache starts afresh)."""
     if not at.any():
         return _spd_solve(Hm, -g)
     key = at.tobytes()
-    if cache.get("key") != key:
+    idx = cache.get(key)
+    if idx is None:
+        if len(cache) >= _INDEX_CACHE:
+            cache.clear()
         free = np.flatnonzero(at == 0)
         fixed = np.flatnonzero(at)
-        cache.update(key=key, free=free, fixed=fixed, ff=np.ix_(free, free), fx=np.ix_(free, fixed))
+        idx = cache[key] = (free, fixed, np.ix_(free, free), np.ix_(free, fixed))
+    free, fixed, ff, fx = idx
     x = np.where(at < 0, lo, hi)
-    free = cache["free"]
     if free.size:
-        x[free] = _spd_solve(Hm[cache["ff"]], -(g[free] + Hm[cache["fx"]] @ x[cache["fixed"]]))
+        x[free] = _spd_solve(Hm[ff], -(g[free] + Hm[fx] @ x[fixed]))
     return x
 
 
