@@ -95,6 +95,10 @@ def test_a_signal_during_a_long_run_leaves_nothing(tmp_path: Path, sig: int, cod
 
 @pytest.mark.parametrize("delays", [
     pytest.param([0.0, 0.15, 0.6, 1.6], id="4 moments"),
+    # Failed once (2026-12-15) in the slow set run by pytest-xdist beside another worker, at the
+    # check that an exit-0 run has an empty stderr and one folder; the message was lost. Not
+    # reproduced in 12 runs of this test beside busy loops nor in 170 runs signalled at random
+    # moments; .ci/run runs the slow set in one process meanwhile.
     pytest.param([0.0, 0.05, 0.15, 0.3, 0.6, 1.0, 1.6, 3.0], id="8 moments", marks=pytest.mark.slow),
 ])
 def test_ctrl_c_at_any_moment_leaves_a_complete_run_or_nothing(tmp_path: Path, delays: list[float]) -> None:
