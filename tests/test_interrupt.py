@@ -98,7 +98,9 @@ def test_a_signal_during_a_long_run_leaves_nothing(tmp_path: Path, sig: int, cod
     # Failed once (2026-12-15) in the slow set run by pytest-xdist beside another worker, at the
     # check that an exit-0 run has an empty stderr and one folder; the message was lost. Not
     # reproduced in 12 runs of this test beside busy loops nor in 170 runs signalled at random
-    # moments; .ci/run runs the slow set in one process meanwhile.
+    # moments. The likely cause, a signal landing in a finaliser (exit 0, "Exception ignored"
+    # on stderr), is fixed and tested below (test_a_signal_inside_a_finaliser_is_not_lost);
+    # .ci/run keeps the slow set in one process until this has run clean beside a worker.
     pytest.param([0.0, 0.05, 0.15, 0.3, 0.6, 1.0, 1.6, 3.0], id="8 moments", marks=pytest.mark.slow),
 ])
 def test_ctrl_c_at_any_moment_leaves_a_complete_run_or_nothing(tmp_path: Path, delays: list[float]) -> None:
@@ -227,6 +229,32 @@ def test_ctrl_c_while_force_replaces_a_run_keeps_the_old_one(tmp_path: Path, mon
     assert code == 130 and err.strip() == "trapctl: interrupted"
     assert {f.name: f.read_bytes() for f in (tmp_path / "o").iterdir()} == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["o", "spec.yaml"]
+
+
+@pytest.mark.parametrize("sig, code, word", [("SIGINT", 130, "interrupted"), ("SIGTERM", 143, "terminated")])
+def test_a_signal_inside_a_finaliser_is_not_lost(tmp_path: Path, sig: str, code: int, word: str) -> None:
+    """A Ctrl-C (or SIGTERM) that lands while a ``__del__`` runs: Python cannot raise it there,
+    prints "Exception ignored in …" and drops it, so the run went on to exit 0 with a noisy
+    stderr (the symptom of the 8-moment test's one failure). trapctl re-raises it instead, as
+    the signal it was. Made deterministic: the finaliser raises the exception the signal's
+    handler raises."""
+    (tmp_path / "finalised_trapctl.py").write_text(
+        "import signal, trapctl.closedloop, trapctl.cli\n"
+        "real = trapctl.closedloop.simulate\n"
+        "class Boom:\n"
+        "    def __del__(self):\n"
+        f"        signal.getsignal(signal.{sig})(signal.{sig}, None)\n"
+        "def simulate(*a, **k):\n"
+        "    Boom()  # dropped at once: its __del__ runs here\n"
+        "    return real(*a, **k)\n"
+        "trapctl.closedloop.simulate = simulate\n"
+        "trapctl.cli.main()\n"
+    )
+    (tmp_path / "spec.yaml").write_text("duration: 1\nrobot: {model: kinematic}\n")
+    p = subprocess.run([sys.executable, "-m", "finalised_trapctl", "run", "spec.yaml", "-q"], cwd=tmp_path,
+                       capture_output=True, text=True, env=env(), timeout=60)
+    assert (p.returncode, p.stderr.strip()) == (code, f"trapctl: {word}"), p.stderr
+    assert sorted(x.name for x in tmp_path.iterdir() if x.suffix != ".py") == ["spec.yaml"]
 
 
 def test_ctrl_c_inside_exec_code_still_exits_130(tmp_path: Path) -> None:

@@ -209,6 +209,34 @@ def _on_sigterm(signum: int, frame: Any) -> None:
     raise _Terminated
 
 
+def _keep_signals_raised_in_finalisers() -> None:
+    """A Ctrl-C or SIGTERM whose handler raises while a finaliser (``__del__``, a weakref
+    callback) runs cannot propagate: Python prints "Exception ignored in …" and drops it, and
+    the run would go on as if nothing happened. Send it again as the signal it was, from a
+    helper thread once the finaliser has returned (a handler run inside this hook would be
+    dropped the same way), so that it arrives at an ordinary line of the main thread."""
+    import signal
+    import threading
+    import time
+
+    previous = sys.unraisablehook
+
+    def resend(sig: int) -> None:
+        time.sleep(0.01)  # let the hook and the finaliser return first
+        os.kill(os.getpid(), sig)
+
+    def hook(args: Any) -> None:
+        exc_type = args.exc_type
+        if isinstance(exc_type, type) and issubclass(exc_type, KeyboardInterrupt):
+            sig = getattr(signal, "SIGTERM", signal.SIGINT) if issubclass(exc_type, _Terminated) else signal.SIGINT
+            if callable(signal.getsignal(sig)):  # a Python handler: it raises again, outside the finaliser
+                threading.Thread(target=resend, args=(sig,), daemon=True).start()
+            return  # ignored or default: the command has ended; nothing to print
+        previous(args)
+
+    sys.unraisablehook = hook
+
+
 def _catch_sigterm() -> Any:
     import signal
 
@@ -1498,6 +1526,7 @@ def main() -> None:
 
     code: Any = 0
     _forgiving_streams()
+    _keep_signals_raised_in_finalisers()
     stdout_was = _stdout_file()
     try:
         # Not standalone: Click's usage errors come here, to be said in one line like ours.
