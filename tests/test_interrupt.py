@@ -231,6 +231,17 @@ def test_ctrl_c_while_force_replaces_a_run_keeps_the_old_one(tmp_path: Path, mon
     assert sorted(p.name for p in tmp_path.iterdir()) == ["o", "spec.yaml"]
 
 
+def run_patched_and_check(tmp_path: Path, module: str, code: int, word: str) -> None:
+    """``python -m MODULE run spec.yaml -q`` on a 1 s run, where tmp_path/MODULE.py patches
+    trapctl and calls its main (``-m``, as ``python -m trapctl`` runs): the run must end with
+    ``code`` and the one line ``trapctl: WORD``, and leave nothing behind."""
+    (tmp_path / "spec.yaml").write_text("duration: 1\nrobot: {model: kinematic}\n")
+    p = subprocess.run([sys.executable, "-m", module, "run", "spec.yaml", "-q"], cwd=tmp_path,
+                       capture_output=True, text=True, env=env(), timeout=60)
+    assert (p.returncode, p.stderr.strip()) == (code, f"trapctl: {word}"), p.stderr
+    assert sorted(x.name for x in tmp_path.iterdir() if x.suffix != ".py") == ["spec.yaml"]
+
+
 @pytest.mark.parametrize("sig, code, word", [("SIGINT", 130, "interrupted"), ("SIGTERM", 143, "terminated")])
 def test_a_signal_inside_a_finaliser_is_not_lost(tmp_path: Path, sig: str, code: int, word: str) -> None:
     """A Ctrl-C (or SIGTERM) that lands while a ``__del__`` runs: Python cannot raise it there,
@@ -250,11 +261,7 @@ def test_a_signal_inside_a_finaliser_is_not_lost(tmp_path: Path, sig: str, code:
         "trapctl.closedloop.simulate = simulate\n"
         "trapctl.cli.main()\n"
     )
-    (tmp_path / "spec.yaml").write_text("duration: 1\nrobot: {model: kinematic}\n")
-    p = subprocess.run([sys.executable, "-m", "finalised_trapctl", "run", "spec.yaml", "-q"], cwd=tmp_path,
-                       capture_output=True, text=True, env=env(), timeout=60)
-    assert (p.returncode, p.stderr.strip()) == (code, f"trapctl: {word}"), p.stderr
-    assert sorted(x.name for x in tmp_path.iterdir() if x.suffix != ".py") == ["spec.yaml"]
+    run_patched_and_check(tmp_path, "finalised_trapctl", code, word)
 
 
 def test_ctrl_c_inside_exec_code_still_exits_130(tmp_path: Path) -> None:
@@ -269,8 +276,4 @@ def test_ctrl_c_inside_exec_code_still_exits_130(tmp_path: Path) -> None:
         "trapctl.closedloop.simulate = interrupted\n"
         "trapctl.cli.main()\n"
     )
-    (tmp_path / "spec.yaml").write_text("duration: 1\nrobot: {model: kinematic}\n")
-    p = subprocess.run([sys.executable, "-m", "interrupted_trapctl", "run", "spec.yaml", "-q"], cwd=tmp_path,
-                       capture_output=True, text=True, env=env(), timeout=60)
-    assert (p.returncode, p.stderr.strip()) == (130, "trapctl: interrupted")
-    assert sorted(x.name for x in tmp_path.iterdir() if x.suffix != ".py") == ["spec.yaml"]
+    run_patched_and_check(tmp_path, "interrupted_trapctl", 130, "interrupted")
