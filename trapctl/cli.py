@@ -336,6 +336,12 @@ def _raise_broken_pipe() -> None:
     raise BrokenPipeError(errno.EPIPE, "Broken pipe")
 
 
+#: ``--allow-large`` of run, validate, compare and sweep: one option, one help text.
+AllowLarge = Annotated[
+    bool, typer.Option("--allow-large", help="Allow runs above the size limits of one run (README, Limits).")
+]
+
+
 def _version_callback(value: bool) -> None:
     if value:
         typer.echo(f"trapctl {__version__}")
@@ -422,9 +428,7 @@ def run(
     force: Annotated[
         bool, typer.Option("--force", "-f", help="Replace an existing --out, if it is a run folder trapctl wrote.")
     ] = False,
-    allow_large: Annotated[
-        bool, typer.Option("--allow-large", help="Allow a run above the size limits (README, Limits).")
-    ] = False,
+    allow_large: AllowLarge = False,
     live: Annotated[bool, typer.Option("--live", help="Serve the run to Foxglove over its WebSocket protocol while it runs (needs trapctl[live]).")] = False,
     port: Annotated[int, typer.Option("--port", help="--live: TCP port (0 picks a free one).")] = 8765,
     rate: Annotated[float, typer.Option("--rate", help="--live: simulated seconds per real second (0 = as fast as possible).")] = 1.0,
@@ -510,9 +514,7 @@ def run(
 @_handled
 def validate(
     specs: Annotated[list[Path], typer.Argument(metavar="SPEC", help="YAML experiment specs.", show_default=False)],
-    allow_large: Annotated[
-        bool, typer.Option("--allow-large", help="Allow a run above the size limits (README, Limits).")
-    ] = False,
+    allow_large: AllowLarge = False,
 ) -> None:
     """Check specs; print each resolved spec (every default filled in) or its errors.
 
@@ -670,17 +672,16 @@ def _inspect_trace(log_path: Path, summary_path: Path, prefix: str) -> dict[str,
 
 def _read_summary(path: Path) -> Any:
     """summary.json as JSON: a regular file (never a FIFO), any damage one clear line."""
-    import stat
-
     from trapctl.errors import LogError
+    from trapctl.folders import SpecialFileError, open_regular
 
     try:
-        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+        f = open_regular(path)
+    except SpecialFileError as exc:
+        raise LogError(f"{path}: {exc.kind}, not a regular file; give a run folder") from None
     except OSError as exc:
         raise LogError(f"{path}: cannot read ({exc.strerror or exc})") from None
-    with os.fdopen(fd, "rb") as f:
-        if not stat.S_ISREG(os.fstat(fd).st_mode):
-            raise LogError(f"{path}: not a regular file (a FIFO, device or socket); give a run folder")
+    with f:
         try:
             text = f.read(50_000_001).decode("utf-8")
             return json.loads(text)
@@ -921,9 +922,7 @@ def compare(
     ] = False,
     plots: Annotated[bool, typer.Option("--plots/--no-plots", help="Write the figures.")] = True,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Print only the folder.")] = False,
-    allow_large: Annotated[
-        bool, typer.Option("--allow-large", help="Allow a run above the size limits (README, Limits).")
-    ] = False,
+    allow_large: AllowLarge = False,
     fig_format: Annotated[str, _FORMAT_OPTION] = "png",
     dpi: Annotated[float | None, _DPI_OPTION] = None,
     bound: Annotated[
@@ -1072,9 +1071,7 @@ def sweep(
         bool, typer.Option("--bound", help="Also solve each scenario's whole-run optimum once and add gap_to_optimum "
                            "(ISE / optimum − 1) to the tables; needs trapctl[mpc].")
     ] = False,
-    allow_large: Annotated[
-        bool, typer.Option("--allow-large", help="Allow runs above the size limits of one run (README, Limits).")
-    ] = False,
+    allow_large: AllowLarge = False,
 ) -> None:
     """Run a grid, random or Monte Carlo study: many runs from one sweep file, with statistics.
 

@@ -40,13 +40,15 @@ import secrets
 import shutil
 import stat
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, BinaryIO, Literal
 
 from trapctl.errors import OutputError
 
 __all__ = [
     "PARTIAL_PREFIX",
     "special_kind",
+    "open_regular",
+    "SpecialFileError",
     "Kind",
     "locked_temp",
     "still_there",
@@ -156,6 +158,37 @@ def still_there(tmp: Path, fd: int | None, what: str) -> None:
 # --- what is ours ---------------------------------------------------------------------------
 
 
+class SpecialFileError(Exception):
+    """A path that is not a regular file nor a folder: ``kind`` is :func:`special_kind`'s name."""
+
+    def __init__(self, path: str | Path, kind: str) -> None:
+        super().__init__(f"{path}: {kind}")
+        self.kind = kind
+
+
+def open_regular(path: str | Path, *, follow_links: bool = True) -> BinaryIO:
+    """Open a regular file for binary reading, without ever waiting on a FIFO.
+
+    Opening a FIFO for reading waits for a writer; with O_NONBLOCK it returns, and the type
+    check refuses it. Raises what :func:`os.open` raises (FileNotFoundError, PermissionError,
+    ELOOP for a link with ``follow_links=False``, …), IsADirectoryError for a folder and
+    :class:`SpecialFileError` for a FIFO, socket or device; the caller words the message."""
+    flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | (0 if follow_links else getattr(os, "O_NOFOLLOW", 0))
+    fd = os.open(path, flags)
+    try:
+        mode = os.fstat(fd).st_mode
+        if stat.S_ISDIR(mode):
+            raise IsADirectoryError(errno.EISDIR, os.strerror(errno.EISDIR), str(path))
+        kind = special_kind(mode)
+        if kind is not None:
+            raise SpecialFileError(path, kind)
+        os.set_blocking(fd, True)
+        return os.fdopen(fd, "rb")
+    except BaseException:
+        os.close(fd)
+        raise
+
+
 def special_kind(mode: int) -> str | None:
     """What a file of this ``st_mode`` is when it is not a regular file ("a FIFO", "a socket",
     "a device", "a special file"), or None for a regular one: opening or reading the others can
@@ -186,18 +219,10 @@ def _read(path: Path, limit: int = _SMALL) -> bytes | None:
     if st is None or st.st_size > limit:
         return None
     try:
-        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0))
-    except OSError:
-        return None
-    try:
-        if not stat.S_ISREG(os.fstat(fd).st_mode):
-            return None
-        with os.fdopen(fd, "rb", closefd=False) as f:
+        with open_regular(path, follow_links=False) as f:
             return f.read(limit + 1)
-    except OSError:
+    except (OSError, SpecialFileError):
         return None
-    finally:
-        os.close(fd)
 
 
 def _json_object(path: Path) -> dict[str, Any] | None:

@@ -40,7 +40,6 @@ from __future__ import annotations
 import heapq
 import json
 import math
-import os
 import re
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -53,6 +52,7 @@ import numpy as np
 
 from trapctl import __version__
 from trapctl.errors import LogError, OutputError, RunError, SpecError, TrapctlError
+from trapctl import topics
 from trapctl.topics import (  # noqa: F401 - re-exported: the names stay mcaplog's too
     CONTROL, LOG, REFERENCE_PATH, REFERENCE_POSE, REFERENCE_STATE, ROBOT_BODY, ROBOT_PATH,
     ROBOT_POSE, ROBOT_STATE, TF, TRACKING_ERROR, WORLD_FRAME,
@@ -60,20 +60,9 @@ from trapctl.topics import (  # noqa: F401 - re-exported: the names stay mcaplog
 from trapctl.trace import TRACE_ARRAYS, Trace
 
 __all__ = [
-    "TF",
-    "ROBOT_POSE",
-    "REFERENCE_POSE",
-    "REFERENCE_PATH",
-    "ROBOT_BODY",
-    "ROBOT_PATH",
-    "ROBOT_STATE",
-    "REFERENCE_STATE",
-    "CONTROL",
-    "TRACKING_ERROR",
-    "LOG",
+    *topics.__all__,
     "TOPIC_SCHEMAS",
     "FOXGLOVE_SCHEMAS",
-    "WORLD_FRAME",
     "SPEC_METADATA",
     "SUMMARY_METADATA",
     "PREFIX_KEY",
@@ -1063,33 +1052,19 @@ def _damage(path: Path, exc: BaseException) -> LogError:
 def _open(path: str | Path) -> IO[bytes]:
     """Open a log for reading: a regular file only (a FIFO would block forever) that starts
     like an MCAP file."""
-    import stat
-
-    from trapctl.folders import special_kind
+    from trapctl.folders import SpecialFileError, open_regular
 
     path = Path(path)
     try:
-        # O_NONBLOCK: opening a FIFO for reading waits for a writer; this way it returns, and
-        # the type check below refuses it.
-        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+        f = open_regular(path)
     except FileNotFoundError:
         raise LogError(f"{path}: file not found; give a run folder or an .mcap file") from None
     except IsADirectoryError:
         raise LogError(f"{path}: is a directory; give an .mcap file") from None
+    except SpecialFileError as exc:
+        raise LogError(f"{path}: {exc.kind}, not a log file; give a run folder or a run.mcap log") from None
     except OSError as exc:
         raise LogError(f"{path}: cannot read ({exc.strerror or exc})") from None
-    try:
-        mode = os.fstat(fd).st_mode
-        if stat.S_ISDIR(mode):
-            raise LogError(f"{path}: is a directory; give an .mcap file")
-        kind = special_kind(mode)
-        if kind is not None:
-            raise LogError(f"{path}: {kind}, not a log file; give a run folder or a run.mcap log")
-        os.set_blocking(fd, True)
-        f = os.fdopen(fd, "rb")
-    except BaseException:
-        os.close(fd)
-        raise
     try:
         head = f.read(len(_MAGIC))
         f.seek(0)

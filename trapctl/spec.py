@@ -782,27 +782,19 @@ MAX_SPEC_BYTES = 1_000_000
 def _read_regular(path: Path, source: str) -> bytes:
     """At most MAX_SPEC_BYTES + 1 bytes of a regular file; a FIFO, device or socket is refused
     before anything is read (opening a FIFO would wait forever for a writer)."""
-    import os
-    import stat
-
-    from trapctl.folders import special_kind
+    from trapctl.folders import SpecialFileError, open_regular
 
     try:
-        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+        f = open_regular(path)
     except FileNotFoundError:
         raise SpecError(f"{source}: file not found; give the path of a YAML spec") from None
     except IsADirectoryError:
         raise SpecError(f"{source}: is a directory; give the path of a YAML spec file") from None
+    except SpecialFileError as exc:
+        raise SpecError(f"{source}: {exc.kind}, not a regular file; give the path of a YAML spec file") from None
     except OSError as exc:
         raise SpecError(f"{source}: cannot read ({exc.strerror or exc})") from None
-    with os.fdopen(fd, "rb") as f:
-        mode = os.fstat(fd).st_mode
-        if stat.S_ISDIR(mode):
-            raise SpecError(f"{source}: is a directory; give the path of a YAML spec file")
-        kind = special_kind(mode)
-        if kind is not None:
-            raise SpecError(f"{source}: {kind}, not a regular file; give the path of a YAML spec file")
-        os.set_blocking(fd, True)
+    with f:
         try:
             # Read one byte past the limit, no more: a huge file must not be read whole.
             return f.read(MAX_SPEC_BYTES + 1)
