@@ -242,9 +242,9 @@ def section_changes(run: dict[str, Any], startup: dict[str, Any]) -> str:
            "the machine (the same spec and seed give the same file).", ""]
     out += ["Left, optional:", "",
             "- /robot/pose and /reference/pose repeat what /tf carries: two messages per sample that a "
-            "viewer could do without (kept: removing them changes the topics of DESIGN §6 and of the shipped layout)."]
+            "viewer could do without (kept: removing them changes the topics of docs/architecture.md#mcap-log and of the shipped layout)."]
     help_cost = startup["rich_help_cost_s"]
-    out += [f"- **`trapctl/cli.py`, `typer.Typer(..., rich_markup_mode=None)`:** plain Click help instead of rich panels "
+    out += [f"- **`trapctl/cli/app.py`, `typer.Typer(..., rich_markup_mode=None)`:** plain Click help instead of rich panels "
             f"saves {help_cost * 1e3:.0f} ms of `trapctl --help` (measured with `TYPER_USE_RICH=0`). Not needed for the "
             "0.3 s goal; a look-and-feel decision.", ""]
     return "\n".join(out)

@@ -25,7 +25,7 @@ from trapctl.trace import TRACE_ARRAYS
 ROOT = Path(__file__).resolve().parents[1]
 CIRCLE = ROOT / "configs" / "circle.yaml"
 API_FUNCTIONS = ("load_spec", "override", "simulate", "compute_metrics", "summarize", "run",
-                 "write_run", "read_trace", "plot_run")
+                 "write_run", "read_trace", "plot_run", "verify_run")
 
 
 def fresh(code: str, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:

@@ -153,13 +153,13 @@ def test_interrupted_or_failed_run_leaves_no_folder(tmp_path: Path, monkeypatch:
 
 
 def test_clean_partial_removes_leftovers_only(tmp_path: Path) -> None:
-    from trapctl.runs import clean_partial
+    from trapctl.runs import clean
 
     (tmp_path / ".partial-x-1234").mkdir()
     (tmp_path / "20250101-000000-x-c1").mkdir()
-    assert [p.name for p in clean_partial(tmp_path)] == [".partial-x-1234"]
+    assert [p.name for p in clean(tmp_path).removed] == [".partial-x-1234"]
     assert [p.name for p in tmp_path.iterdir()] == ["20250101-000000-x-c1"]
-    assert clean_partial(tmp_path / "missing") == []
+    assert clean(tmp_path / "missing").removed == []
 
 
 def test_inspect_flags_a_summary_that_disagrees_with_the_log(tmp_path: Path) -> None:

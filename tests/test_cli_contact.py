@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import shlex
 import subprocess
 import sys
 from pathlib import Path
@@ -344,8 +345,12 @@ def test_usage_errors_are_one_line(tmp_path: Path) -> None:
 
 
 def test_shell_completion_is_enabled(tmp_path: Path) -> None:
-    r = invoke(["--show-completion", "bash"])
-    assert r.exit_code == 0 and "_TRAPCTL_COMPLETE" in r.stdout, r.output
+    # --show-completion prints the script of the shell it runs under (found from the process's
+    # parents), so it runs under bash here: "; true" keeps bash from exec'ing it, which would
+    # leave pytest as the parent and no shell to find.
+    p = subprocess.run(["bash", "-c", f"{shlex.quote(sys.executable)} -m trapctl --show-completion; true"],
+                       cwd=tmp_path, capture_output=True, text=True, timeout=60)
+    assert "_TRAPCTL_COMPLETE" in p.stdout and "complete " in p.stdout, p.stderr
     r = invoke(["--help"], columns=120)
     assert "--install-completion" in r.stdout and "--show-completion" in r.stdout
     env = {**os.environ, "_TRAPCTL_COMPLETE": "complete_bash", "COMP_WORDS": "trapctl com", "COMP_CWORD": "1"}

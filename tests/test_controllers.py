@@ -56,7 +56,7 @@ def test_appendix_position_error_zoh_straight_line(k_v: float) -> None:
 
 
 def dominant_root(k: float) -> float:
-    # largest |root| of z² − k z + (1 − k) (DESIGN §2: the FOH error recursion)
+    # largest |root| of z² − k z + (1 − k) (docs/architecture.md#control-law: the FOH error recursion)
     return float(max(abs(r) for r in np.roots([1.0, -k, 1.0 - k])))
 
 

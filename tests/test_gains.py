@@ -272,7 +272,10 @@ def test_slsqp_failure_is_reported_not_counted_infeasible() -> None:
 
 def _exact_vs_slsqp_run(scenario: str, model: str, duration: float, warm_only: bool = False) -> tuple[int, int, int]:
     """Every sample of a C1 SLSQP run against the exact solver on the same problem; returns
-    (samples feasible for both, infeasible samples, samples the cold starts rescued)."""
+    (samples feasible for both, infeasible samples, warm-only failures the cold starts rescued).
+    With ``warm_only``, each feasible sample is also solved warm-only from a 3 × 3 grid of the
+    k box: whether the previous sample's gains alone lead SLSQP astray depends on the scipy
+    release, a grid of poor warm starts does on every one."""
     tr = simulate(paper_experiment(scenario, model=model, duration=duration,
                                    controller={"variant": "c1", "solver": "slsqp"}))
     assert not tr.solver_failure.any(), f"{scenario}/{model}: SLSQP failures at {np.flatnonzero(tr.solver_failure)}"
@@ -280,9 +283,12 @@ def _exact_vs_slsqp_run(scenario: str, model: str, duration: float, warm_only: b
     for n, p in enumerate(problems_from_trace(tr)):
         ex = solve_exact(p)
         if warm_only and ex.feasible:
-            warm = None if n == 0 else (float(tr.k_v[n - 1]), float(tr.k_w[n - 1]))
-            if solve_slsqp(p, warm, cold_starts=False).solver_failure:
-                rescued += 1  # the run itself solved it: only the cold starts can have
+            grid = np.linspace(p.k_min, p.k_max, 3)
+            for warm in ((float(a), float(b)) for a in grid for b in grid):
+                if solve_slsqp(p, warm, cold_starts=False).solver_failure:
+                    sol = solve_slsqp(p, warm)
+                    assert sol.feasible and not sol.solver_failure, f"n={n} warm={warm}: not rescued"
+                    rescued += 1
         assert bool(tr.feasible[n]) == ex.feasible, f"{scenario}/{model} n={n}: slsqp {tr.feasible[n]}, exact {ex.feasible}"
         if ex.feasible:
             both += 1
@@ -301,9 +307,9 @@ def test_slsqp_agrees_with_exact_on_the_square_corners() -> None:
 
 
 def test_slsqp_cold_starts_rescue_the_circles_start() -> None:
-    """On the r = 1.5 m circle (pioneer3at), warm-only SLSQP found no feasible point at n = 1
-    from the previous sample's gains, and the old code called the sample infeasible; the cold
-    starts find the optimum."""
+    """On the r = 1.5 m circle (pioneer3at), warm-only SLSQP finds no feasible point from some
+    starts in the k box (at n = 1 from the previous sample's gains, on scipy before 1.16), and
+    the old code called such a sample infeasible; the cold starts find the optimum from each."""
     both, infeasible, rescued = _exact_vs_slsqp_run("circle-r1.5", "pioneer3at", 2.0, warm_only=True)
     assert both == 20 and infeasible == 0 and rescued >= 1  # problems_from_trace: n = 0 .. N − 1
 

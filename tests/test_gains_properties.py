@@ -1,7 +1,7 @@
 """Property-based checks of the gain NLP (issue 10) over adversarial families of problems.
 
 Every verdict of ``solve_exact`` is checked against a brute force that evaluates the law with
-its own numpy implementation, written here from DESIGN §2 (not trapctl.gains' internals):
+its own numpy implementation, written here from docs/architecture.md#control-law (not trapctl.gains' internals):
 
     b(k_v) = c + k_v d,   θez,n+1 = arg b unwrapped to the branch nearest θez,n (θ_0 at n = 0)
     V = |b|,   W = (2/T0)(θez,n+1 − k_w(θez,n − θ_n) − θ_n) − (θez,n+1 − θez,n)/T0
@@ -270,7 +270,7 @@ def log_uniform(lo: float, hi: float) -> st.SearchStrategy[float]:
 def base(draw: Callable[..., Any], *, T0: float | None = None, scale: float = 1.0,
          first: bool | None = None, k_equal: bool = False) -> dict[str, Any]:
     """A plausible sample: a reference moving at V_ref, a tracking error up to ~3 m, any
-    headings; the data of b(k_v) = c + k_v d as DESIGN §2 defines them."""
+    headings; the data of b(k_v) = c + k_v d as docs/architecture.md#control-law defines them."""
     T0 = draw(st.sampled_from([0.1, 0.05, 0.2])) if T0 is None else T0
     v_max = 0.55 * scale
     w_max = draw(st.sampled_from([0.5, 0.25, 1.0, 2.0]))

@@ -16,7 +16,7 @@ import pytest
 
 # Issue 5: importing the CLI must not import these.
 NOT_FROM_CLI = ("scipy.optimize", "matplotlib", "mcap", "foxglove", "websockets")
-# trapctl/cli.py's docstring also promises no numpy, scipy or pydantic at import time.
+# trapctl/cli/app.py's docstring also promises no numpy, scipy or pydantic at import time.
 ALSO_NOT_FROM_CLI = ("numpy", "scipy", "pydantic", "zstandard")
 # trapctl/__init__.py is lazy: `import trapctl` loads none of the dependencies.
 NOT_FROM_PACKAGE = NOT_FROM_CLI + ALSO_NOT_FROM_CLI + ("typer", "rich", "yaml")

@@ -182,10 +182,17 @@ def test_clean_keeps_the_folder_of_a_run_still_writing(tmp_path: Path) -> None:
     (runs / ".partial-killed-0123abcd").mkdir(parents=True)  # what a SIGKILL leaves
     p = start(tmp_path, "run", "spec.yaml")
     try:
+        from trapctl.folders import in_use
+
+        # Wait until the run holds its folder's lock, not only until the folder exists: between
+        # its mkdir and its flock a clean may take it, and the run then makes another one
+        # (folders.locked_temp); on a loaded machine that window was hit (CI, 1 run in ~5).
         deadline = time.monotonic() + 60
-        while len(partials(runs)) < 2 and time.monotonic() < deadline:
+        live_ones: list[Path] = []
+        while not live_ones and time.monotonic() < deadline:
             time.sleep(0.02)
-        (live,) = [f for f in partials(runs) if "endless" in f.name]
+            live_ones = [f for f in partials(runs) if "endless" in f.name and in_use(f)]
+        (live,) = live_ones
         code, out, err = cli(["clean", "runs"], tmp_path)
         assert code == 0, err
         assert out.strip().splitlines() == [f"removed {Path('runs') / '.partial-killed-0123abcd'}",
@@ -209,8 +216,10 @@ def test_clean_refuses_a_file_and_a_missing_folder(tmp_path: Path) -> None:
 
 
 def test_ctrl_c_while_force_replaces_a_run_keeps_the_old_one(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """--force moves the old run aside, then renames the new one in: a Ctrl-C between the two
-    renames must put the old run back, not lose both."""
+    """Where the file system has no atomic exchange, --force moves the old run aside, then
+    renames the new one in: a Ctrl-C between the two renames must put the old run back, not
+    lose both (the exchange is switched off to reach that path)."""
+    import trapctl.folders
     import trapctl.runs
 
     (tmp_path / "spec.yaml").write_text("name: forced\nduration: 2\nrobot: {model: kinematic}\n")
@@ -223,7 +232,8 @@ def test_ctrl_c_while_force_replaces_a_run_keeps_the_old_one(tmp_path: Path, mon
             raise KeyboardInterrupt
         real_rename(src, dst)
 
-    monkeypatch.setattr(trapctl.runs.os, "rename", rename)
+    monkeypatch.setattr(trapctl.folders.os, "rename", rename)
+    monkeypatch.setattr(trapctl.folders, "_exchange", lambda a, b: False)
     code, _out, err = cli(["run", "spec.yaml", "--out", "o", "--force", "--set", "duration=3", "-q"], tmp_path)
     monkeypatch.undo()
     assert code == 130 and err.strip() == "trapctl: interrupted"
@@ -242,8 +252,9 @@ def run_patched_and_check(tmp_path: Path, module: str, code: int, word: str) -> 
     assert sorted(x.name for x in tmp_path.iterdir() if x.suffix != ".py") == ["spec.yaml"]
 
 
+@pytest.mark.parametrize("late", [False, True], ids=["", "resent-late"])
 @pytest.mark.parametrize("sig, code, word", [("SIGINT", 130, "interrupted"), ("SIGTERM", 143, "terminated")])
-def test_a_signal_inside_a_finaliser_is_not_lost(tmp_path: Path, sig: str, code: int, word: str) -> None:
+def test_a_signal_inside_a_finaliser_is_not_lost(tmp_path: Path, sig: str, code: int, word: str, late: bool) -> None:
     """A Ctrl-C (or SIGTERM) that lands while a ``__del__`` runs: Python cannot raise it there,
     prints "Exception ignored in …" and drops it, so the run went on to exit 0 with a noisy
     stderr (the symptom of the 8-moment test's one failure). trapctl re-raises it instead, as
@@ -259,7 +270,12 @@ def test_a_signal_inside_a_finaliser_is_not_lost(tmp_path: Path, sig: str, code:
         "    Boom()  # dropped at once: its __del__ runs here\n"
         "    return real(*a, **k)\n"
         "trapctl.closedloop.simulate = simulate\n"
-        "trapctl.cli.main()\n"
+        # late: the thread that sends the signal again is not scheduled until the run is done
+        # (as on a loaded machine: this test failed 1 run in ~3 of the suite at load 8)
+        + ("import trapctl.signals, types\n"
+           "trapctl.signals.time = types.SimpleNamespace(sleep=lambda s: __import__('time').sleep(30))\n"
+           if late else "")
+        + "trapctl.cli.main()\n"
     )
     run_patched_and_check(tmp_path, "finalised_trapctl", code, word)
 

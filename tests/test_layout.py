@@ -251,7 +251,88 @@ def test_cli_layout_from_a_log_and_bad_input(run_log: Path, compare_log: Path, t
     assert sorted(f.name for f in tmp_path.iterdir()) == ["view.json"]  # nothing half-written
 
 
+def test_layout_out_is_a_file_like_any_other_the_user_writes(tmp_path: Path) -> None:
+    """--out gets the permissions the umask gives a new file (as `trapctl layout > f` does), and
+    replacing a file leaves no temporary sibling. The layout's own writer made it 0600."""
+    import os
+    import stat
+
+    (tmp_path / "plain").write_text("")
+    expected = stat.S_IMODE((tmp_path / "plain").stat().st_mode)  # this process's umask at work
+    out = tmp_path / "view.json"
+    for _ in range(2):
+        r = cli("--out", str(out))
+        assert r.exit_code == 0 and r.stdout == f"{out}\n", r.stderr
+    assert stat.S_IMODE(out.stat().st_mode) == expected
+    assert out.read_text() == lay.shipped_layout_text()
+    assert sorted(os.listdir(tmp_path)) == ["plain", "view.json"]
+
+
 def test_python_m_trapctl_layout_prints_the_shipped_layout(tmp_path: Path) -> None:
     p = subprocess.run([sys.executable, "-m", "trapctl", "layout"], cwd=tmp_path, capture_output=True, text=True,
                        stdin=subprocess.DEVNULL, timeout=120)
     assert p.returncode == 0 and p.stdout == lay.shipped_layout_text(), p.stderr
+
+
+def trapctl_process(args: list[str], cwd: Path, **kw: Any) -> subprocess.CompletedProcess[str]:
+    """``python -m trapctl ARGS`` in a real process with a time-out (a FIFO must never be waited on)."""
+    kw.setdefault("stdin", subprocess.DEVNULL)
+    return subprocess.run([sys.executable, "-m", "trapctl", *args], cwd=cwd, capture_output=True, text=True,
+                          timeout=60, **kw)
+
+
+def test_layout_refuses_a_fifo_as_inspect_does(run_log: Path, tmp_path: Path) -> None:
+    import os
+    import shutil
+
+    os.mkfifo(tmp_path / "fifo.mcap")
+    folder = tmp_path / "run"
+    shutil.copytree(run_log, folder)
+    (folder / "run.mcap").unlink()
+    os.mkfifo(folder / "run.mcap")
+    for target, named in (("fifo.mcap", "fifo.mcap"), ("run", "run/run.mcap")):
+        r = trapctl_process(["layout", "--from", target], tmp_path)
+        lines = r.stderr.strip().splitlines()
+        assert r.returncode == 2 and len(lines) == 1 and f"{named}: a FIFO" in lines[0], (target, r.stderr)
+        assert lines == trapctl_process(["inspect", target], tmp_path).stderr.strip().splitlines()
+        assert r.stdout == ""
+    # /dev/stdin on a pipe whose writer stays open: reading it would wait for ever.
+    p = subprocess.Popen([sys.executable, "-m", "trapctl", "layout", "--from", "/dev/stdin"], cwd=tmp_path,
+                         stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert p.wait(timeout=60) == 2
+    finally:
+        if p.poll() is None:
+            p.kill()
+        assert p.stdin is not None and p.stderr is not None
+        p.stdin.close()
+        err = p.stderr.read()
+        p.wait()
+    assert err.strip().splitlines() == ["trapctl: error: /dev/stdin: a FIFO, not a log file; give a run folder or a run.mcap log"]
+
+
+@pytest.mark.parametrize("name, what", [
+    ("empty", "an empty file"),
+    ("text", "not an MCAP file"),
+    ("magic", "truncated"),
+    ("magic-and-garbage", "truncated or damaged"),
+    ("cut-in-half", "truncated"),
+    ("cut-by-one", "truncated"),
+    ("flipped", "damaged"),
+])
+def test_layout_names_the_file_and_what_is_wrong(run_log: Path, tmp_path: Path, name: str, what: str) -> None:
+    raw = (run_log / "run.mcap").read_bytes()
+    magic = raw[:8]
+    body = {
+        "empty": b"", "text": b"name: not a log\n", "magic": magic, "magic-and-garbage": magic + bytes(range(256)) * 4,
+        "cut-in-half": raw[: len(raw) // 2], "cut-by-one": raw[:-1],
+        "flipped": raw[: len(raw) // 3] + bytes([raw[len(raw) // 3] ^ 0x40]) + raw[len(raw) // 3 + 1:],
+    }[name]
+    path = tmp_path / f"{name}.mcap"
+    path.write_bytes(body)
+    r = cli("--from", str(path))
+    lines = r.stderr.strip().splitlines()
+    assert r.exit_code == 2 and len(lines) == 1 and r.stdout == "", r.stderr
+    assert lines[0].startswith(f"trapctl: error: {path}: ") and what in lines[0], lines
+    for leak in ("unpack", "buffer", "Invalid argument", "Error", "EndOfFile", "opcode", "exceeds limit"):
+        assert leak not in lines[0], lines

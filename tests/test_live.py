@@ -267,7 +267,12 @@ def test_bad_live_options_are_one_line_and_exit_2(tmp_path: Path, monkeypatch: p
         busy.listen()
         taken = busy.getsockname()[1]
         for args, word in ((["--rate", "-1"], "--rate"), (["--rate", "nan"], "--rate"), (["--port", "70000"], "--port"),
-                           (["--port", str(taken)], "--port"), (["--host", "no such host"], "--host")):
+                           (["--port", str(taken)], "--port"), (["--host", "no such host"], "--host"),
+                           # Refused before the warning about serving beyond this machine, and
+                           # before the run, also with --port 0 (192.0.2.1: TEST-NET-1, nobody's).
+                           (["--host", "999.1.1.1"], "--host 999.1.1.1"),
+                           (["--host", "999.1.1.1", "--port", "0"], "--host 999.1.1.1"),
+                           (["--host", "192.0.2.1", "--port", "0"], "--host 192.0.2.1")):
             out = tmp_path / "r"
             r = CliRunner().invoke(app, ["run", str(SPEC), "--set", "duration=1", "--live", "--no-wait",
                                          "--out", str(out), *args])
@@ -286,3 +291,23 @@ def test_option_checks() -> None:
     for host, port, rate in (("", 1, 1.0), ("a b", 1, 1.0), ("h", -1, 1.0), ("h", 1, float("nan")), ("h", 1, float("inf"))):
         with pytest.raises(ValueError):
             check_live_options(host, port, rate)
+    with pytest.raises(ValueError, match=r"^--host 999\.1\.1\.1: not an address or host name"):
+        check_live_options("999.1.1.1", 0, 1.0)
+
+
+def test_the_log_readers_of_the_live_view_refuse_a_fifo(tmp_path: Path) -> None:
+    """A real process with a time-out: a plain open() of a FIFO waits for a writer for ever."""
+    import os
+
+    os.mkfifo(tmp_path / "fifo.mcap")
+    code = ("from trapctl.errors import LogError\n"
+            "from trapctl.viewers.channels import log_channels, log_messages\n"
+            "for read in (log_channels, lambda p: list(log_messages(p))):\n"
+            "    try:\n"
+            "        read('fifo.mcap')\n"
+            "    except LogError as exc:\n"
+            "        print(exc)\n")
+    p = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True,
+                       stdin=subprocess.DEVNULL, timeout=60)
+    assert p.returncode == 0 and p.stderr == "", p.stderr
+    assert p.stdout.splitlines() == ["fifo.mcap: a FIFO, not a log file; give a run folder or a run.mcap log"] * 2

@@ -1,4 +1,4 @@
-"""Trace -> MCAP -> read back through independent readers (DESIGN §6, issue 16).
+"""Trace -> MCAP -> read back through independent readers (docs/architecture.md#mcap-log, issue 16).
 
 The file is read with the ``mcap`` reader library; the JSON topics with ``json`` and checked
 with ``jsonschema``; the protobuf topics decoded with ``google.protobuf`` from the
@@ -10,12 +10,15 @@ from __future__ import annotations
 import io
 import json
 import math
+import re
 from pathlib import Path
 from typing import Any, Iterator
 
 import jsonschema
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 from mcap.reader import make_reader
 from mcap.records import DataEnd
@@ -797,3 +800,204 @@ def test_a_log_without_the_solver_failure_field_reads_as_no_failure(tmp_path: Pa
     for name in TRACE_ARRAYS:
         if name not in ("solver_failure", "solve_time"):
             assert same_bits(getattr(back, name), getattr(tr, name)), name
+
+
+# --- damaged logs: every reader checks the CRCs (issue 29) ----------------------------------------
+#
+# A real run's log, damaged one bit at a time. Where the chunks and the summary are comes from
+# the mcap library alone (the summary's chunk indexes, the footer), and a flip that still
+# decompresses is found with zstandard alone: each is what a reader that skips the CRCs reads
+# silently, as a slightly different run.
+
+
+@pytest.fixture(scope="module")
+def run_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from conftest import paper_experiment
+
+    from trapctl.runs import run_experiment
+
+    folder = run_experiment(paper_experiment("square", duration=20.0), out=tmp_path_factory.mktemp("real") / "o").path
+    return folder / "run.mcap"
+
+
+def chunk_spans(log: Path) -> list[tuple[int, int]]:
+    """(first byte, end) of every chunk record, in file order, from the summary's chunk indexes."""
+    with open(log, "rb") as f:
+        indexes = make_reader(f).get_summary().chunk_indexes
+    return sorted((c.chunk_start_offset, c.chunk_start_offset + c.chunk_length) for c in indexes)
+
+
+def summary_span(log: Path) -> tuple[int, int]:
+    """(first byte of the summary section, first byte of the footer record), from the footer."""
+    from mcap.records import Footer
+
+    with open(log, "rb") as f:
+        footer = next(r for r in StreamReader(f, emit_chunks=True).records if isinstance(r, Footer))
+    return footer.summary_start, log.stat().st_size - 8 - 29  # footer: opcode, length, 8 + 8 + 4 bytes
+
+
+def chunk_fields(raw: bytes, start: int) -> tuple[int, int]:
+    """(offset of the stored uncompressed CRC, offset of the compressed data) of the chunk record at
+    ``start`` (MCAP spec: opcode, length, start time, end time, uncompressed size, CRC,
+    compression string, data length, data)."""
+    import struct
+
+    crc_at = start + 1 + 8 + 8 + 8 + 8
+    (name_length,) = struct.unpack_from("<I", raw, crc_at + 4)
+    return crc_at, crc_at + 4 + 4 + name_length + 8
+
+
+def silent_flip(raw: bytes, start: int, end: int) -> int:
+    """A byte inside the zstd data of the chunk at ``start`` whose flip still decompresses, to as
+    many bytes, differing only where a digit became another digit: a number read wrong."""
+    import zstandard
+
+    _crc_at, data_at = chunk_fields(raw, start)
+    data = raw[data_at:end]
+    clean = zstandard.ZstdDecompressor().decompressobj().decompress(data)
+    for i in range(len(data) - 1, 0, -1):
+        for bit in (0x01, 0x02, 0x04):
+            bad = bytearray(data)
+            bad[i] ^= bit
+            try:
+                out = zstandard.ZstdDecompressor().decompressobj().decompress(bytes(bad))
+            except zstandard.ZstdError:
+                continue
+            diff = [k for k in range(min(len(out), len(clean))) if out[k] != clean[k]]
+            if len(out) == len(clean) and diff and all(chr(out[k]).isdigit() and chr(clean[k]).isdigit() for k in diff):
+                return data_at + i
+    raise AssertionError("no silent flip in this chunk")
+
+
+def flipped(raw: bytes, at: int, folder: Path, bit: int = 0x01) -> Path:
+    path = folder / "run.mcap"
+    data = bytearray(raw)
+    data[at] ^= bit
+    path.write_bytes(bytes(data))
+    return path
+
+
+def _readers() -> dict[str, Any]:
+    from trapctl.viewers import channels, layout
+
+    return {
+        "read_trace": mcaplog.read_trace,
+        "log_info": mcaplog.log_info,
+        "log_prefixes": mcaplog.log_prefixes,
+        "read_metadata": lambda p: mcaplog.read_metadata(p, mcaplog.SPEC_METADATA),
+        "read_messages": lambda p: list(mcaplog.read_messages(p)),
+        "log_channels": channels.log_channels,
+        "log_messages": lambda p: list(channels.log_messages(p)),
+        "log_layout_inputs": layout.log_layout_inputs,
+    }
+
+
+def test_a_flip_in_any_chunk_is_refused_by_every_reader_naming_the_chunk(run_log: Path, tmp_path: Path) -> None:
+    raw = run_log.read_bytes()
+    spans = chunk_spans(run_log)
+    assert len(spans) >= 20
+    readers = _readers()
+    for k, (start, end) in enumerate(spans, 1):
+        crc_at, data_at = chunk_fields(raw, start)
+        named = f"chunk {k} of {len(spans)} (at byte {start})"
+        for at in (crc_at, start + 9, (data_at + end) // 2, end - 1):  # the stored CRC, a time, the data
+            path = flipped(raw, at, tmp_path)
+            every = k in (1, len(spans) // 2, len(spans))
+            for name, read in readers.items() if every else [("log_info", mcaplog.log_info)]:
+                with pytest.raises(LogError) as err:
+                    read(path)
+                assert str(err.value).startswith(f"{path}: ") and named in str(err.value), (name, at, err.value)
+
+
+def test_a_flip_in_the_summary_section_or_outside_the_chunks_is_refused(run_log: Path, tmp_path: Path) -> None:
+    raw = run_log.read_bytes()
+    first, footer = summary_span(run_log)
+    spans = chunk_spans(run_log)
+    for at in [*range(first, footer, max(1, (footer - first) // 40)), footer - 1, footer + 25]:  # ..., the stored CRC
+        path = flipped(raw, at, tmp_path)
+        for name, read in _readers().items():
+            with pytest.raises(LogError, match="its summary section .* fails its checksum") as err:
+                read(path)
+            assert str(err.value).startswith(f"{path}: "), (name, at)
+    # The header, and the metadata before the first chunk: no chunk is to blame.
+    for at in (9, 20, spans[0][0] - 1):
+        path = flipped(raw, at, tmp_path)
+        with pytest.raises(LogError, match="its data section fails its checksum outside its chunks"):
+            mcaplog.read_trace(path)
+
+
+@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(where=st.floats(0.0, 1.0, exclude_max=True), bit=st.integers(0, 7))
+def test_a_flipped_bit_anywhere_is_refused(run_log: Path, tmp_path: Path, where: float, bit: int) -> None:
+    raw = run_log.read_bytes()
+    path = flipped(raw, int(where * len(raw)), tmp_path, 1 << bit)
+    for read in (mcaplog.log_info, mcaplog.read_trace):
+        with pytest.raises(LogError, match=f"^{re.escape(str(path))}: "):
+            read(path)
+
+
+def test_a_clean_run_log_reads_the_bits_an_independent_reader_reads(run_log: Path) -> None:
+    """The checks change nothing for an intact log: read_trace equals what the mcap library
+    (checking the chunk CRCs itself) and json read from it, at sample log_time // T0_ns."""
+    back = mcaplog.read_trace(run_log)
+    t0_ns = round(back.experiment.sample_time * 1e9)
+    fields = {"/robot/state": mcaplog.ROBOT_STATE_FIELDS, "/reference/state": mcaplog.REFERENCE_STATE_FIELDS,
+              "/control": mcaplog.CONTROL_FIELDS}
+    with open(run_log, "rb") as f:
+        for _s, channel, message in make_reader(f, validate_crcs=True).iter_messages(topics=list(fields)):
+            body = json.loads(message.data)
+            n = message.log_time // t0_ns
+            for key, attr, _t, _d in fields[channel.topic]:
+                value = getattr(back, attr)[n]
+                assert value == body[key] and math.copysign(1, value) == math.copysign(1, body[key]), (channel.topic, key, n)
+    assert mcaplog.log_info(run_log)["messages"] > 0
+
+
+@pytest.mark.slow
+def test_inspect_compare_and_plot_refuse_the_flips_a_crc_catches(run_log: Path, tmp_path: Path) -> None:
+    """The flips that read silently without the CRCs (the stored CRC itself, a digit of the
+    compressed data): each command exits 2 with one line naming the file and the chunk, and
+    writes nothing."""
+    import shutil
+
+    from conftest import in_process
+
+    raw = run_log.read_bytes()
+    spans = chunk_spans(run_log)
+    for k in (1, len(spans) // 2, len(spans)):
+        start, end = spans[k - 1]
+        for at in (chunk_fields(raw, start)[0], silent_flip(raw, start, end)):
+            work = tmp_path / f"{k}-{at}"
+            shutil.copytree(run_log.parent, work / "o")
+            flipped(raw, at, work / "o")
+            before = sorted(p.name for p in (work / "o").iterdir())
+            for command in (["inspect", "o"], ["compare", "o", "--no-plots", "--out", "cmp"], ["plot", "o"]):
+                code, _out, err = in_process(command, work)
+                lines = err.strip().splitlines()
+                assert code == 2 and len(lines) == 1, (command, at, err)
+                assert "o/run.mcap: the MCAP log is damaged" in lines[0], (command, lines)
+                assert f"chunk {k} of {len(spans)} (at byte {start})" in lines[0], (command, lines)
+            assert sorted(p.name for p in work.iterdir()) == ["o"]
+            assert sorted(p.name for p in (work / "o").iterdir()) == before
+
+
+@pytest.mark.slow
+def test_every_byte_of_a_short_run_log_is_covered_by_a_check(tmp_path: Path) -> None:
+    """Exhaustive (~2 min): a flip of any one byte of a real 2 s run's log (the bit turning
+    with the position) is refused, none reads as a run."""
+    from conftest import paper_experiment
+
+    from trapctl.runs import run_experiment
+
+    log = run_experiment(paper_experiment("square", duration=2.0), out=tmp_path / "o").path / "run.mcap"
+    raw = log.read_bytes()
+    read = []
+    for at in range(len(raw)):
+        path = flipped(raw, at, tmp_path, 1 << (at % 8))
+        try:
+            mcaplog.log_info(path)
+        except LogError as exc:
+            assert str(exc).startswith(f"{path}: "), exc
+        else:
+            read.append(at)
+    assert read == []

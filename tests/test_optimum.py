@@ -82,7 +82,7 @@ def test_followable_reference_has_optimum_zero():
         "duration": 10.0, "trajectory": {"type": "line", "start": [0.0, 0.0], "heading": 0.0, "speed": 0.3},
         "robot": {"model": "kinematic"}, "controller": {"variant": "c3"},
     })
-    opt = whole_run_optimum(exp, warm_controller="c3")
+    opt = whole_run_optimum(exp, warm_controllers=("c3",))
     assert opt.converged
     assert opt.ise < 1e-12
 
@@ -91,7 +91,7 @@ def test_followable_reference_has_optimum_zero():
 def test_optimum_resimulates_exactly_within_limits(hold):
     exp = _short("square", 15.0, hold=hold)
     opt = whole_run_optimum(exp)
-    assert opt.converged and opt.source == "nlp"
+    assert opt.converged and opt.source.startswith("nlp from ")
     assert opt.model == f"kinematic-{hold}"
     assert abs(opt.ise - opt.ise_nlp) < 1e-9
     again, *_ = resimulate(exp, opt.v, opt.w)  # an independent re-run: the same figure
@@ -125,8 +125,8 @@ def test_random_feasible_perturbations_never_improve():
 def test_stable_across_solver_options_and_warm_starts():
     exp = _short("square", 20.0)
     a = whole_run_optimum(exp)
-    b = whole_run_optimum(exp, ipopt={"mu_strategy": "monotone", "tol": 1e-9}, warm_controller="c1")
-    c = whole_run_optimum(exp, ipopt={"nlp_scaling_method": "none"}, warm_controller="c4")
+    b = whole_run_optimum(exp, ipopt={"mu_strategy": "monotone", "tol": 1e-9}, warm_controllers=("c1",))
+    c = whole_run_optimum(exp, ipopt={"nlp_scaling_method": "none"}, warm_controllers=("c4",), cold=False)
     assert a.converged and b.converged and c.converged
     assert abs(a.ise - b.ise) < 1e-6 and abs(a.ise - c.ise) < 1e-6
 
@@ -134,17 +134,18 @@ def test_stable_across_solver_options_and_warm_starts():
 def test_not_converged_is_labelled_and_never_worse_than_warm():
     exp = _short("square", 15.0)
     opt = whole_run_optimum(exp, ipopt={"max_iter": 2})
-    assert not opt.converged
-    assert "NOT CONVERGED" in opt.label
-    assert opt.ise <= opt.warm_ise + 1e-12
+    assert not opt.converged and not any(s.converged for s in opt.starts)
+    assert "NO START CONVERGED" in opt.label
+    assert opt.ise <= min(s.start_ise for s in opt.starts) + 1e-12  # never worse than any start
 
 
+@pytest.mark.slow
 def test_pioneer3at_dynamic_and_kinematic_reference():
     exp = _short("circle-r1.5", 10.0, model="pioneer3at")
     dyn = whole_run_optimum(exp)
     kin = whole_run_optimum(exp, model="kinematic")
-    assert dyn.model == "pioneer3at-dynamic" and dyn.is_bound and dyn.converged
-    assert kin.model == "pioneer3at-kinematic" and not kin.is_bound
+    assert dyn.model == "pioneer3at-dynamic" and dyn.same_plant and dyn.converged
+    assert kin.model == "pioneer3at-kinematic" and not kin.same_plant and kin.lower_bound is None
     assert "reference figure" in kin.label
     assert abs(dyn.ise - dyn.ise_nlp) < 1e-9
     assert dyn.max_clip == 0.0  # the robot's own velocity clip never acted
@@ -206,7 +207,10 @@ def test_cli_bound_json_and_bad_input(tmp_path):
     r = CliRunner().invoke(app, ["bound", str(spec), "--json"])
     assert r.exit_code == 0, r.output
     data = json.loads(r.stdout)
-    assert data["converged"] and data["model"] == "kinematic-zoh" and data["ise"] <= data["warm_ise"]
+    assert data["converged"] and data["model"] == "kinematic-zoh"
+    assert data["ise"] <= min(s["start_ise"] for s in data["starts"]) and data["n_starts"] == 4
+    assert [s["label"] for s in data["starts"]] == ["c2", "c1", "preview-gn", "cold"]
+    assert 0.0 < data["lower_bound"] <= data["ise"]
     assert math.isfinite(data["ise"])
     r = CliRunner().invoke(app, ["bound", str(spec), "--set", "limits.v_max=-1"])
     assert r.exit_code == 2 and "limits.v_max" in r.stderr and "Traceback" not in r.output
@@ -227,6 +231,11 @@ def test_compare_bound_adds_gap(tmp_path):
     for row in data["rows"]:
         assert row["gap_to_optimum"] == pytest.approx(row["ise"] / opt - 1.0, rel=1e-12)
         assert row["gap_to_optimum"] >= 0.0
+        assert row["gap_bound"] == pytest.approx(row["ise"] / data["optimum"]["lower_bound"] - 1.0, rel=1e-12)
+        assert row["gap_bound"] >= row["gap_to_optimum"]
+    # every run of the table was one more start (c1 and c2 at their defaults equal two of the
+    # default starts, so they are not solved twice)
+    assert [s["label"] for s in data["optimum"]["starts"]] == ["c2", "c1", "preview-gn", "cold"]
     assert "gap_to_optimum" in (out / "comparison.csv").read_text().splitlines()[0]
 
 
@@ -259,7 +268,7 @@ def test_compare_bound_prints_the_gap_at_80_columns(tmp_path):
 
 def test_optimum_path_figure_shows_the_resimulated_path(tmp_path):
     pytest.importorskip("matplotlib")
-    from trapctl.optimum import figure_optimum_path, plot_optimum_path
+    from trapctl.plots import figure_optimum_path, plot_optimum_path
 
     exp = _short("square", 8.0)
     opt = whole_run_optimum(exp)
@@ -270,3 +279,161 @@ def test_optimum_path_figure_shows_the_resimulated_path(tmp_path):
     assert np.array_equal(x, opt.x) and np.array_equal(y, opt.y)
     png = plot_optimum_path(traces, opt, tmp_path / "o.png")
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+# --- a best known optimum and a certified lower bound ------------------------------------------
+
+
+def test_line_behind_the_robot_closed_form():
+    """A line ahead of the robot along its heading, slower than V_max: the optimum drives at
+    V_max until it catches up, so ISE = T0·Σ max(0, r_n − n·V_max·T0)². Turning is never
+    needed, so the relaxation is exact too: best known and lower bound both equal it."""
+    D, s, T0, vmax = 1.2, 0.2, 0.1, 0.5
+    exp = parse_spec({
+        "duration": 8.0, "sample_time": T0, "limits": {"v_max": vmax, "w_max": 0.5},
+        "trajectory": {"type": "line", "start": [D, 0.0], "heading": 0.0, "speed": s},
+        "robot": {"model": "kinematic", "initial_pose": [0.0, 0.0, 0.0]},
+    })
+    n = np.arange(exp.n_samples + 1)
+    closed = T0 * float(np.sum(np.maximum(0.0, D + s * n * T0 - n * vmax * T0) ** 2))
+    opt = whole_run_optimum(exp)
+    assert opt.ise == pytest.approx(closed, rel=1e-7)
+    assert opt.lower_bound == pytest.approx(closed, rel=1e-7)
+    assert opt.lower_bound <= opt.ise + 1e-12
+
+
+@pytest.mark.parametrize("model,robot", [
+    ("kinematic-zoh", {"model": "kinematic"}),
+    ("kinematic-foh", {"model": "kinematic", "hold": "foh"}),
+    ("pioneer3at-dynamic", {"model": "pioneer3at"}),
+    ("pioneer3at-dynamic", {"model": "pioneer3at", "delay_samples": 3, "preset": "p3dx-laser"}),
+])
+def test_step_bound_holds_for_random_commands_through_the_plant(model, robot):
+    """The relaxation's premise, checked on our own plant: for command sequences within the box
+    (random, bang-bang, and constant at the corners), every step moves the robot by at most d_n."""
+    from trapctl.optimum import step_bounds
+
+    exp = parse_spec({"duration": 6.0, "limits": {"v_max": 0.55, "w_max": 0.5}, "trajectory": {"type": "circle"},
+                      "robot": {"initial_pose": [0.0, 0.0, 0.0], **robot}})
+    d = step_bounds(exp, model)
+    N = exp.n_samples
+    rng = np.random.default_rng(7)
+    seqs = [(rng.uniform(-0.55, 0.55, N), rng.uniform(-0.5, 0.5, N)),
+            (0.55 * rng.choice([-1.0, 1.0], N), 0.5 * rng.choice([-1.0, 1.0], N)),
+            (np.full(N, 0.55), np.full(N, 0.5)), (np.full(N, 0.55), np.zeros(N))]
+    tightest = 0.0
+    for v, w in seqs:
+        _, x, y, _, _ = resimulate(exp, v, w)
+        step = np.hypot(np.diff(x), np.diff(y))
+        assert np.all(step <= d + 1e-15), (model, float(np.max(step - d)))
+        tightest = max(tightest, float(np.max(step / np.where(d > 0, d, np.inf))))
+    assert tightest > 0.8  # the bound is not vacuous: full speed comes close to it
+
+
+@pytest.mark.slow
+def test_lower_bound_is_below_random_feasible_runs():
+    """Weak duality in practice: no command sequence in the box, and no controller, is below it."""
+    from trapctl.optimum import lower_bound, step_bounds  # noqa: F401
+
+    for robot in ({"model": "kinematic"}, {"model": "pioneer3at", "delay_samples": 2}):
+        exp = paper_experiment("eight", duration=15.0, **robot)
+        opt = whole_run_optimum(exp)
+        assert opt.lower_bound is not None and 0.0 < opt.lower_bound <= opt.ise
+        rng = np.random.default_rng(11)
+        for _ in range(30):
+            v = np.clip(opt.v + rng.choice([0.0, 0.05, 0.3]) * rng.standard_normal(opt.v.size), -0.55, 0.55)
+            w = np.clip(opt.w + rng.choice([0.0, 0.05, 0.3]) * rng.standard_normal(opt.w.size), -0.5, 0.5)
+            assert resimulate(exp, v, w)[0] >= opt.lower_bound
+        for c in ALL:
+            tr = simulate(paper_experiment("eight", duration=15.0, controller={"variant": c}, **robot))
+            assert ise(tr) >= opt.lower_bound, c
+
+
+def test_runs_handed_in_are_starts_and_the_best_is_never_above_them():
+    """A run that beats what the default starts found becomes a start: the best known optimum
+    is never above it, and it is solved from (one more start)."""
+    from trapctl.optimum import cached_optimum
+
+    exp = _short("square", 15.0)
+    base = whole_run_optimum(exp, warm_controllers=("c4",), cold=False)
+    good = simulate(paper_experiment("square", duration=15.0, controller={"variant": "preview-gn"}))
+    better = whole_run_optimum(exp, warm_controllers=("c4",), cold=False, runs={"pg": good})
+    assert [s.label for s in better.starts] == ["c4", "run pg"]
+    assert better.ise <= min(base.ise, ise(good)) + 1e-12
+    a = cached_optimum(exp)
+    b = cached_optimum(exp, runs={"pg": good, "c4": simulate(paper_experiment("square", duration=15.0,
+                                                                            controller={"variant": "c4"}))})
+    # pg's commands are those of the default preview-gn start: solved once, not twice
+    assert b.ise <= a.ise and [s.label for s in b.starts] == [s.label for s in a.starts] + ["run c4"]
+    assert cached_optimum(exp, runs={"pg": good}) is b  # a start tried once is not solved again
+
+
+def test_time_limit_is_a_clear_status_and_keeps_the_best_start():
+    exp = _short("eight", 20.0, model="pioneer3at")
+    opt = whole_run_optimum(exp, time_limit=0.05, warm_controllers=("c2",), certify=False)
+    assert {s.status for s in opt.starts} == {"Maximum_WallTime_Exceeded"}
+    assert "NO START CONVERGED (Maximum_WallTime_Exceeded)" in opt.label
+    assert opt.ise <= min(s.start_ise for s in opt.starts)
+
+
+def _limit_family(n: int, seed: int) -> list[tuple[float, float]]:
+    rng = np.random.default_rng(seed)
+    return [(float(rng.uniform(0.35, 0.7)), float(rng.uniform(0.26, 0.6))) for _ in range(n)]
+
+
+def _no_run_below(scenario: str, v_max: float, w_max: float, duration: float, model: str,
+                  controllers: tuple[str, ...], gains: tuple[float, ...]) -> None:
+    def exp_of(controller: dict) -> object:
+        e = paper_experiment(scenario, duration=duration, controller=controller, model=model)
+        data = e.model_dump(mode="json")
+        data["limits"] = {"v_max": v_max, "w_max": w_max}
+        return parse_spec(data)
+
+    opt = whole_run_optimum(exp_of({"variant": "c1"}))
+    assert opt.lower_bound is not None and opt.lower_bound <= opt.ise
+    runs = [{"variant": c} for c in controllers]
+    runs += [{"variant": "c2", "k_v": kv, "k_w": kw} for kv in gains for kw in gains]
+    for ctrl in runs:
+        j = ise(simulate(exp_of(ctrl)))
+        assert j >= opt.lower_bound, (scenario, v_max, w_max, ctrl)
+        assert j >= opt.ise * (1.0 - 1e-9), (scenario, v_max, w_max, ctrl, j, opt.ise, opt.label)
+
+
+@pytest.mark.parametrize("scenario", ["eight", pytest.param("square", marks=pytest.mark.slow)])
+def test_no_shipped_controller_beats_the_optimum_random_limits(scenario):
+    """The bound alone (no run handed in): over a random family of limit pairs, no run of a
+    shipped controller nor of C2 over a gain grid is below the best known optimum, and none is
+    below the certified lower bound."""
+    for v_max, w_max in _limit_family(3, 1 if scenario == "eight" else 2):
+        _no_run_below(scenario, v_max, w_max, 30.0, "kinematic", ALL + ("preview-gn",), (0.9, 0.97))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario", ["eight", "square"])
+@pytest.mark.parametrize("model", ["kinematic", "pioneer3at"])
+def test_no_shipped_controller_beats_the_optimum_random_limits_90s(scenario, model):
+    for v_max, w_max in _limit_family(4, 3 if scenario == "eight" else 4):
+        _no_run_below(scenario, v_max, w_max, 90.0 if model == "kinematic" else 45.0, model,
+                      ALL + ("preview-gn",), (0.9, 0.94, 0.97, 0.99))
+
+
+@pytest.mark.slow
+def test_tight_w_max_eight_optimum_is_below_c2_at_097(tmp_path):
+    """configs/eight.yaml at W_max = 0.3108 rad/s: IPOPT from C2 alone stops at a local optimum
+    of ISE 6.06 while C2 with k_v = k_w = 0.97 reaches 3.24. The best known optimum must be at or
+    below 3.24, and compare --bound must never print a negative gap."""
+    from pathlib import Path
+
+    from conftest import in_process
+
+    root = Path(__file__).resolve().parents[1]
+    r = in_process(["compare", str(root / "configs" / "eight.yaml"), "--set", "limits.w_max=0.3108119709539725",
+                    "--set", "controller={variant: c2, k_v: 0.97, k_w: 0.97}", "--controllers", "c1,c2,preview-gn",
+                    "--bound", "--no-plots", "-q", "-o", str(tmp_path / "cmp")], tmp_path)
+    assert r.exit_code == 0, r.stderr
+    data = json.loads((tmp_path / "cmp" / "comparison.json").read_text())
+    c2 = next(row for row in data["rows"] if row["controller"] == "c2")
+    assert c2["ise"] == pytest.approx(3.2375, abs=1e-3)
+    assert data["optimum"]["ise"] <= c2["ise"]
+    assert all(row["gap_to_optimum"] >= 0.0 for row in data["rows"])
+    assert 0.0 < data["optimum"]["lower_bound"] <= data["optimum"]["ise"]

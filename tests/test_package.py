@@ -88,7 +88,7 @@ def test_wheel_holds_every_file_of_the_package_and_the_command(wheel: Path) -> N
     package = ROOT / "trapctl"
     expected = {f"trapctl/{p.relative_to(package).as_posix()}" for p in package.rglob("*")
                 if p.is_file() and "__pycache__" not in p.parts}
-    assert "trapctl/viewers/foxglove-layout.json" in expected and "trapctl/cli.py" in expected
+    assert "trapctl/viewers/foxglove-layout.json" in expected and "trapctl/cli/__init__.py" in expected
     with zipfile.ZipFile(wheel) as z:
         names = set(z.namelist())
         (entry,) = [n for n in names if n.endswith(".dist-info/entry_points.txt")]

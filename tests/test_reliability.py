@@ -556,6 +556,7 @@ SUBPROCESS_SAMPLE: list[tuple[str, bytes, list[str], list[str]]] = [
 ]
 
 
+@pytest.mark.slow
 def test_bad_specs_through_a_real_process(tmp_path: Path) -> None:
     def one(case: tuple[str, bytes, list[str], list[str]]) -> tuple[str, Result, Path]:
         label, content, extra, _needles = case
@@ -603,7 +604,7 @@ def test_alias_bomb_is_refused_at_once(tmp_path: Path) -> None:
         r = invoke_subprocess(["validate", SPEC], tmp_path, timeout=5, preexec_fn=_limited(2 << 30))
     except subprocess.TimeoutExpired:
         pytest.fail("validate of a 380-byte alias bomb did not finish in 5 s")
-    assert_one_line(r, 2, [SPEC, "a0"])
+    assert_one_line(r, 2, [SPEC, "aliases expand to more than"])
 
 
 def test_endless_input_is_refused_without_reading_it_all(tmp_path: Path) -> None:
@@ -1189,7 +1190,7 @@ def test_same_spec_two_processes_same_bytes_and_nothing_of_the_host(tmp_path: Pa
     epoch = [(began - 86400) * f for f in (1, 1e3, 1e6, 1e9)], [(ended + 86400) * f for f in (1, 1e3, 1e6, 1e9)]
     from mcap.reader import make_reader
 
-    from trapctl.mcaplog import read_messages
+    from trapctl import read_messages
 
     # Every message decoded, JSON and protobuf alike (protobuf with the file's own descriptors).
     values: list[Any] = [body for _topic, _t, body in read_messages(a / "run.mcap")]

@@ -61,12 +61,92 @@ def test_plan_validates_overrides_before_running() -> None:
         R.plan_runs(("kinematic",), ["robot.dynamics=[1,1,0,1,0,1]"])
 
 
+@pytest.mark.parametrize("item, claims", [
+    ("trajectory.type=line", "claims 1, 2, 3, 4, 5"),  # every §V experiment becomes a line
+    ("trajectory.type=circle", "claims 2, 3, 4, 5"),  # the circles stay; the square and the eight do not
+    ("trajectory.type=square", "claims 1, 2, 3, 5"),
+    ("trajectory={type: circle, radius: 3, speed: 0.3}", "claims 1, 2, 3, 4, 5"),
+    ("c1.variant=c2", "claims 1, 2, 3, 4, 5"),  # the runs labelled c1 would be c2
+    ("c4.variant=c1", "claim 5"),  # only the eight runs c4
+    ("tanh.variant=c1", "claim 5"),
+])
+def test_a_set_that_changes_what_a_claim_is_about_is_refused(item: str, claims: str, tmp_path: Path) -> None:
+    with pytest.raises(SpecError) as exc:
+        R.plan_runs(("kinematic",), ["duration=2", item])
+    text = str(exc.value)
+    assert text.startswith(f"--set {item}: would ") and f"{claims} {'are' if claims.startswith('claims') else 'is'} about" in text, text
+    # through the CLI: one line, exit 2, before anything is written
+    out = tmp_path / "r"
+    r = CliRunner().invoke(app, ["reproduce", "--plant", "kinematic", "--set", "duration=1", "--set", item,
+                                 "--out", str(out), "-q"])
+    assert r.exit_code == 2, r.output
+    assert len(r.output.strip().splitlines()) == 1 and f"--set {item}" in r.output
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_a_trajectory_field_applies_where_the_trajectory_has_it() -> None:
+    """The report says the paper's open values can be set (speed 0.3 m/s, the eight's 60 s):
+    --set trajectory.speed failed on the eight, which has no speed, so nothing could be set."""
+    plan = R.plan_runs(("kinematic",), ["trajectory.speed=0.2", "trajectory.period=80", "trajectory.side=3"])
+    for r in plan:
+        if r.key.startswith("appendix/"):
+            continue
+        traj = r.experiment.trajectory
+        paper = R.PAPER_SPECS[r.scenario]["trajectory"]
+        assert traj.type == paper["type"]
+        if traj.type == "eight":
+            assert traj.period == 80 and traj.amplitude_x == paper["amplitude_x"]
+        else:
+            assert traj.speed == 0.2
+            assert traj.side == 3 if traj.type == "square" else traj.radius == paper["radius"]
+    with pytest.raises(SpecError, match=r"^--set trajectory.nope=1: none of the paper's trajectories has nope \(circle: "):
+        R.plan_runs(("kinematic",), ["trajectory.nope=1"])
+    with pytest.raises(SpecError, match="radius 3 m, not the paper's 1.5 m"):  # the circles only, still refused
+        R.plan_runs(("kinematic",), ["trajectory.radius=3"])
+
+
+def test_a_set_of_a_value_or_parameter_is_still_judged() -> None:
+    """Limits, sample time, gains, the k box, the fallback, the plant's parameters, the values
+    the paper leaves open and a no-op tag keep the paper's experiments: planned, not refused."""
+    cases = {
+        "limits.w_max=0.3": lambda e: e.limits.w_max == 0.3,
+        "sample_time=0.05": lambda e: e.sample_time == 0.05,
+        "c1.k_bounds=[0.95,0.99]": lambda e: e.controller.variant != "c1" or tuple(e.controller.k_bounds) == (0.95, 0.99),
+        "c2.k_v=0.9": lambda e: e.controller.variant != "c2" or e.controller.k_v == 0.9,
+        "robot.initial_pose=[0.5,0,0]": lambda e: tuple(e.robot.initial_pose) == (0.5, 0, 0),
+        "robot.hold=foh": lambda e: e.robot.hold == "foh",
+        "trajectory.start=[0,0]": lambda e: tuple(e.trajectory.start) == (0, 0),
+        "c1.variant=c1": lambda e: True,  # the tag each c1 run has already
+    }
+    for item, holds in cases.items():
+        plan = R.plan_runs(("kinematic",), [item])
+        section_v = [r for r in plan if not r.key.startswith("appendix/")]
+        assert len(section_v) == 14, item
+        for r in section_v:
+            assert r.experiment.controller.variant == r.variant, (item, r.key)
+            assert r.experiment.trajectory.type == R.PAPER_SPECS[r.scenario]["trajectory"]["type"], (item, r.key)
+            assert holds(r.experiment), (item, r.key)
+    plan = R.plan_runs(("pioneer3at",), ["robot.dynamics=[0.3,0.2,0,1,0,1]", "robot.preset=custom"])
+    assert all(r.experiment.robot.theta == (0.3, 0.2, 0, 1, 0, 1) for r in plan if r.plant == "pioneer3at"
+               and not r.key.startswith("appendix/"))
+
+
 # --- rules on synthetic numbers: each verdict follows the numbers --------------------------
 
 
-def circles(steady: float, settle: float | None = 5.0) -> dict[str, Any]:
+#: One lap of each paper trajectory, s, from its geometry: 2πr/V, 4·side/V, the eight's period.
+LAPS = {"circle-r1.5": 2 * math.pi * 1.5 / 0.3, "circle-r2": 2 * math.pi * 2.0 / 0.3,
+        "circle-r2.5": 2 * math.pi * 2.5 / 0.3, "square": 4 * 2.0 / 0.3, "eight": 60.0}
+
+
+def covered(keys: list[str], duration: float = 90.0) -> dict[str, Any]:
+    return {k: {"duration_s": duration, "lap_s": LAPS[k.split("/")[0]]} for k in keys}
+
+
+def circles(steady: float, settle: float | None = 5.0, duration: float = 90.0) -> dict[str, Any]:
     return {sc: {"settle_50mm_s": settle, "max_error_after_settle_m": 0.04,
-                 "steady_state_max_error_m": steady, "steady_window_s": 30.0} for sc in R.CIRCLES}
+                 "steady_state_max_error_m": steady, "steady_window_s": 30.0, "duration_s": duration,
+                 "lap_s": LAPS[sc], "followed_s": None if settle is None else duration - settle} for sc in R.CIRCLES}
 
 
 def test_rule_circles() -> None:
@@ -76,12 +156,19 @@ def test_rule_circles() -> None:
     m["circle-r2"]["settle_50mm_s"] = None
     v = R.rule_circles(m)
     assert v.verdict == "not reproduced" and "circle-r2" in v.reason
+    # too short to test: the r = 2.5 m circle (a 52.4 s lap) followed for 50 s only
+    v = R.rule_circles(circles(0.005, settle=5.0, duration=55.0))
+    assert v.verdict == "not reproduced" and "too short" in v.reason and "circle-r2.5" in v.reason
+    assert R.rule_circles(circles(0.005, settle=5.0, duration=57.5)).verdict == "reproduced"
+    v = R.rule_circles(circles(0.005, settle=None, duration=20.0))
+    assert v.verdict == "not reproduced" and "too short" in v.reason
 
 
-def limits(cmd: int, applied: int, achieved: int) -> dict[str, Any]:
+def limits(cmd: int, applied: int, achieved: int, duration: float = 90.0) -> dict[str, Any]:
     def src(n: int) -> dict[str, Any]:
         return {"runs": {}, "max_abs_v": 0.55 + 0.01 * bool(n), "max_abs_w": 0.5, "samples_over": n}
-    return {"v_max": 0.55, "w_max": 0.5, "commanded": src(cmd), "applied": src(applied), "achieved": src(achieved)}
+    return {"v_max": 0.55, "w_max": 0.5, "commanded": src(cmd), "applied": src(applied), "achieved": src(achieved),
+            "coverage": covered(list(R.LIMIT_RUNS), duration)}
 
 
 def test_rule_limits() -> None:
@@ -90,11 +177,16 @@ def test_rule_limits() -> None:
     v = R.rule_limits(limits(0, 0, 7))
     assert v.verdict == "partly" and "overshoots" in v.reason
     assert R.rule_limits(limits(0, 1, 0)).verdict == "not reproduced"
+    v = R.rule_limits(limits(0, 0, 0, duration=30.0))  # shorter than the r = 1.5 m circle's 31.4 s lap
+    assert v.verdict == "not reproduced" and "too short" in v.reason and "circle-r1.5" in v.reason
+    v = R.rule_limits(limits(0, 1, 0, duration=30.0))  # a limit exceeded is seen on any run
+    assert v.verdict == "not reproduced" and "exceeds" in v.reason
 
 
 def gains(**kw: Any) -> dict[str, Any]:
     m = {"paper_k_bounds": [0.94, 1.0], "runs": {}, "k_min": 0.94, "k_max": 0.99, "raised_samples": 100,
-         "raised_without_active_limit": 0, "feasible_command_over_limit": 0, "infeasible_samples": 0}
+         "raised_without_active_limit": 0, "feasible_command_over_limit": 0, "infeasible_samples": 0,
+         "coverage": covered(list(R.GAIN_RUNS))}
     return {**m, **kw}
 
 
@@ -105,11 +197,13 @@ def test_rule_gains() -> None:
     assert R.rule_gains(gains(raised_without_active_limit=2)).verdict == "partly"
     assert R.rule_gains(gains(k_min=0.9)).verdict == "not reproduced"
     assert R.rule_gains(gains(k_max=1.0)).verdict == "not reproduced"  # the paper's k < 1 is strict
+    v = R.rule_gains(gains(coverage=covered(list(R.GAIN_RUNS), 50.0)))
+    assert v.verdict == "not reproduced" and "too short" in v.reason and "circle-r2.5" in v.reason
 
 
 def test_rule_square() -> None:
     base = {"enter_10mm_s": 6.5, "steady_state_max_error_m": 0.6, "infeasible_samples": 18, "ise_c1": 17.0,
-            "ise_c2": 26.0}
+            "ise_c2": 26.0, "duration_s": 90.0, "lap_s": LAPS["square"], "after_enter_s": 83.5}
     assert R.rule_square({**base, "max_error_after_enter_m": 0.009,
                           "fraction_below_10mm_after_enter": 1.0}).verdict == "reproduced"
     assert R.rule_square({**base, "max_error_after_enter_m": 0.3,
@@ -117,15 +211,20 @@ def test_rule_square() -> None:
     assert R.rule_square({**base, "max_error_after_enter_m": 0.6,
                           "fraction_below_10mm_after_enter": 0.01}).verdict == "not reproduced"
     assert R.rule_square({**base, "enter_10mm_s": None, "max_error_after_enter_m": None,
-                          "fraction_below_10mm_after_enter": None}).verdict == "not reproduced"
+                          "fraction_below_10mm_after_enter": None, "after_enter_s": None}).verdict == "not reproduced"
+    # below 1 cm ever after, but the run ends 20 s later: not one lap (26.7 s), not every corner
+    v = R.rule_square({**base, "max_error_after_enter_m": 0.009, "fraction_below_10mm_after_enter": 1.0,
+                       "duration_s": 26.5, "after_enter_s": 20.0})
+    assert v.verdict == "not reproduced" and "too short" in v.reason
 
 
-def comparison(ise: dict[str, float]) -> dict[str, Any]:
+def comparison(ise: dict[str, float], duration: float = 90.0) -> dict[str, Any]:
     """measure_comparison's derived numbers, computed here independently from the ISEs."""
     paper = sorted(("c1", "c2", "c3", "c4"), key=lambda v: ise[v])
     return {"controllers": {v: {"ise": x} for v, x in ise.items()}, "ranking_c1_c4": paper,
             "ranking_all": sorted(ise, key=ise.get), "c1_rank_c1_c4": paper.index("c1") + 1,
-            "c4_over_c1": ise["c4"] / ise["c1"], "c1_over_lowest": ise["c1"] / ise[paper[0]]}
+            "c4_over_c1": ise["c4"] / ise["c1"], "c1_over_lowest": ise["c1"] / ise[paper[0]],
+            "coverage": covered([f"eight/{v}" for v in ise], duration)}
 
 
 def test_rule_comparison() -> None:
@@ -133,6 +232,13 @@ def test_rule_comparison() -> None:
     assert R.rule_comparison(comparison({"c1": 1.0, "c2": 1.5, "c3": 2.0, "c4": 1.5})).verdict == "partly"
     v = R.rule_comparison(comparison({"c1": 2.05, "c2": 2.0, "c3": 2.7, "c4": 3.1}))
     assert v.verdict == "not reproduced" and "2nd" in v.reason and "C2 < C1" in v.reason
+    v = R.rule_comparison(comparison({"c1": 1.0, "c2": 1.5, "c3": 2.0, "c4": 1.05}, duration=59.9))
+    assert v.verdict == "not reproduced" and "too short" in v.reason
+
+
+def test_lap_of_each_paper_trajectory() -> None:
+    for sc, lap in LAPS.items():
+        assert R.lap_s(R.paper_experiment(sc, "c1", "kinematic")) == pytest.approx(lap, rel=1e-12)
 
 
 def test_rule_appendix_and_one_step() -> None:
@@ -158,7 +264,7 @@ def test_overall_and_verdict_values() -> None:
 # --- rules on real runs: perturb the runs, the verdict changes ----------------------------
 
 
-def c1_runs(*overrides: str, duration: float = 15.0) -> dict[str, Any]:
+def c1_runs(*overrides: str, duration: float = 60.0) -> dict[str, Any]:
     """C1 on the circles and the square (kinematic), short, keyed like reproduce's runs."""
     out = {}
     for sc in (*R.CIRCLES, "square"):
@@ -177,12 +283,27 @@ def test_a_looser_limit_breaks_the_limit_claim(paper_c1: dict[str, Any]) -> None
     assert paper.verdict == "partly"  # the square's corners: the command leaves the limits, clipped
     loose = {}
     for sc in (*R.CIRCLES, "square"):
-        exp = R.paper_experiment(sc, "c1", "kinematic", ["duration=15", "limits.v_max=0.7"])
+        exp = R.paper_experiment(sc, "c1", "kinematic", ["duration=60", "limits.v_max=0.7"])
         loose[f"{sc}/c1"] = simulate(exp)
     m = R.measure_limits(loose)
     # independent truth: with V_max = 0.7 the robot starting 1.1 m behind runs faster than 0.55
     assert 0.55 < m["applied"]["max_abs_v"] <= 0.7
     assert R.rule_limits(m).verdict == "not reproduced"
+
+
+def test_a_tighter_limit_is_the_one_the_runs_are_held_to() -> None:
+    """At V_max = 0.4 m/s the pioneer3at's velocity loop overshoots to ~0.42 m/s: judged against
+    the paper's 0.55 alone, that went unseen (0 samples over)."""
+    runs = {f"{sc}/c1": simulate(R.paper_experiment(sc, "c1", "pioneer3at", ["duration=60", "limits.v_max=0.4"]))
+            for sc in (*R.CIRCLES, "square")}
+    m = R.measure_limits(runs)
+    over = sum(int(np.count_nonzero(np.abs(tr.v_robot) > 0.4 * (1 + 1e-9)))
+               + int(np.count_nonzero(np.abs(tr.w_robot) > 0.5 * (1 + 1e-9))) for tr in runs.values())
+    assert over > 0 and m["achieved"]["samples_over"] == over
+    assert m["applied"]["samples_over"] == 0 and m["applied"]["max_abs_v"] <= 0.4 * (1 + 1e-9)
+    assert all(lim == {"v_max": 0.4, "w_max": 0.5} for lim in m["limits"].values())
+    v = R.rule_limits(m)
+    assert v.verdict == "partly" and "achieved" in v.reason and "overshoots" in v.reason
 
 
 def test_another_k_box_breaks_the_gain_claim(paper_c1: dict[str, Any]) -> None:
@@ -193,6 +314,27 @@ def test_another_k_box_breaks_the_gain_claim(paper_c1: dict[str, Any]) -> None:
     wide = R.measure_gains(c1_runs("controller.k_bounds=[0.5,0.999]"))
     assert wide["k_min"] == pytest.approx(0.5)
     assert R.rule_gains(wide).verdict == "not reproduced"
+
+
+def test_runs_shorter_than_a_lap_do_not_reproduce_a_claim(paper_c1: dict[str, Any]) -> None:
+    """At 5 s (before the square's first corner at 6.7 s, far from a lap of any circle) the
+    limits and gains were rated "reproduced", while the 60 s runs are "partly": the corners
+    leave the limits. A claim about a trajectory is tested on at least one lap of it."""
+    for rule, measure in ((R.rule_limits, R.measure_limits), (R.rule_gains, R.measure_gains)):
+        assert rule(measure(paper_c1)).verdict == "partly"
+        v = rule(measure(c1_runs(duration=5.0)))
+        assert v.verdict == "not reproduced" and "too short" in v.reason, v
+    assert R.rule_circles(R.measure_circles(paper_c1)).verdict == "reproduced"
+    v = R.rule_circles(R.measure_circles(c1_runs(duration=30.0)))
+    assert v.verdict == "not reproduced" and "too short" in v.reason
+    square = {**paper_c1, "square/c2": simulate(R.paper_experiment("square", "c2", "kinematic", ["duration=60"]))}
+    assert "too short" not in R.rule_square(R.measure_square(square)).reason
+    short = c1_runs(duration=20.0)
+    short["square/c2"] = simulate(R.paper_experiment("square", "c2", "kinematic", ["duration=20"]))
+    m = R.measure_square(short)
+    assert m["enter_10mm_s"] is not None and m["after_enter_s"] < 4 * 2.0 / 0.3
+    v = R.rule_square(m)
+    assert v.verdict == "not reproduced" and "too short" in v.reason
 
 
 def test_appendix_measure_against_2k_minus_1_and_a_foh_plant() -> None:
@@ -374,9 +516,37 @@ def test_existing_out_and_bad_input_write_nothing(short: R.ReproduceResult, tmp_
         R.reproduce(tmp_path / "x" / "y", fmt="pdf")
     assert not (tmp_path / "x").exists()
     (tmp_path / "afile").write_text("")
-    with pytest.raises(OutputError, match="afile"):
+    with pytest.raises(SpecError, match="afile is a file, not a folder"):
         R.reproduce(tmp_path / "afile" / "out", plants=("kinematic",), overrides=["duration=1"])
     assert sorted(p.name for p in tmp_path.iterdir()) == ["afile"]
+
+
+def test_out_under_a_file_or_other_non_folder_is_one_line_exit_2(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """--out file/sub said "cannot create the folder (File exists)", exit 1 (issue 29, item 19)."""
+    import os
+
+    monkeypatch.chdir(tmp_path)
+    Path("afile").write_text("x")
+    os.mkfifo("fifo")
+    os.symlink("nowhere", "dangling")
+    os.symlink("afile", "to-a-file")
+    os.symlink("loop-b", "loop-a")
+    os.symlink("loop-a", "loop-b")
+    before = sorted(os.listdir("."))
+    cli = CliRunner()
+    for out, parent, what in (("afile/sub", "afile", "a file"), ("afile/sub/deeper", "afile", "a file"),
+                              ("fifo/sub", "fifo", "a FIFO"), ("dangling/sub", "dangling", "a symbolic link to nothing"),
+                              ("to-a-file/sub", "to-a-file", "a file"), ("loop-a/sub", "loop-a", "a loop of symbolic links")):
+        r = cli.invoke(app, ["reproduce", "--plant", "kinematic", "--set", "duration=1", "--out", out, "-q"])
+        assert r.exit_code == 2, (out, r.output)
+        lines = r.output.strip().splitlines()
+        assert lines == [f"trapctl: error: --out {out}: {parent} is {what}, not a folder; choose another --out"], lines
+        assert sorted(os.listdir(".")) == before and Path("afile").read_text() == "x"
+    # the default folder reproduce/<UTC time>, when ./reproduce is a file
+    Path("reproduce").write_text("")
+    r = cli.invoke(app, ["reproduce", "--plant", "kinematic", "--set", "duration=1", "-q"])
+    assert r.exit_code == 2 and "reproduce is a file, not a folder; give --out" in r.output, r.output
+    assert sorted(os.listdir(".")) == sorted([*before, "reproduce"])
 
 
 def test_cli_bad_input_is_one_line_exit_2(tmp_path: Path) -> None:
@@ -402,17 +572,18 @@ def test_bound_gives_every_section_v_run_its_gap(short: R.ReproduceResult) -> No
     assert len(section_v) == 14
     for key, r in section_v.items():
         s, o = r["summary"], optima[f"{r['plant']}/{r['scenario']}"]
-        assert o["converged"] and o["is_bound"] and o["model"] == "kinematic-zoh"
+        assert o["converged"] and o["same_plant"] and o["model"] == "kinematic-zoh"
+        assert 0.0 < o["lower_bound"] <= o["ise"]
         assert s["optimum_ise"] == o["ise"]
         assert s["gap_to_optimum"] == pytest.approx(s["ise"] / o["ise"] - 1.0, rel=0, abs=1e-15)
-        assert s["ise"] >= o["ise"] * (1 - 1e-9), key  # kinematic, no noise: a true lower bound
+        assert s["ise"] >= o["ise"] * (1 - 1e-9), key  # every run was a start: none is below
     for key, r in results["runs"].items():
         if key.startswith("appendix/"):
             assert "gap_to_optimum" not in r["summary"]
     # the report's table of every run carries the column, with these numbers
     text = (short.path / R.REPORT_MD).read_text(encoding="utf-8")
     lines = text.splitlines()
-    head = next(i for i, line in enumerate(lines) if line.startswith("| run | ISE (m²·s) | gap to optimum |"))
+    head = next(i for i, line in enumerate(lines) if line.startswith("| run | ISE (m²·s) | gap to best known | gap at most |"))
     cells = {}
     for line in lines[head + 2:]:
         if not line.startswith("| "):
@@ -435,7 +606,8 @@ def test_bound_figure_draws_each_scenarios_optimum_path(short: R.ReproduceResult
     import matplotlib
 
     matplotlib.use("Agg")
-    from trapctl.optimum import cached_optimum, figure_optimum_path
+    from trapctl.optimum import cached_optimum
+    from trapctl.plots import figure_optimum_path
 
     exps = {sc: R.paper_experiment(sc, "c1", "kinematic", [f"duration={SHORT}"]) for sc in R.CIRCLES}
     opts = {sc: cached_optimum(e) for sc, e in exps.items()}

@@ -155,6 +155,11 @@ def test_compare_force_replaces_its_own_folders(work: Path) -> None:
 
 
 def test_ctrl_c_while_compare_force_replaces_keeps_the_old_folder(work: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Where the names cannot be exchanged in one step (not Linux, an old kernel), the
+    replacement takes two renames; a Ctrl-C between them puts the old folder back."""
+    import trapctl.folders
+
+    monkeypatch.setattr(trapctl.folders, "_exchange", lambda a, b: False)
     code, _o, err = invoke(["compare", "spec.yaml", "--controllers", "c1,c2", "--out", "cmp", "--no-plots", "-q"], work)
     assert code == 0, err
     before = tree(work / "cmp")
@@ -185,6 +190,66 @@ def test_concurrent_compare_force_onto_one_out(work: Path) -> None:
     assert all(code == 0 for code, _ in results), results
     assert sorted(p.name for p in (work / "cmp").iterdir()) == [
         "compare.mcap", "comparison.csv", "comparison.json", "comparison.md"]
+    assert not partials(work)
+
+
+def _force_round(work: Path, commands: list[list[str]], out: Path, marker: str) -> list[str]:
+    """Start every command at once, each replacing ``out`` with ``--force``, while this
+    process reads ``out/marker`` without pause; return what went wrong (nothing, when
+    replacement is atomic: every command exits 0 and the name always holds a whole folder)."""
+    import threading
+
+    problems: list[str] = []
+    stop = threading.Event()
+
+    def read() -> None:
+        while not stop.is_set():
+            try:
+                json.loads((out / marker).read_bytes())
+            except (OSError, ValueError) as exc:
+                problems.append(f"reader: {exc!r}")
+                return
+
+    reader = threading.Thread(target=read)
+    reader.start()
+    try:
+        procs = [subprocess.Popen([sys.executable, "-m", "trapctl", *c, "--out", out.name, "--force", "-q"],
+                                  cwd=work, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                  stderr=subprocess.PIPE, text=True) for c in commands]
+        for p in procs:
+            _out, err = p.communicate(timeout=300)
+            if p.returncode != 0:
+                problems.append(f"exit {p.returncode}: {err.strip()}")
+    finally:
+        stop.set()
+        reader.join()
+    return problems
+
+
+@pytest.mark.slow
+def test_concurrent_force_onto_one_out_under_load(work: Path) -> None:
+    """Concurrent ``run --force`` and ``compare --force`` onto one ``--out``, round after
+    round, beside a CPU burner: every process succeeds, a reader never finds the name empty or
+    half made, and nothing is left behind. ``TRAPCTL_STRESS_ROUNDS`` sets the rounds (200 to
+    prove a fix: the window was hit about once in 20 rounds)."""
+    rounds = int(os.environ.get("TRAPCTL_STRESS_ROUNDS", "3"))
+    make_run(work, "a")
+    make_run(work, "b", "--controller", "c2")
+    make_run(work, "same")
+    code, _o, err = invoke(["compare", "a", "b", "--no-plots", "--out", "cmp", "-q"], work)
+    assert code == 0, err
+    burner = subprocess.Popen([sys.executable, "-c", "while 1: pass"])
+    try:
+        for k in range(rounds):
+            problems = _force_round(work, [["run", "spec.yaml"]] * 4, work / "same", "summary.json")
+            problems += _force_round(work, [["compare", "a", "b", "--no-plots"]] * 3, work / "cmp", "comparison.json")
+            assert not problems, f"round {k + 1} of {rounds}: {problems}"
+    finally:
+        burner.kill()
+        burner.wait()
+    assert sorted(p.name for p in (work / "cmp").iterdir()) == [
+        "compare.mcap", "comparison.csv", "comparison.json", "comparison.md"]
+    assert {"run.mcap", "summary.json", "spec.yaml", "timing.json"} == {p.name for p in (work / "same").iterdir()}
     assert not partials(work)
 
 
@@ -294,6 +359,59 @@ def test_a_closed_stdout_after_a_complete_run_is_still_success(work: Path, extra
             os.close(w)
         assert r.returncode == 0 and r.stderr == "", r.stderr
         assert (work / f"o{len(extra)}" / "run.mcap").is_file()
+
+
+def _closed(args: list[str], cwd: Path, redirect: str) -> subprocess.CompletedProcess[str]:
+    """``python -m trapctl ARGS`` with a standard stream closed by the shell (``>&-``,
+    ``2>&-``): not /dev/null, not a pipe, no descriptor at all. Its other stream is captured."""
+    import shlex
+
+    line = " ".join(shlex.quote(a) for a in [sys.executable, "-m", "trapctl", *args])
+    return subprocess.run(["bash", "-c", f"exec {line} {redirect}"], cwd=cwd, text=True, capture_output=True,
+                          stdin=subprocess.DEVNULL, env={**os.environ, "COLUMNS": "200"}, timeout=600)
+
+
+_CLOSED_COMMANDS = [  # (arguments, what must exist afterwards, in the default set)
+    (["--version"], None, True),
+    (["schema"], None, False),
+    (["validate", "spec.yaml"], None, False),
+    (["run", "spec.yaml", "--out", "r"], "r/summary.json", True),
+    (["inspect", "given"], None, False),
+    (["compare", "given", "--out", "c"], "c/comparison.json", True),
+    (["sweep", "sw.yaml", "--out", "sw"], "sw/report.md", False),
+    (["layout", "--from", "given", "--out", "l.json"], "l.json", False),
+    (["bound", "spec.yaml"], None, False),
+    (["reproduce", "--plant", "kinematic", "--out", "rep"], "rep/results.json", False),
+]
+
+
+@pytest.mark.parametrize("redirect", [">&-", "2>&-"])
+@pytest.mark.parametrize("args, made", [pytest.param(a, m, marks=() if fast else pytest.mark.slow)
+                                        for a, m, fast in _CLOSED_COMMANDS])
+def test_every_command_with_a_closed_stream_does_its_work_and_exits_0(
+    work: Path, args: list[str], made: str | None, redirect: str
+) -> None:
+    """A stream the caller closed is like /dev/null: the work is done, the exit code is the
+    one of an open stream (the output was not wanted), nothing is said about it."""
+    make_run(work, "given")
+    (work / "sw.yaml").write_text("name: sw\nbase: spec.yaml\ngrid:\n  limits.v_max: [0.4, 0.5]\n")
+    r = _closed(args, work, redirect)
+    assert r.returncode == 0, (r.stdout, r.stderr)
+    assert (r.stderr if redirect == ">&-" else "") == ""
+    if made is not None:
+        assert (work / made).is_file()
+    if args[0] == "run":  # the run's files did not take the closed descriptor: its log reads back
+        code, _o, err = invoke(["inspect", "r"], work)
+        assert code == 0, err
+
+
+@pytest.mark.parametrize("redirect", [">&-", "2>&-"])
+def test_a_bad_spec_with_a_closed_stream_still_exits_2(work: Path, redirect: str) -> None:
+    (work / "bad.yaml").write_text("name: s\nduration: -1\n")
+    r = _closed(["validate", "bad.yaml"], work, redirect)
+    assert r.returncode == 2
+    if redirect == ">&-":
+        assert "duration" in one_line(r.stderr)
 
 
 def test_head_of_validate_is_quiet(work: Path) -> None:
@@ -429,7 +547,7 @@ def test_the_log_estimate_is_close_to_a_real_log(tmp_path: Path) -> None:
 def test_spec_yaml_bytes_do_not_depend_on_libyaml() -> None:
     import yaml
 
-    from trapctl.runs import spec_yaml
+    from trapctl.spec import spec_yaml
     from trapctl.spec import load_spec, parse_spec
 
     specs = [load_spec(p) for p in sorted((Path(__file__).parents[1] / "configs").glob("*.yaml"))]
@@ -701,6 +819,7 @@ def _slow(setting: tuple[tuple[str, ...], dict[str, Any], str, Any]) -> bool:
     return isinstance(value, (int, float)) and (tag.get("variant"), name, value) in SLOW_EDGES
 
 
+@pytest.mark.slow
 def test_every_edge_of_every_bound_runs_or_is_refused(tmp_path: Path) -> None:
     """Fast form: each bound's two edges, one field at a time, on a 1 s run."""
     assert len(EDGES) > 100
@@ -762,3 +881,31 @@ def test_matplotlib_is_quiet_when_home_is_read_only(work: Path) -> None:
                        capture_output=True, env={**env_clean, **env}, timeout=120)
     assert r.returncode == 0 and r.stderr == "", r.stderr
     assert (work / "figs" / "paths.png").is_file()
+
+
+def test_a_run_waits_for_a_clean_probing_its_new_folder_instead_of_going_on_unlocked(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """`trapctl clean` takes each .partial-* folder's lock for a moment to see whether a run holds
+    it. A run whose own flock landed in that moment went on without a lock (try_flock said
+    "busy"), so the next clean could remove the folder it was writing. The run now waits."""
+    import fcntl
+    import threading
+
+    import trapctl.folders as folders
+
+    real = folders.try_flock
+
+    def probed(folder: Path) -> tuple[int | None, bool]:
+        fd = os.open(folder, os.O_RDONLY)  # a second open file: flock conflicts as between processes
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        threading.Timer(0.2, os.close, args=(fd,)).start()
+        monkeypatch.setattr(folders, "try_flock", real)
+        return real(folder)
+
+    monkeypatch.setattr(folders, "try_flock", probed)
+    tmp, fd = folders.locked_temp(tmp_path, "run", "what")
+    try:
+        assert fd is not None and folders.in_use(tmp)
+    finally:
+        folders.unlock(fd)

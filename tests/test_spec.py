@@ -9,7 +9,7 @@ import pytest
 
 from trapctl.errors import RunError, SpecError
 from trapctl.closedloop import clip
-from trapctl.spec import Experiment, apply_overrides, load_spec, parse_spec
+from trapctl.spec import Experiment, apply_overrides, load_spec, parse_spec, set_fields
 
 
 def write(tmp_path: Path, text: str) -> Path:
@@ -79,6 +79,22 @@ def test_overrides_validate_like_the_file(tmp_path: Path) -> None:
     with pytest.raises(SpecError, match="expected path.to.field=value"):
         load_spec(p, ["radius"])
     assert apply_overrides({"a": 1}, []) == {"a": 1}
+
+
+def test_set_fields_is_apply_overrides_on_parsed_values_and_changes_neither_input() -> None:
+    import copy
+
+    data = {"trajectory": {"type": "circle", "radius": 2.0}, "controller": {"variant": "c1", "k_bounds": [0.9, 0.99]}}
+    block = {"type": "square", "side": 3.0}
+    fields = [("", "trajectory", block), ("", "trajectory.speed", 0.2), ("", "controller.variant", "c2"),
+              ("", "limits.v_max", 0.4)]
+    before, block_before = copy.deepcopy(data), copy.deepcopy(block)
+    out = set_fields(data, fields)
+    assert out == apply_overrides(data, ["trajectory={type: square, side: 3.0}", "trajectory.speed=0.2",
+                                         "controller.variant=c2", "limits.v_max=0.4"])
+    assert out["trajectory"] == {"type": "square", "side": 3.0, "speed": 0.2}
+    assert out["controller"] == {"variant": "c2"}  # another variant keeps only the fields it has
+    assert data == before and block == block_before  # neither the spec nor the value was modified
 
 
 def test_schema_has_units_and_bounds() -> None:

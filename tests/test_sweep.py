@@ -158,6 +158,90 @@ def test_replica_seeds_derive_from_the_sweep_seed_point_and_replica() -> None:
     assert replica_seed(11, 0, 0) != replica_seed(12, 0, 0)
 
 
+@pytest.mark.parametrize("sweep_seed", [0, 1, 11, 2**32 - 1, 2**32, 2**63 - 1, 7_340_271_930_118_424_001])
+def test_all_replica_seeds_at_once_are_numpys_seed_sequence(sweep_seed: int) -> None:
+    # The array version against numpy's own SeedSequence, for sweep seeds of one and two
+    # 32-bit words and points / replicas up to the limits (10⁵ points, 10⁶ replicas).
+    from trapctl.sweep.expand import replica_seeds
+
+    def numpy_seed(point: int, replica: int) -> int:
+        state = np.random.SeedSequence([sweep_seed, point, replica]).generate_state(1, dtype=np.uint64)
+        return int(state[0]) >> 1
+
+    seeds = replica_seeds(sweep_seed, 4, 3)
+    assert seeds == [numpy_seed(p, r) for p in range(4) for r in range(3)]
+    big = replica_seeds(sweep_seed, 1, 1_000_000)
+    rng = np.random.default_rng(sweep_seed % 2**32)
+    for r in [0, 1, 65535, 65536, 999_999, *rng.integers(0, 1_000_000, 20).tolist()]:
+        assert big[r] == numpy_seed(0, r)
+    wide = replica_seeds(sweep_seed, 100_000, 1)
+    for p in [0, 99_999, *rng.integers(0, 100_000, 10).tolist()]:
+        assert wide[p] == numpy_seed(p, 0)
+
+
+def test_more_specs_than_can_be_validated_quickly_is_refused_at_once() -> None:
+    # 10⁶ points (within the run limit): each would be validated before anything runs, minutes
+    # of --dry-run. Refused when the file is read; replicas still reach 10⁶ runs.
+    from pydantic import ValidationError
+
+    from trapctl.sweep.model import MAX_RUNS, MAX_SPECS
+
+    values = [0.3 + i / 100 for i in range(10)]
+    grid = {p: values for p in ("limits.v_max", "limits.w_max", "trajectory.speed", "sample_time", "duration")}
+    grid["trajectory.radius"] = [1.0 + i / 10 for i in range(10)]
+    with pytest.raises(ValidationError, match=r"1000000 points × 1 controllers = 1000000 specs to validate is more than 100000"):
+        sweep_of(grid=grid)
+    with pytest.raises(ValidationError, match="specs to validate"):
+        sweep_of(grid={"limits.v_max": list(range(1, 50_001))}, controllers=["c1", "c2", "c1"])
+    ok = sweep_of(grid={"limits.v_max": [0.1 + i / 1e6 for i in range(MAX_SPECS)]}, seeds=MAX_RUNS // MAX_SPECS)
+    assert ok.n_points == MAX_SPECS and ok.n_points * ok.seeds == MAX_RUNS
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("fields", [
+    # 10⁵ grid points × 10 replicas = 10⁶ runs: both limits at once.
+    {"grid": {p: [round(0.3 + i / 100, 2) for i in range(10)]
+              for p in ("limits.v_max", "limits.w_max", "trajectory.speed", "trajectory.radius", "duration")},
+     "seeds": 10},
+    # 10⁵ random draws, one a whole block (a YAML dump per label, if labels were built eagerly).
+    {"random": {"samples": 100_000, "latin_hypercube": True,
+                "axes": {"limits.v_max": {"uniform": [0.3, 0.6]}, "sample_time": {"loguniform": [0.01, 0.05]},
+                         "trajectory": {"choice": [{"type": "circle"}, {"type": "square", "side": 2.0}]}}}},
+])
+def test_a_dry_run_at_the_limits_finishes_in_a_minute(tmp_path: Path, fields: dict[str, Any]) -> None:
+    # The whole process, as a user runs it. Before: 10⁵ points × 10 seeds took 160 s on a
+    # loaded 2-core machine (10⁶ points, then allowed, did not finish).
+    import subprocess
+    import sys
+
+    from trapctl.sweep.model import MAX_SPECS
+
+    path = write_sweep(tmp_path, {"name": "limits", "base": BASE, **fields})
+    try:
+        r = subprocess.run([sys.executable, "-m", "trapctl", "sweep", str(path), "--dry-run"], cwd=tmp_path,
+                           capture_output=True, text=True, timeout=60)
+    except subprocess.TimeoutExpired:
+        pytest.fail("a dry run at the limits took more than 60 s")
+    assert r.returncode == 0, r.stderr
+    n_runs = MAX_SPECS * fields.get("seeds", 1)
+    assert r.stdout.startswith(f"limits: {n_runs} runs = {MAX_SPECS} points × 1 controllers (c1)"), r.stdout
+
+
+def test_points_csv_lists_every_point_and_sweep_yaml_the_sweep(tmp_path: Path) -> None:
+    from trapctl.sweep.store import SweepStore
+
+    grid = {"limits.v_max": [0.4, 0.5], "trajectory": [{"type": "circle"}, {"type": "square", "side": 2.0}]}
+    exp = expand(sweep_of(grid=grid, seeds=2), BASE)
+    with SweepStore.create(tmp_path / "f", exp.document(), exp.point_rows()):
+        pass
+    rows = list(csv.DictReader(io.StringIO((tmp_path / "f" / "points.csv").read_text())))
+    assert [(r["point"], r["limits.v_max"], r["trajectory"]) for r in rows] == [
+        ("0", "0.4", "{type: circle}"), ("1", "0.4", "{type: square, side: 2.0}"),
+        ("2", "0.5", "{type: circle}"), ("3", "0.5", "{type: square, side: 2.0}")]
+    doc = yaml.safe_load((tmp_path / "f" / "sweep.yaml").read_text())
+    assert doc["sweep"]["grid"] == grid and doc["runs"] == 8 and "points" not in doc
+
+
 def test_run_id_is_the_hash_of_the_canonical_resolved_spec() -> None:
     exp = expand(sweep_of(grid={"limits.v_max": [0.4, 0.5]}, seeds=2), BASE)
     for run in exp.runs:
@@ -404,3 +488,99 @@ def test_figures_and_heatmap_cells_on_a_2d_grid(tmp_path: Path) -> None:
     for f in files:
         img = imread(f)
         assert img.shape[0] > 200 and float(img.std()) > 0.01
+
+
+# --- axes that would mislabel, and messages about the sweep file itself (issue 29) ------------
+
+
+@pytest.mark.parametrize(
+    "fields",
+    [
+        {"grid": {"controller.variant": ["c1", "c2"]}},
+        {"controllers": ["c2"], "grid": {"controller.variant": ["c1", "c2"]}},
+        {"random": {"samples": 2, "axes": {"controller.variant": {"choice": ["c1", "c2"]}}}},
+    ],
+)
+def test_an_axis_on_the_controller_variant_is_refused(tmp_path: Path, fields: dict[str, Any]) -> None:
+    # Before: accepted, and results.csv said c1 (the `controllers` label) for runs of c2.
+    path = write_sweep(tmp_path, {"name": "v", "base": BASE, **fields})
+    result = invoke("sweep", str(path), "--dry-run")
+    assert result.exit_code == 2, result.output
+    line = result.output.strip()
+    assert len(line.splitlines()) == 1 and "'controller.variant' cannot be an axis" in line and "`controllers`" in line
+
+
+def test_an_axis_inside_the_controller_block_reaches_every_controller() -> None:
+    # Each resolved spec must hold the point's k_bounds, whichever controller entry it is (a
+    # whole block included). Before: the block replaced the axis value, so the c1-2 rows were
+    # labelled with k_bounds they did not run.
+    values = [[0.9, 0.99], [0.95, 0.999]]
+    exp = expand(sweep_of(controllers=["c1", {"variant": "c1", "multistart": 2}], grid={"controller.k_bounds": values}),
+                 BASE)
+    assert exp.controllers == ["c1", "c1-2"]
+    for run in exp.runs:
+        spec = json.loads(exp.spec_json(run))
+        assert spec["controller"]["k_bounds"] == values[run.point]
+        assert spec["controller"]["multistart"] == (2 if run.controller == "c1-2" else 0)
+    # A controller without the field is refused, naming it, rather than run without the value.
+    with pytest.raises(SpecError, match=r"point 0 .*controller c2: controller.k_bounds: unknown key"):
+        expand(sweep_of(controllers=["c1", "c2"], grid={"controller.k_bounds": values}), BASE, "s.yaml")
+
+
+@pytest.mark.parametrize(
+    "doc, wanted",
+    [
+        ({"name": "x", "base": BASE, "grdi": {"limits.v_max": [0.4]}}, "grdi: unknown key; did you mean 'grid'?"),
+        ({"name": "x", "base": BASE, "zzz": 1}, "expected one of name, base, controllers, grid, random, seeds, seed"),
+        ({"name": "x", "base": BASE, "random": {"samples": 2, "latin": True, "axes": {"limits.w_max": {"uniform": [0.3, 0.5]}}}},
+         "random.latin: unknown key; expected one of samples, latin_hypercube, axes"),
+    ],
+)
+def test_an_unknown_key_of_the_sweep_file_lists_the_sweep_files_keys(tmp_path: Path, doc: dict[str, Any],
+                                                                    wanted: str) -> None:
+    result = invoke("sweep", str(write_sweep(tmp_path, doc)), "--dry-run")
+    assert result.exit_code == 2
+    assert wanted in result.output and "sample_time" not in result.output, result.output  # not the spec's keys
+
+
+@pytest.mark.parametrize(
+    "axis, wanted",
+    [
+        ({"loguniform": [0, 0.3]}, "random.axes.sample_time.loguniform: [0, 0.3] needs 0 < lo < hi (log-uniform: both bounds positive)"),
+        ({"uniform": [0.3, 0.1]}, "random.axes.sample_time.uniform: [0.3, 0.1] needs lo < hi"),
+        ({"gauss": [0.1, 0.3]}, "random.axes.sample_time: expected one of {uniform: [lo, hi]}, {loguniform: [lo, hi]} or {choice: [...]}"),
+        ({"uniform": [0.1, 0.3], "choice": [0.2]}, "random.axes.sample_time: expected one of"),
+    ],
+)
+def test_a_bad_distribution_is_one_error_naming_the_axis(tmp_path: Path, axis: dict[str, Any], wanted: str) -> None:
+    # Before: every member of the union was tried and reported (`function-after[_ordered(), Uniform]…`).
+    doc = {"name": "x", "base": BASE, "random": {"samples": 3, "axes": {"sample_time": axis}}}
+    result = invoke("sweep", str(write_sweep(tmp_path, doc)), "--dry-run")
+    assert result.exit_code == 2
+    line = result.output.strip()
+    assert len(line.splitlines()) == 1 and wanted in line and str(tmp_path / "s.yaml") in line, line
+    assert "function-after" not in line and "; " not in line  # one problem, said once
+
+
+def test_an_alias_bomb_in_grid_values_is_refused_before_it_is_built(tmp_path: Path) -> None:
+    import resource
+    import subprocess
+    import sys
+
+    # 9 levels of 10 aliases: 10**10 values from 640 bytes. Before: 3.1 GB and still going.
+    parts = ["a0: &a0 [x, x, x, x, x, x, x, x, x, x]"]
+    parts += [f"a{i}: &a{i} [" + ", ".join([f"*a{i - 1}"] * 10) + "]" for i in range(1, 10)]
+    (tmp_path / "b.yaml").write_text(yaml.safe_dump(BASE))
+    (tmp_path / "bomb.yaml").write_text("name: bomb\nbase: b.yaml\ngrid:\n  trajectory.radius: [{" + ", ".join(parts) + "}]\n")
+
+    def limit() -> None:
+        resource.setrlimit(resource.RLIMIT_AS, (1 << 30, 1 << 30))
+
+    try:
+        r = subprocess.run([sys.executable, "-m", "trapctl", "sweep", "bomb.yaml", "--dry-run"], cwd=tmp_path,
+                           capture_output=True, text=True, timeout=60, preexec_fn=limit)
+    except subprocess.TimeoutExpired:
+        pytest.fail("an alias bomb was still being expanded after 60 s")
+    assert r.returncode == 2, r.stderr
+    line = r.stderr.strip()
+    assert len(line.splitlines()) == 1 and "bomb.yaml:4" in line and "aliases expand to more than" in line, line

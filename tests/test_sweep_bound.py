@@ -82,6 +82,7 @@ def p3(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return res.path
 
 
+@pytest.mark.slow
 def test_gap_is_ise_over_optimum_minus_one(kin: tuple[Path, Path], p3: Path) -> None:
     for folder in (kin[0], p3):
         rows = read_csv(folder / "results.csv")
@@ -89,12 +90,16 @@ def test_gap_is_ise_over_optimum_minus_one(kin: tuple[Path, Path], p3: Path) -> 
         by_ise = {r["optimum"]["ise"] for r in records.values()}
         for r in rows:
             ise, opt, gap = float(r["ise"]), float(r["optimum_ise"]), float(r["gap_to_optimum"])
-            assert opt in by_ise  # the column is a record's figure, not recomputed elsewhere
+            # the column is a record's figure or, when a run of the scenario beat every start, that run's
+            assert opt in by_ise or r["optimum_source"].startswith("run ")
             assert gap == pytest.approx(ise / opt - 1.0, rel=0, abs=1e-15)
             assert r["optimum_status"] == "Solve_Succeeded" and r["optimum_converged"] == "true"
-            assert r["optimum_is_bound"] == "true"
+            lb = float(r["optimum_lower_bound"])
+            assert 0.0 < lb <= opt and float(r["gap_bound"]) == pytest.approx(ise / lb - 1.0, rel=0, abs=1e-12)
+            assert float(r["gap_bound"]) >= gap
 
 
+@pytest.mark.slow
 def test_the_optimum_is_below_every_run_of_its_scenario(kin: tuple[Path, Path], p3: Path) -> None:
     rows = read_csv(kin[0] / "results.csv")
     by_point: dict[str, list[dict[str, str]]] = {}
@@ -114,6 +119,7 @@ def test_the_optimum_is_below_every_run_of_its_scenario(kin: tuple[Path, Path], 
         assert float(r["ise"]) >= float(r["optimum_ise"]) * (1 - 1e-9), r
 
 
+@pytest.mark.slow
 def test_one_optimum_per_scenario(kin: tuple[Path, Path], p3: Path) -> None:
     one, two = kin
     # kinematic: 4 points (trajectory × W_max), each shared by 3 controllers × 2 seeds
@@ -131,6 +137,7 @@ def test_one_optimum_per_scenario(kin: tuple[Path, Path], p3: Path) -> None:
     assert by_delay["0"] != by_delay["2"]
 
 
+@pytest.mark.slow
 def test_the_shared_optimum_equals_each_runs_own(p3: Path) -> None:
     """Leaving seed and noise out of the key changes nothing: the optimum solved from one noisy
     run's own resolved spec (its seed, its noise) is the shared record's, to 1e-9."""
@@ -165,9 +172,10 @@ def test_stats_and_report_carry_the_gap(kin: tuple[Path, Path]) -> None:
         assert float(s["mean"]) == pytest.approx(sum(gaps) / len(gaps), abs=1e-15)
     report = (one / "report.md").read_text()
     assert "## Gap to the whole-run optimum" in report and "4 distinct optima" in report
-    assert "gap_to_optimum (ISE / optimum − 1)" in report  # the ranking's column
+    assert "gap_to_optimum (ISE / best known optimum − 1)" in report  # the ranking's column
 
 
+@pytest.mark.slow
 def test_resume_solves_only_the_missing_optimum(p3: Path, tmp_path: Path) -> None:
     import shutil
 
@@ -225,3 +233,21 @@ def test_ray_gives_the_same_bytes_with_bound(kin: tuple[Path, Path], tmp_path: P
     assert res.complete
     assert (tmp_path / "ray" / "results.csv").read_bytes() == (kin[0] / "results.csv").read_bytes()
     assert len(optimum_lines(tmp_path / "ray")) == 4
+
+
+def test_a_run_below_the_records_optimum_becomes_the_best_known() -> None:
+    """A table never holds a run below its optimum: the best known optimum of a scenario is the
+    least of its record and of its finished runs, and the source names that run."""
+    from trapctl.sweep.bound import add_optimum_columns
+
+    rec = {"status": "ok", "optimum": {"ise": 2.0, "lower_bound": 1.0, "source": "nlp from c2", "status": "Solve_Succeeded",
+                                       "converged": True, "starts_agreed": 3, "n_starts": 4, "model": "kinematic-zoh"}}
+    rows = [{"run_id": "a", "status": "ok", "ise": 3.0}, {"run_id": "b", "status": "ok", "ise": 1.5},
+            {"run_id": "c", "status": "error", "ise": 0.1}, {"run_id": "d", "status": "ok", "ise": 2.5}]
+    add_optimum_columns(rows, {"a": "o", "b": "o", "c": "o", "d": "p"}, {"o": rec, "p": rec})
+    a, b, c, d = rows
+    assert a["optimum_ise"] == b["optimum_ise"] == 1.5 and a["optimum_source"] == "run b"
+    assert a["gap_to_optimum"] == pytest.approx(1.0) and b["gap_to_optimum"] == 0.0
+    assert c["gap_to_optimum"] is None  # a failed run is neither a point nor a gap
+    assert d["optimum_ise"] == 2.0 and d["optimum_source"] == "nlp from c2" and d["optimum_starts_agreed"] == "3 of 4"
+    assert a["gap_bound"] == pytest.approx(2.0) and min(r["gap_to_optimum"] for r in (a, b, d)) >= 0.0

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any
 
-__version__ = "0.1.0"
+from trapctl.version import __version__
 
 # name -> module that defines it; loaded on first use so that `import trapctl` (and the CLI's
 # --help) stays cheap.
@@ -30,6 +30,8 @@ _LAZY: dict[str, str] = {
     "write_run": "trapctl.api",
     "read_trace": "trapctl.api",
     "plot_run": "trapctl.api",
+    "verify_run": "trapctl.api",
+    "read_messages": "trapctl.api",
     "parse_spec": "trapctl.spec",
     "Experiment": "trapctl.spec",
     "Trace": "trapctl.trace",
@@ -49,10 +51,12 @@ if TYPE_CHECKING:
         load_spec,
         override,
         plot_run,
+        read_messages,
         read_trace,
         run,
         simulate,
         summarize,
+        verify_run,
         write_run,
     )
     from trapctl.errors import LogError, OutputError, RunError, SpecError, TrapctlError

@@ -22,6 +22,7 @@ function               what
 :func:`write_run`      write the run folder of a trace already simulated
 :func:`read_trace`     a Trace rebuilt from a run folder or an ``.mcap`` log
 :func:`plot_run`       a run's figures (``trapctl plot``)
+:func:`verify_run`     a run's summary recomputed from its log and compared (``trapctl inspect``)
 =====================  ==========================================================================
 
 Errors are :class:`~trapctl.errors.TrapctlError` subclasses that also subclass the matching
@@ -37,9 +38,9 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Union
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from trapctl.runs import RunResult
@@ -55,12 +56,14 @@ __all__ = [
     "run",
     "write_run",
     "read_trace",
+    "read_messages",
     "plot_run",
+    "verify_run",
 ]
 
 #: Overrides: ``["path.to.field=value", ...]`` (value in YAML, exactly as ``--set``) or a
 #: mapping ``{"path.to.field": python_value}``.
-Overrides = Union[Sequence[str], Mapping[str, Any], None]
+Overrides = Sequence[str] | Mapping[str, Any] | None
 Progress = Callable[[int, int], None]
 
 
@@ -79,8 +82,7 @@ def _override_items(overrides: Overrides) -> list[str]:
             try:
                 text = json.dumps(value, allow_nan=False)  # JSON is YAML: the value round-trips
             except (TypeError, ValueError):
-                raise SpecError(f"overrides: {key}: {value!r} is not a plain number, string, "
-                                f"list or mapping") from None
+                raise SpecError(f"overrides: {key}: {value!r} is not a plain number, string, list or mapping") from None
             items.append(f"{key}={text}")
         return items
     return [str(item) for item in overrides]
@@ -153,7 +155,7 @@ def override(experiment: Experiment, overrides: Overrides) -> Experiment:
 
 
 def simulate(experiment: Experiment, *, progress: Progress | None = None) -> Trace:
-    """Run the closed loop of ``experiment`` (DESIGN §1).
+    """Run the closed loop of ``experiment`` (docs/architecture.md#data-flow).
 
     Parameters
     ----------
@@ -284,6 +286,36 @@ def read_trace(path: str | os.PathLike[str], prefix: str = "") -> Trace:
     return _read(p / LOG_FILE if p.is_dir() else p, prefix)
 
 
+def read_messages(
+    path: str | os.PathLike[str], topics: Sequence[str] | None = None
+) -> Iterator[tuple[str, int, dict[str, Any]]]:
+    """Every message of a log, decoded, for analysis outside trapctl's arrays.
+
+    Parameters
+    ----------
+    path : path
+        A run folder (its ``run.mcap`` is read) or an ``.mcap`` file of either log format.
+    topics : sequence of str, optional
+        Only these topics (e.g. ``["/control", "/robot/state"]``); all by default.
+
+    Returns
+    -------
+    iterator of (topic, log time in ns, message as a dict)
+        In log-time order, whatever the encoding: JSON as it is, protobuf decoded with the
+        schemas embedded in the file (every field present, timestamps as ``{"sec", "nsec"}``).
+
+    Raises
+    ------
+    LogError
+        No log there, a damaged log, or a message that does not decode with its schema.
+    """
+    from trapctl.mcaplog import read_messages as _messages
+    from trapctl.runs import LOG_FILE
+
+    p = Path(path)
+    return _messages(p / LOG_FILE if p.is_dir() else p, topics)
+
+
 def plot_run(
     trace: Trace, out_dir: str | os.PathLike[str], *, fmt: str = "png", dpi: float | None = None
 ) -> list[Path]:
@@ -306,3 +338,34 @@ def plot_run(
     from trapctl.plots import plot_run as _plot_run
 
     return _plot_run(trace, out_dir, fmt=fmt, dpi=dpi)
+
+
+def verify_run(path: str | os.PathLike[str], prefix: str = "") -> dict[str, Any]:
+    """Recompute a run's summary from its log alone and compare it with the stored one, as
+    ``trapctl inspect`` does.
+
+    Parameters
+    ----------
+    path : path
+        A run folder (its ``run.mcap`` against its ``summary.json``), a compare folder (each
+        controller's trace in ``compare.mcap`` against the summary stored with it) or an
+        ``.mcap`` file.
+    prefix : str
+        Topic prefix of one trace of a comparison log, e.g. ``"c1"``; ``""`` for every trace.
+
+    Returns
+    -------
+    dict
+        ``log``: the log's topics, message counts and time range; ``traces``: for each prefix
+        (``""`` for a run's log) the ``recomputed`` and ``stored`` summaries, ``stored_source``
+        and its ``mismatches``; ``mismatches``: every figure that differs (``"ise"``,
+        ``"/c2 ise"``), empty when log and summary agree (floats to a relative 1e-12).
+
+    Raises
+    ------
+    LogError
+        No log there, not a trapctl log, an unreadable summary, or no trace under ``prefix``.
+    """
+    from trapctl.verify import verify_run as _verify
+
+    return _verify(Path(path), prefix)

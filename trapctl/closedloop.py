@@ -1,4 +1,4 @@
-"""The closed loop: ``simulate(experiment) -> Trace`` (DESIGN §1).
+"""The closed loop: ``simulate(experiment) -> Trace`` (docs/architecture.md#data-flow).
 
 At each sample n = 0 .. N the controller reads the measured pose, its command is clipped to
 the limits (|V| <= v_max, |W| <= w_max, the same saturator for every controller), and the
@@ -9,7 +9,7 @@ random source.
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -54,11 +54,31 @@ def simulate(experiment: Experiment, *, progress: Progress | None = None, every:
     ctrl = make_controller(experiment, ref)
     v_max, w_max = experiment.limits.v_max, experiment.limits.w_max
 
-    cols: dict[str, list] = {k: [] for k in (
-        "x", "y", "theta", "x_meas", "y_meas", "theta_meas", "v_cmd", "w_cmd", "v", "w",
-        "v_robot", "w_robot", "k_v", "k_w", "theta_ez", "feasible", "clipped", "iterations",
-        "solve_time", "solver_failure",
-    )}
+    cols: dict[str, list] = {
+        k: []
+        for k in (
+            "x",
+            "y",
+            "theta",
+            "x_meas",
+            "y_meas",
+            "theta_meas",
+            "v_cmd",
+            "w_cmd",
+            "v",
+            "w",
+            "v_robot",
+            "w_robot",
+            "k_v",
+            "k_w",
+            "theta_ez",
+            "feasible",
+            "clipped",
+            "iterations",
+            "solve_time",
+            "solver_failure",
+        )
+    }
     ap = {k: lst.append for k, lst in cols.items()}
     for n in range(N + 1):
         x, y, th = plant.pose()
@@ -69,22 +89,36 @@ def simulate(experiment: Experiment, *, progress: Progress | None = None, every:
             v = clip(cmd.v, v_max)
             w = clip(cmd.w, w_max)
         except RunError as exc:
-            raise RunError(f"{experiment.name}: sample {n} (t = {n * T0:g} s): {exc} "
-                           f"(controller {experiment.controller.variant}); please report it") from None
-        ap["x"](x); ap["y"](y); ap["theta"](th)
-        ap["x_meas"](xm); ap["y_meas"](ym); ap["theta_meas"](thm)
-        ap["v_cmd"](cmd.v); ap["w_cmd"](cmd.w); ap["v"](v); ap["w"](w)
-        ap["v_robot"](vr); ap["w_robot"](wr)
-        ap["k_v"](cmd.k_v); ap["k_w"](cmd.k_w); ap["theta_ez"](cmd.theta_ez)
-        ap["feasible"](cmd.feasible); ap["clipped"](v != cmd.v or w != cmd.w)
-        ap["iterations"](cmd.iterations); ap["solve_time"](cmd.solve_time)
+            raise RunError(
+                f"{experiment.name}: sample {n} (t = {n * T0:g} s): {exc} "
+                f"(controller {experiment.controller.variant}); please report it"
+            ) from None
+        ap["x"](x)
+        ap["y"](y)
+        ap["theta"](th)
+        ap["x_meas"](xm)
+        ap["y_meas"](ym)
+        ap["theta_meas"](thm)
+        ap["v_cmd"](cmd.v)
+        ap["w_cmd"](cmd.w)
+        ap["v"](v)
+        ap["w"](w)
+        ap["v_robot"](vr)
+        ap["w_robot"](wr)
+        ap["k_v"](cmd.k_v)
+        ap["k_w"](cmd.k_w)
+        ap["theta_ez"](cmd.theta_ez)
+        ap["feasible"](cmd.feasible)
+        ap["clipped"](v != cmd.v or w != cmd.w)
+        ap["iterations"](cmd.iterations)
+        ap["solve_time"](cmd.solve_time)
         ap["solver_failure"](cmd.solver_failure)
         if n < N:
             plant.step(v, w)
         if progress is not None and (n % every == 0 or n == N):
             progress(n + 1, N + 1)
 
-    arr = {k: np.asarray(v, dtype=np.float64) for k, v in cols.items()}
+    arr: dict[str, np.ndarray] = {k: np.asarray(v, dtype=np.float64) for k, v in cols.items()}
     arr["feasible"] = np.asarray(cols["feasible"], dtype=bool)
     arr["clipped"] = np.asarray(cols["clipped"], dtype=bool)
     arr["iterations"] = np.asarray(cols["iterations"], dtype=np.int64)

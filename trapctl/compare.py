@@ -18,20 +18,26 @@ from __future__ import annotations
 import csv
 import io
 import json
-import shutil
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from trapctl.errors import LogError, OutputError, SpecError
+from trapctl.folders import FolderKind, Placement, entries_of, json_object, placed_folder, regular_stat
+from trapctl.mcaplog import is_trapctl_log
+from trapctl.plots import COMPARISON_FIGURE_FILES, drawn_by_trapctl
+from trapctl.runs import run_folder_problem
+from trapctl.units import format_value, unit
 
 if TYPE_CHECKING:
     from trapctl.spec import Experiment
     from trapctl.trace import Trace
 
 __all__ = [
+    "COMPARE_FOLDER",
+    "compare_folder_problem",
     "PAPER_CONTROLLERS",
     "COLUMNS",
     "DEFAULT_COLUMNS",
@@ -48,24 +54,32 @@ __all__ = [
 
 PAPER_CONTROLLERS = ("c1", "c2", "c3", "c4")
 
-# (key in compute_metrics, column header, unit)
-COLUMNS: tuple[tuple[str, str, str], ...] = (
-    ("ise", "ISE", "m²·s"),
-    ("iae", "IAE", "m·s"),
-    ("rmse", "RMSE", "m"),
-    ("settle_50mm_s", "settle 5 cm", "s"),
-    ("settle_10mm_s", "settle 1 cm", "s"),
-    ("steady_state_max_error", "steady max ‖e‖", "m"),
-    ("max_abs_v", "max |V|", "m/s"),
-    ("max_abs_w", "max |W|", "rad/s"),
-    ("clipped_samples", "clipped", "samples"),
-    ("infeasible_samples", "infeasible", "samples"),
+# (key in compute_metrics, column header, unit): the units are trapctl.units's.
+COLUMNS: tuple[tuple[str, str, str], ...] = tuple(
+    (key, head, unit(key))
+    for key, head in (
+        ("ise", "ISE"),
+        ("iae", "IAE"),
+        ("rmse", "RMSE"),
+        ("settle_50mm_s", "settle 5 cm"),
+        ("settle_10mm_s", "settle 1 cm"),
+        ("steady_state_max_error", "steady max ‖e‖"),
+        ("max_abs_v", "max |V|"),
+        ("max_abs_w", "max |W|"),
+        ("clipped_samples", "clipped"),
+        ("infeasible_samples", "infeasible"),
+    )
 )
 
 # What the terminal shows by default: the figures that rank and qualify a controller, narrow
 # enough for an 80-column terminal with every number whole (``--wide``: all of COLUMNS).
 DEFAULT_COLUMNS: tuple[str, ...] = (
-    "ise", "iae", "settle_50mm_s", "steady_state_max_error", "clipped_samples", "infeasible_samples",
+    "ise",
+    "iae",
+    "settle_50mm_s",
+    "steady_state_max_error",
+    "clipped_samples",
+    "infeasible_samples",
 )
 # Short names accepted by ``--columns`` besides the metric keys themselves.
 COLUMN_ALIASES: dict[str, str] = {
@@ -79,10 +93,16 @@ COLUMN_ALIASES: dict[str, str] = {
     "infeasible": "infeasible_samples",
     "gap": "gap_to_optimum",
 }
-# Columns a comparison with --bound adds (ISE / whole-run optimum − 1, and the optimum).
-BOUND_COLUMNS: tuple[tuple[str, str, str], ...] = (
-    ("gap_to_optimum", "gap to optimum", "ISE/opt − 1"),
-    ("optimum_ise", "optimum ISE", "m²·s"),
+# Columns a comparison with --bound adds: the gap to the best known optimum (the true gap is
+# at least this), the gap to the certified lower bound (at most this), and the two figures.
+BOUND_COLUMNS: tuple[tuple[str, str, str], ...] = tuple(
+    (key, head, unit(key, short=True))
+    for key, head in (
+        ("gap_to_optimum", "gap to best known"),
+        ("gap_bound", "gap at most"),
+        ("optimum_ise", "best known optimum"),
+        ("optimum_lower_bound", "optimum lower bound"),
+    )
 )
 
 COMPARE_LOG = "compare.mcap"
@@ -97,6 +117,44 @@ class Comparison:
     traces: dict[str, Trace]
     path: Path | None
     files: list[Path]
+
+
+def compare_folder_problem(folder: Path, entries: list[Path]) -> str | None:
+    """Why ``folder`` (its ``entries``) is not a compare folder as trapctl writes it, or None:
+    it holds comparison.json (with ``scenario`` and ``rows``) and compare.mcap (a trapctl log);
+    besides them only comparison.csv, comparison.md, the comparison figures and one run folder
+    per controller it lists (each a run folder as trapctl writes it)."""
+    names = {e.name for e in entries}
+    for required in ("comparison.json", COMPARE_LOG):
+        if required not in names:
+            return f"no {required}"
+    table = json_object(folder / "comparison.json")
+    if table is None or "scenario" not in table or not isinstance(table.get("rows"), list):
+        return "its comparison.json is not trapctl's"
+    if not is_trapctl_log(folder / COMPARE_LOG):
+        return f"its {COMPARE_LOG} is not a trapctl log"
+    labels = {str(r.get("controller")) for r in table["rows"] if isinstance(r, dict)}
+    for e in entries:
+        if e.name in ("comparison.json", COMPARE_LOG):
+            continue
+        if e.name in ("comparison.csv", "comparison.md"):
+            if regular_stat(e) is None:
+                return f"{e.name} is not a regular file"
+        elif e.name in COMPARISON_FIGURE_FILES:
+            if not drawn_by_trapctl(e):
+                return f"{e.name} was not drawn by trapctl"
+        elif e.name in labels and e.is_dir() and not e.is_symlink():
+            sub = entries_of(e)
+            problem = "unreadable" if sub is None else ("empty" if not sub else run_folder_problem(e, sub))
+            if problem:
+                return f"{e.name}/: {problem}"
+        else:
+            return f"{e.name} is not a file trapctl writes"
+    return None
+
+
+#: The compare folder, as :func:`trapctl.folders.place` places it.
+COMPARE_FOLDER = FolderKind("compare", compare_folder_problem)
 
 
 def with_controller(experiment: Experiment, variant: str) -> Experiment:
@@ -157,8 +215,9 @@ def select_columns(
         # to the ISE it is measured on (so a narrow terminal drops other columns first).
         if rows and "gap_to_optimum" in rows[0]:
             keys.insert(keys.index("ise") + 1, "gap_to_optimum")
+            keys.insert(keys.index("gap_to_optimum") + 1, "gap_bound")
             if wide:
-                keys.insert(keys.index("gap_to_optimum") + 1, "optimum_ise")
+                keys[keys.index("gap_bound") + 1 : keys.index("gap_bound") + 1] = ["optimum_ise", "optimum_lower_bound"]
         return [known[k] for k in keys]
     available = [k for k in (rows[0] if rows else known) if k not in ("rank", "controller")]
     out = []
@@ -172,25 +231,14 @@ def select_columns(
             names = sorted(set(available) | set(COLUMN_ALIASES))
             close = difflib.get_close_matches(name, names, n=1)
             hint = f"did you mean {close[0]!r}? " if close else ""
-            raise SpecError(f"--columns {name}: no such column; {hint}"
-                            f"choose from {', '.join(sorted(COLUMN_ALIASES))} or a figure of summary.json")
+            raise SpecError(
+                f"--columns {name}: no such column; {hint}"
+                f"choose from {', '.join(sorted(COLUMN_ALIASES))} or a figure of summary.json"
+            )
         out.append(known.get(key, (key, key, "")))
     if not out:
         raise SpecError("--columns: give at least one column, e.g. --columns ise,iae,settle")
     return out
-
-
-def format_value(value: Any) -> str:
-    """A figure as the tables write it: numbers to 4 significant digits, — for None."""
-    if value is None:
-        return "—"
-    if isinstance(value, bool):
-        return "yes" if value else "no"
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        return f"{value:.4g}"
-    return str(value)
 
 
 def md_cell(text: str) -> str:
@@ -202,14 +250,15 @@ def md_cell(text: str) -> str:
 def table_markdown(rows: Sequence[dict[str, Any]], title: str) -> str:
     """The comparison as a Markdown table, every column of :data:`COLUMNS`."""
     head = ["rank", "controller"] + [f"{h} ({u})" for _, h, u in COLUMNS]
-    lines = [f"# {md_cell(title)}", "", "| " + " | ".join(map(md_cell, head)) + " |",
-             "|" + "---|" * len(head)]
+    lines = [f"# {md_cell(title)}", "", "| " + " | ".join(map(md_cell, head)) + " |", "|" + "---|" * len(head)]
     for r in rows:
         cells = [md_cell(str(r["rank"])), md_cell(str(r["controller"]))] + [format_value(r[k]) for k, _, _ in COLUMNS]
         lines.append("| " + " | ".join(cells) + " |")
     lines.append("")
-    lines.append("Ranked by ISE (eq. 28: T0·Σ over every sample from n = 0 of the squared "
-                 "position error). Settling: first time after which ‖e‖ stays below the band.")
+    lines.append(
+        "Ranked by ISE (eq. 28: T0·Σ over every sample from n = 0 of the squared "
+        "position error). Settling: first time after which ‖e‖ stays below the band."
+    )
     return "\n".join(lines) + "\n"
 
 
@@ -252,38 +301,20 @@ def _write_log(folder: Path, traces: dict[str, Trace]) -> Path:
     path = folder / COMPARE_LOG
     with TraceLogWriter(path) as w:
         # Each prefix with its summary, so `inspect compare.mcap --prefix c1` has a stored column.
-        w.add_many([(tr, f"/{label}") for label, tr in traces.items()],
-                   summaries=[build_summary(tr) for tr in traces.values()])
+        w.add_many(
+            [(tr, f"/{label}") for label, tr in traces.items()], summaries=[build_summary(tr) for tr in traces.values()]
+        )
     return path
 
 
-def _new_folder(
-    out: str | Path | None, root: str | Path, name: str, force: bool, made: dict[str, Any] | None = None,
-    tag: str = "",
-) -> tuple[Path, Path, int | None, bool]:
-    """(final, locked temporary sibling, its lock, numbered) for a compare folder written
-    atomically. An automatic name is numbered at the end, like a run's (two compares in one
-    second); an explicit ``out`` that cannot be placed is refused before any work.
-    ``made["tmp"]`` and ``made["lock"]`` name the temporary folder and its lock before they
-    exist, so that a Ctrl-C right after the mkdir still finds them. ``tag`` (from
-    :func:`trapctl.runs.override_tag`) ends an automatic name."""
-    from trapctl.folders import locked_temp, preflight
-
+def _final_name(out: str | Path | None, root: str | Path, name: str, tag: str = "") -> tuple[Path, bool]:
+    """(final, numbered) of a compare folder: an automatic name is numbered at the end, like a
+    run's (two compares in one second); ``tag`` (from :func:`trapctl.runs.override_tag`) ends
+    it."""
     if out is None:
-        stamp = datetime.now(timezone.utc).strftime("%Y%m%d-%H%M%S")
-        final, numbered = Path(root) / f"{stamp}-{name}-compare{tag}", True
-    else:
-        final, numbered = Path(out), False
-        preflight(final, force=force, kind="compare")
-    what = f"{final}: cannot create the compare folder"
-    try:
-        final.parent.mkdir(parents=True, exist_ok=True)
-    except FileExistsError:
-        raise OutputError(f"{what}: {final.parent} is a file, not a folder") from None
-    except OSError as exc:
-        raise OutputError(f"{what} ({exc.strerror or exc})") from None
-    tmp, lock = locked_temp(final.parent, f"{name}-compare", what, made)
-    return final, tmp, lock, numbered
+        stamp = datetime.now(UTC).strftime("%Y%m%d-%H%M%S")
+        return Path(root) / f"{stamp}-{name}-compare{tag}", True
+    return Path(out), False
 
 
 def run_comparison(
@@ -304,10 +335,9 @@ def run_comparison(
 
     ``progress(variant, done, total)`` reports each controller's simulation. ``fig_format``
     (png, svg, pdf) and ``dpi`` are the figures'; ``tag`` ends an automatic folder name.
-    ``bound``: add ``gap_to_optimum`` (ISE / whole-run optimum − 1) to every row
-    (:mod:`trapctl.optimum`).
+    ``bound``: add the gap to the best known whole-run optimum and to its certified lower bound
+    to every row (:func:`trapctl.optimum.add_gap_to_optimum`); every run is one more start of it.
     """
-    from trapctl.folders import unlock
     from trapctl.runs import run_experiment
 
     if not variants:
@@ -315,39 +345,44 @@ def run_comparison(
     if len(set(variants)) != len(variants):
         raise SpecError(f"--controllers: each variant once, got {','.join(variants)}")
     exps = {v: with_controller(experiment, v) for v in variants}
-    made: dict[str, Any] = {}
-    try:  # the lock, held from creation to placement: `trapctl clean` leaves a live compare alone
-        final, tmp, lock, numbered = _new_folder(out, root, experiment.name, force, made, tag)
+    final, numbered = _final_name(out, root, experiment.name, tag)
+    # locked from creation to placement: `trapctl clean` leaves a live compare alone
+    with placed_folder(
+        final, kind=COMPARE_FOLDER, temp_name=f"{experiment.name}-compare", numbered=numbered, force=force
+    ) as folder:
         traces: dict[str, Trace] = {}
         for v, exp in exps.items():
             cb = None if progress is None else (lambda d, t, v=v: progress(v, d, t))
-            res = run_experiment(exp, out=tmp / v, progress=cb)
+            res = run_experiment(exp, out=folder.tmp / v, progress=cb)
             traces[v] = res.trace
         meta = {"scenario": experiment.name, "source": "spec", "controllers": list(variants)}
-        return _finish(tmp, lock, final, numbered, force, traces, f"Comparison: {experiment.name}", meta,
-                       figures, fig_format, dpi, bound)
-    except BaseException:
-        if made.get("tmp") is not None:
-            shutil.rmtree(made["tmp"], ignore_errors=True)
-        raise
-    finally:
-        unlock(made.get("lock"))
+        rows, files = _fill(
+            folder.tmp, traces, f"Comparison: {experiment.name}", meta, figures, fig_format, dpi, bound, progress
+        )
+    return _placed(folder, rows, traces, files)
 
 
-def _finish(
-    tmp: Path, lock: int | None, final: Path, numbered: bool, force: bool, traces: dict[str, Trace],
-    title: str, meta: dict[str, Any], figures: bool, fig_format: str = "png", dpi: float | None = None,
+def _fill(
+    tmp: Path,
+    traces: dict[str, Trace],
+    title: str,
+    meta: dict[str, Any],
+    figures: bool,
+    fig_format: str = "png",
+    dpi: float | None = None,
     bound: bool = False,
-) -> Comparison:
-    """Write the table, compare.mcap and figures into ``tmp``, then move it to ``final``."""
-    from trapctl.folders import place, still_there
+    progress: Progress | None = None,
+) -> tuple[list[dict[str, Any]], list[Path]]:
+    """Write the table, compare.mcap and figures into ``tmp``; return the rows and the files.
 
+    With ``bound``, ``progress("best known optimum", done, total)`` reports the optimum's starts."""
     rows = comparison_rows(traces)
     opt = None
-    if bound:  # issue 14: the gap to the whole-run optimum, one NLP per scenario (cached)
+    if bound:  # the gap to the best known whole-run optimum (every run is a start too)
         from trapctl.optimum import add_gap_to_optimum, cached_optimum
 
-        opt = cached_optimum(next(iter(traces.values())).experiment)
+        cb = None if progress is None else (lambda _what, d, t: progress("best known optimum", d, t))
+        opt = cached_optimum(next(iter(traces.values())).experiment, runs=traces, progress=cb)
         add_gap_to_optimum(rows, opt)
         meta = {**meta, "optimum": opt.summary()}
     files = _write_tables(tmp, rows, title, meta)
@@ -355,22 +390,23 @@ def _finish(
     if figures:
         files += _figures(tmp, traces, fig_format, dpi)
         if opt is not None:
-            from trapctl.optimum import plot_optimum_path
+            from trapctl.plots import plot_optimum_path
 
             files.append(plot_optimum_path(traces, opt, tmp / f"optimum_path.{fig_format}", dpi=dpi))
-    # Never report a folder as complete that is not: the folder filled must be the one created.
-    still_there(tmp, lock, f"{final}: cannot create the compare folder")
-    final = place(tmp, final, force=force, numbered=numbered, kind="compare")
-    files = [final / f.relative_to(tmp) for f in files]
-    return Comparison(rows=rows, traces=traces, path=final, files=files)
+    return rows, files
+
+
+def _placed(folder: Placement, rows: list[dict[str, Any]], traces: dict[str, Trace], files: list[Path]) -> Comparison:
+    assert folder.path is not None
+    return Comparison(
+        rows=rows, traces=traces, path=folder.path, files=[folder.path / f.relative_to(folder.tmp) for f in files]
+    )
 
 
 def load_runs(run_dirs: Sequence[str | Path]) -> dict[str, Trace]:
     """Traces rebuilt from each run folder's ``run.mcap`` alone, labelled by controller."""
-    from trapctl.mcaplog import read_trace
+    from trapctl.mcaplog import log_prefixes, read_trace
     from trapctl.runs import LOG_FILE, PARTIAL_PREFIX
-
-    from trapctl.mcaplog import log_prefixes
 
     traces: dict[str, Trace] = {}
     for d in run_dirs:
@@ -413,7 +449,6 @@ def compare_runs(
     ``force`` replaces an existing ``out`` (only a compare folder trapctl wrote); ``mixed``
     allows runs of different scenarios (refused otherwise).
     """
-    from trapctl.folders import unlock
 
     if len(run_dirs) < 1:
         raise SpecError("compare: give a spec or at least one run folder")
@@ -428,15 +463,12 @@ def compare_runs(
                 f"(they differ in {', '.join(diff)}); pass --mixed to compare them anyway"
             )
     name = next(iter(traces.values())).experiment.name
-    made: dict[str, Any] = {}
-    try:
-        final, tmp, lock, numbered = _new_folder(out, root, name, force, made)
+    final, numbered = _final_name(out, root, name)
+    with placed_folder(
+        final, kind=COMPARE_FOLDER, temp_name=f"{name}-compare", numbered=numbered, force=force
+    ) as folder:
         meta = {"scenario": name, "source": "logs", "runs": [str(Path(d)) for d in run_dirs]}
-        return _finish(tmp, lock, final, numbered, force, traces, f"Comparison: {name} (from logs)", meta,
-                       figures, fig_format, dpi, bound)
-    except BaseException:
-        if made.get("tmp") is not None:
-            shutil.rmtree(made["tmp"], ignore_errors=True)
-        raise
-    finally:
-        unlock(made.get("lock"))
+        rows, files = _fill(
+            folder.tmp, traces, f"Comparison: {name} (from logs)", meta, figures, fig_format, dpi, bound
+        )
+    return _placed(folder, rows, traces, files)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-__all__ = ["TrapctlError", "SpecError", "RunError", "OutputError", "LogError"]
+__all__ = ["TrapctlError", "SpecError", "RunError", "OutputError", "LogError", "one_line"]
 
 
 class TrapctlError(Exception):
@@ -33,3 +33,14 @@ class LogError(TrapctlError, ValueError):
     """A run folder or MCAP log cannot be read as a trapctl log (exit code 2)."""
 
     exit_code = 2
+
+
+def one_line(exc: BaseException) -> str:
+    """``exc`` as one line of at most 500 characters, for a record or a table cell: its text,
+    prefixed by its type unless it is one of trapctl's own spec or run errors."""
+    text = " ".join(str(exc).split())
+    if not text:
+        text = type(exc).__name__
+    elif not isinstance(exc, (SpecError, RunError)):
+        text = f"{type(exc).__name__}: {text}"
+    return text if len(text) <= 500 else text[:500] + " …"

@@ -11,9 +11,17 @@ before placing it that the folder it filled is still the one it created
 - an automatic name that is taken (two runs in the same second) gets ``-2``, ``-3``, …;
 - an explicit name (``--out``) that exists is refused, or with ``force`` replaced, but only when
   it is *provably trapctl's* (:func:`why_not_ours`): an empty folder, a run folder as trapctl
-  writes it, or a compare folder as trapctl writes it. Replacement is atomic: the old folder is
-  renamed aside (into a locked ``.partial-old-*`` folder), the new one renamed in, and the old
-  one deleted last; on any failure or signal in between the old one is put back.
+  writes it, or a compare folder as trapctl writes it. Replacement is atomic: the new folder
+  and the old one trade names in one ``renameat2(RENAME_EXCHANGE)`` (Linux), so the name never
+  points at nothing or at a half-made folder, and the old one is deleted last under the
+  temporary name. Where the exchange is not available, the old folder is renamed aside (into a
+  locked ``.partial-old-*`` folder) and the new one renamed in; on any failure or signal in
+  between the old one is put back.
+- The check that the folder is trapctl's and the swap that replaces it run under one ``flock``
+  on the destination's parent folder (:func:`_replacing`), taken by every replacer and by
+  :func:`preflight`: a concurrent ``--force`` onto the same ``--out`` can neither swap the
+  folder while another one reads it for the check (which then saw it half deleted), nor leave
+  the name empty in between for a third to judge.
 
 What counts as trapctl's is judged by the contents, never by a name alone:
 
@@ -29,6 +37,9 @@ What counts as trapctl's is judged by the contents, never by a name alone:
 
 Anything else in the folder (a subfolder, a symbolic link, a file of another name, a file of
 the right name that trapctl did not write) makes the folder not replaceable.
+
+A single file is placed the same way by :func:`atomic_write` (a temporary sibling, fsynced,
+renamed over the name): a sweep folder's records and tables, ``trapctl layout --out``.
 """
 
 from __future__ import annotations
@@ -39,17 +50,30 @@ import os
 import secrets
 import shutil
 import stat
+import sys
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, BinaryIO, Literal
+from typing import Any, BinaryIO
 
-from trapctl.errors import OutputError
+from trapctl.errors import OutputError, TrapctlError
+from trapctl.signals import deliver_pending
 
 __all__ = [
+    "placed_folder",
+    "atomic_write",
+    "Placement",
+    "fsync_path",
     "PARTIAL_PREFIX",
     "special_kind",
     "open_regular",
     "SpecialFileError",
-    "Kind",
+    "FolderKind",
+    "read_small",
+    "entries_of",
+    "json_object",
+    "regular_stat",
     "locked_temp",
     "still_there",
     "unlock",
@@ -61,10 +85,26 @@ __all__ = [
 ]
 
 PARTIAL_PREFIX = ".partial-"
-Kind = Literal["run", "compare"]
 
-_MCAP_MAGIC = b"\x89MCAP0\r\n"
-_FIGURE_SUFFIXES = (".png", ".svg", ".pdf")
+
+@dataclass(frozen=True)
+class FolderKind:
+    """A kind of folder trapctl writes, as :func:`place` and :func:`preflight` need it: its
+    name for messages, and the rule that says why a folder is not one as trapctl writes it.
+
+    The rule belongs to the folder's owner (:data:`trapctl.runs.RUN_FOLDER`,
+    :data:`trapctl.compare.COMPARE_FOLDER`): given a non-empty folder with no symbolic link in
+    it and its entries, None if it is provably trapctl's, else what is wrong (a short phrase)."""
+
+    name: str
+    problem: Callable[[Path, list[Path]], str | None]
+    #: False: never replaced, so the error of a taken name does not offer --force.
+    replaceable: bool = True
+
+    def __str__(self) -> str:
+        return self.name
+
+
 _SMALL = 50_000_000  # bytes: a summary, spec or figure of trapctl's is far smaller
 
 
@@ -89,6 +129,23 @@ def try_flock(folder: Path) -> tuple[int | None, bool]:
         os.close(fd)
         return None, isinstance(exc, BlockingIOError)
     return fd, False
+
+
+def _wait_flock(folder: Path) -> int | None:
+    """A blocking exclusive ``flock`` on ``folder``: the descriptor holding it, or None if the
+    folder cannot be opened (it was removed meanwhile)."""
+    import fcntl
+
+    try:
+        fd = os.open(folder, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+    except OSError:
+        return None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+    except OSError:
+        os.close(fd)
+        return None
+    return fd
 
 
 def unlock(fd: int | None) -> None:
@@ -138,7 +195,14 @@ def locked_temp(parent: Path, name: str, what: str, made: dict[str, Any] | None 
         except OSError as exc:
             made["tmp"] = None
             raise OutputError(f"{what}: {parent} is not writable ({exc.strerror or exc})") from None
-        fd, _busy = try_flock(tmp)
+        fd, busy = try_flock(tmp)
+        if fd is None and busy:
+            # Another process holds it for a moment: `trapctl clean` probing whether it is in
+            # use (and perhaps removing it). Wait for it instead of going on unlocked.
+            fd = _wait_flock(tmp)
+            if fd is None:  # removed meanwhile: whatever is there now is not ours
+                made["tmp"] = None
+                continue
         made["lock"] = fd
         if fd is None or _same_inode(fd, tmp):
             return tmp, fd
@@ -205,7 +269,7 @@ def special_kind(mode: int) -> str | None:
     return "a special file"
 
 
-def _regular(path: Path) -> os.stat_result | None:
+def regular_stat(path: Path) -> os.stat_result | None:
     try:
         st = os.lstat(path)
     except OSError:
@@ -213,9 +277,9 @@ def _regular(path: Path) -> os.stat_result | None:
     return st if stat.S_ISREG(st.st_mode) else None
 
 
-def _read(path: Path, limit: int = _SMALL) -> bytes | None:
+def read_small(path: Path, limit: int = _SMALL) -> bytes | None:
     """The bytes of a regular file (never a FIFO, device or link) of at most ``limit`` bytes."""
-    st = _regular(path)
+    st = regular_stat(path)
     if st is None or st.st_size > limit:
         return None
     try:
@@ -225,8 +289,8 @@ def _read(path: Path, limit: int = _SMALL) -> bytes | None:
         return None
 
 
-def _json_object(path: Path) -> dict[str, Any] | None:
-    raw = _read(path)
+def json_object(path: Path) -> dict[str, Any] | None:
+    raw = read_small(path)
     if raw is None:
         return None
     try:
@@ -236,147 +300,35 @@ def _json_object(path: Path) -> dict[str, Any] | None:
     return data if isinstance(data, dict) else None
 
 
-def _trapctl_log(path: Path) -> bool:
-    """An MCAP file holding trapctl's spec metadata."""
-    if _regular(path) is None:
-        return False
-    try:
-        with open(path, "rb") as f:
-            if f.read(len(_MCAP_MAGIC)) != _MCAP_MAGIC:
-                return False
-            f.seek(0)
-            from mcap.reader import make_reader
-
-            from trapctl.mcaplog import SPEC_METADATA
-
-            return any(m.name == SPEC_METADATA for m in make_reader(f).iter_metadata())
-    except Exception:  # noqa: BLE001 - any damage means: not provably ours
-        return False
-
-
-def _figure_names(kind: Kind) -> set[str]:
-    from trapctl.plots import COMPARISON_FIGURES, RUN_FIGURES
-
-    stems = {Path(n).stem for n in (RUN_FIGURES if kind == "run" else COMPARISON_FIGURES)}
-    if kind == "compare":
-        stems.add("optimum_path")  # compare --bound (trapctl.optimum.plot_optimum_path)
-    return {stem + suffix for stem in stems for suffix in _FIGURE_SUFFIXES}
-
-
-def _our_figure(path: Path, kind: Kind) -> bool:
-    """A figure trapctl names, written by matplotlib (its PNG, SVG and PDF writers sign files)."""
-    if path.name not in _figure_names(kind):
-        return False
-    raw = _read(path)
-    return raw is not None and b"Matplotlib" in raw
-
-
 def _listing(folder: Path, entries: list[Path]) -> str:
     names = sorted(e.name + ("/" if e.is_dir() and not e.is_symlink() else "") for e in entries)
     shown = ", ".join(names[:8]) + (f", … ({len(names)} entries)" if len(names) > 8 else "")
     return shown or "nothing"
 
 
-def _run_problem(folder: Path, entries: list[Path]) -> str | None:
-    from trapctl.runs import LOG_FILE, SPEC_FILE, SUMMARY_FILE, TIMING_FILE
-
-    names = {e.name for e in entries}
-    for required in (LOG_FILE, SUMMARY_FILE):
-        if required not in names:
-            return f"no {required}"
-    if not _trapctl_log(folder / LOG_FILE):
-        return f"its {LOG_FILE} is not a trapctl log"
-    summary = _json_object(folder / SUMMARY_FILE)
-    if summary is None or not {"trapctl_version", "scenario", "controller"} <= set(summary):
-        return f"its {SUMMARY_FILE} is not trapctl's"
-    figures = _figure_names("run")
-    for e in entries:
-        if e.name in (LOG_FILE, SUMMARY_FILE):
-            continue
-        if e.name == SPEC_FILE:
-            if not _spec_of(e, summary.get("scenario")):
-                return f"its {SPEC_FILE} is not the run's spec"
-        elif e.name == TIMING_FILE:
-            timing = _json_object(e)
-            if timing is None or "started_utc" not in timing:
-                return f"its {TIMING_FILE} is not trapctl's"
-        elif e.name in figures:
-            if not _our_figure(e, "run"):
-                return f"{e.name} was not drawn by trapctl"
-        else:
-            return f"{e.name} is not a file trapctl writes"
-    return None
-
-
-def _spec_of(path: Path, scenario: Any) -> bool:
-    raw = _read(path, 1_000_000)
-    if raw is None:
-        return False
-    import yaml
-
-    try:
-        data = yaml.safe_load(raw.decode("utf-8"))
-    except (yaml.YAMLError, UnicodeDecodeError, RecursionError):
-        return False
-    return isinstance(data, dict) and data.get("name") == scenario
-
-
-def _compare_problem(folder: Path, entries: list[Path]) -> str | None:
-    from trapctl.compare import COMPARE_LOG
-
-    names = {e.name for e in entries}
-    for required in ("comparison.json", COMPARE_LOG):
-        if required not in names:
-            return f"no {required}"
-    table = _json_object(folder / "comparison.json")
-    if table is None or "scenario" not in table or not isinstance(table.get("rows"), list):
-        return "its comparison.json is not trapctl's"
-    if not _trapctl_log(folder / COMPARE_LOG):
-        return f"its {COMPARE_LOG} is not a trapctl log"
-    labels = {str(r.get("controller")) for r in table["rows"] if isinstance(r, dict)}
-    figures = _figure_names("compare")
-    for e in entries:
-        if e.name in ("comparison.json", COMPARE_LOG):
-            continue
-        if e.name in ("comparison.csv", "comparison.md"):
-            if _regular(e) is None:
-                return f"{e.name} is not a regular file"
-        elif e.name in figures:
-            if not _our_figure(e, "compare"):
-                return f"{e.name} was not drawn by trapctl"
-        elif e.name in labels and e.is_dir() and not e.is_symlink():
-            sub = _entries(e)
-            problem = "unreadable" if sub is None else ("empty" if not sub else _run_problem(e, sub))
-            if problem:
-                return f"{e.name}/: {problem}"
-        else:
-            return f"{e.name} is not a file trapctl writes"
-    return None
-
-
-def _entries(folder: Path) -> list[Path] | None:
+def entries_of(folder: Path) -> list[Path] | None:
     try:
         return list(folder.iterdir())
     except OSError:
         return None
 
 
-def why_not_ours(folder: Path, kind: Kind) -> str | None:
+def why_not_ours(folder: Path, kind: FolderKind) -> str | None:
     """None if ``folder`` may be replaced (empty, or a ``kind`` folder as trapctl writes it);
     otherwise why not, listing what is there."""
     if folder.is_symlink():
         return "is a symbolic link"
     if not folder.is_dir():
         return "is a file, not a folder"
-    entries = _entries(folder)
+    entries = entries_of(folder)
     if entries is None:
         return "cannot be read"
     if not entries:
         return None
     if any(e.is_symlink() for e in entries):
-        problem = "it holds a symbolic link"
+        problem: str | None = "it holds a symbolic link"
     else:
-        problem = (_run_problem if kind == "run" else _compare_problem)(folder, entries)
+        problem = kind.problem(folder, entries)
     if problem is None:
         return None
     return f"is not a trapctl {kind} folder ({problem}; it holds {_listing(folder, entries)})"
@@ -385,7 +337,9 @@ def why_not_ours(folder: Path, kind: Kind) -> str | None:
 # --- placing --------------------------------------------------------------------------------
 
 
-def _exists_error(final: Path) -> OutputError:
+def _exists_error(final: Path, kind: FolderKind) -> OutputError:
+    if not kind.replaceable:
+        return OutputError(f"{final}: already exists; choose another --out (trapctl never replaces a {kind} folder)")
     return OutputError(f"{final}: already exists; choose another --out or pass --force to replace it")
 
 
@@ -393,7 +347,7 @@ def _taken(exc: OSError) -> bool:
     return exc.errno in (errno.EEXIST, errno.ENOTEMPTY)
 
 
-def preflight(final: Path, *, force: bool, kind: Kind) -> None:
+def preflight(final: Path, *, force: bool, kind: FolderKind) -> None:
     """Refuse an explicit ``final`` that could not be placed, before any work is done."""
     try:
         exists = final.exists() or final.is_symlink()
@@ -406,13 +360,82 @@ def preflight(final: Path, *, force: bool, kind: Kind) -> None:
     if not exists:
         return
     if not force:
-        raise _exists_error(final)
+        raise _exists_error(final, kind)
+    with _replacing(final):
+        _check_ours(final, kind)
+
+
+def _check_ours(final: Path, kind: FolderKind) -> None:
+    """Refuse ``final`` unless it is missing or :func:`why_not_ours` allows replacing it; the
+    caller holds :func:`_replacing`, so no other trapctl swaps it while it is read."""
+    if not (final.exists() or final.is_symlink()):
+        return
     problem = why_not_ours(final, kind)
     if problem is not None:
         raise OutputError(f"{final}: {problem}; refusing to replace it (remove it yourself or choose another --out)")
 
 
-def place(tmp: Path, final: Path, *, force: bool, numbered: bool, kind: Kind) -> Path:
+@contextmanager
+def _replacing(final: Path) -> Iterator[None]:
+    """Hold an exclusive ``flock`` on ``final``'s parent folder: the one lock of every
+    check-and-replace of a folder in it (blocking: each holder only reads a folder and renames).
+    Where nothing can be locked (no fcntl, a file system without locks), the exchange alone
+    still keeps the name whole."""
+    try:
+        import fcntl
+    except ImportError:
+        yield
+        return
+    try:
+        fd = os.open(final.parent, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+    except OSError as exc:
+        raise OutputError(f"{final}: cannot replace it ({exc.strerror or exc})") from None
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX)
+        except OSError as exc:
+            if exc.errno not in (errno.ENOLCK, errno.EOPNOTSUPP, errno.ENOSYS, errno.EINVAL):
+                raise OutputError(f"{final}: cannot replace it ({exc.strerror or exc})") from None
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
+_RENAME_EXCHANGE = 2  # linux/fs.h
+_AT_FDCWD = -100
+_renameat2: Any = None  # the libc function, once looked up; False where there is none
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap the names ``a`` and ``b`` in one atomic step (``renameat2(RENAME_EXCHANGE)``);
+    False where this system or file system cannot (the caller falls back to two renames)."""
+    global _renameat2
+    if _renameat2 is None:
+        _renameat2 = False
+        if sys.platform.startswith("linux"):
+            try:
+                import ctypes
+
+                libc = ctypes.CDLL(None, use_errno=True)
+                fn = libc.renameat2  # glibc 2.28+, musl 1.2.2+
+                fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+                fn.restype = ctypes.c_int
+                _renameat2 = fn
+            except (OSError, AttributeError, ImportError):
+                pass
+    if not _renameat2:
+        return False
+    import ctypes
+
+    if _renameat2(_AT_FDCWD, os.fsencode(a), _AT_FDCWD, os.fsencode(b), _RENAME_EXCHANGE) == 0:
+        return True
+    err = ctypes.get_errno()
+    if err in (errno.ENOSYS, errno.EINVAL, errno.EOPNOTSUPP, errno.EXDEV):
+        return False  # not supported here (an old kernel, a file system without it)
+    raise OSError(err, os.strerror(err), str(b))
+
+
+def place(tmp: Path, final: Path, *, force: bool, numbered: bool, kind: FolderKind) -> Path:
     """Rename the finished temporary folder ``tmp`` to ``final``; return where it landed.
 
     ``numbered``: an automatic name that is taken gets ``-2``, ``-3``… Otherwise an existing
@@ -446,38 +469,56 @@ def place(tmp: Path, final: Path, *, force: bool, numbered: bool, kind: Kind) ->
                 if _taken(exc):
                     continue  # another process put its folder there first
                 raise OutputError(f"{what} ({exc.strerror or exc})") from None
-        preflight(final, force=force, kind=kind)
-        if _swap(tmp, final, kind):
-            return final
+        if not force:
+            raise _exists_error(final, kind)
+        with _replacing(final):
+            _check_ours(final, kind)
+            try:
+                swapped = _exchange(tmp, final)
+            except FileNotFoundError:
+                continue  # gone meanwhile (a user's rm): look again
+            except OSError as exc:
+                raise OutputError(f"{what} ({exc.strerror or exc})") from None
+            old = tmp if swapped else _swap(tmp, final, kind)  # the old folder's place now
+        if old is None:
+            continue
+        shutil.rmtree(old, ignore_errors=True)  # last, and outside the lock: it can take a while
+        return final
     raise OutputError(f"{final}: cannot replace it: other processes keep replacing it")
 
 
-def _swap(tmp: Path, final: Path, kind: Kind) -> bool:
-    """Move ``final`` aside, ``tmp`` in, delete the old one; False if another process moved
-    ``final`` meanwhile (try again). On any failure or signal the old folder is put back."""
+def _swap(tmp: Path, final: Path, kind: FolderKind) -> Path | None:
+    """Without an atomic exchange: move ``final`` aside, ``tmp`` in; return the locked folder
+    holding the old one, for the caller to delete; None if another process moved ``final`` or
+    put its own in meanwhile (try again). On any failure or signal the old folder is put back."""
     aside, lock = locked_temp(final.parent, f"old-{final.name}"[:80], f"{final}: cannot replace it")
     old = aside / "old"
+    placed = False
     try:
         try:
             os.rename(final, old)
         except FileNotFoundError:
-            return False  # another process moved it away: look again
+            return None  # another process moved it away: look again
         except OSError as exc:
             raise OutputError(f"{final}: cannot replace it ({exc.strerror or exc})") from None
         try:
             os.rename(tmp, final)
         except OSError as exc:
-            if _taken(exc):  # another process put its new folder in: ours goes in next round
-                return False
+            if _taken(exc):  # a first placement landed in the gap: ours goes in next round
+                return None
             _put_back(old, final)
-            raise OutputError(f"{final}: cannot replace it ({exc.strerror or exc}); the old {kind} folder is kept") from None
+            raise OutputError(
+                f"{final}: cannot replace it ({exc.strerror or exc}); the old {kind} folder is kept"
+            ) from None
         except BaseException:  # Ctrl-C, SIGTERM between the renames: the old folder goes back
             _put_back(old, final)
             raise
-        return True
+        placed = True
+        return aside
     finally:
         unlock(lock)
-        shutil.rmtree(aside, ignore_errors=True)
+        if not placed:
+            shutil.rmtree(aside, ignore_errors=True)
 
 
 def _put_back(old: Path, final: Path) -> None:
@@ -485,3 +526,136 @@ def _put_back(old: Path, final: Path) -> None:
         os.rename(old, final)
     except OSError:
         pass  # someone else's complete folder is at final now; the old one was replaced anyway
+
+
+# --- the one way a folder is written ---------------------------------------------------------
+
+
+@dataclass
+class Placement:
+    """A folder being written by :func:`placed_folder`: fill ``tmp``; ``path`` is where it
+    landed once the ``with`` block has ended and it was placed."""
+
+    final: Path
+    tmp: Path
+    lock: int | None
+    path: Path | None = None
+
+
+def fsync_path(path: Path, *, strict: bool = True) -> None:
+    """Flush a file or folder to disk, so a rename never lands before the data.
+
+    ``strict=False``: best effort (after the rename the folder is complete either way).
+    """
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError as exc:
+        if strict:
+            raise OutputError(f"{path}: cannot flush to disk ({exc.strerror or exc})") from None
+        return
+    try:
+        os.fsync(fd)
+    except OSError as exc:
+        # Folders cannot be fsynced on some systems (EINVAL, EBADF); that is no write error.
+        if strict and exc.errno not in (errno.EINVAL, errno.ENOTSUP, errno.EBADF, errno.EACCES):
+            raise OutputError(f"{path}: cannot flush to disk ({exc.strerror or exc})") from None
+    finally:
+        os.close(fd)
+
+
+def atomic_write(path: Path, data: bytes) -> None:
+    """Write ``data`` to the file ``path`` through a temporary sibling ``.<name>.tmp-XXXXXXXX``
+    (written, fsynced, renamed over ``path``): readers see the old file or the new one, never
+    half of one. On any failure or signal (Ctrl-C included) the temporary file is removed; an
+    OSError becomes an :class:`~trapctl.errors.OutputError` naming ``path``."""
+    tmp = path.with_name(f".{path.name}.tmp-{secrets.token_hex(4)}")
+    try:
+        with open(tmp, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException as exc:  # Ctrl-C mid-write included: no temporary file is left
+        try:
+            tmp.unlink()
+        except OSError:
+            pass
+        if isinstance(exc, OSError):
+            raise OutputError(f"{path}: cannot write ({exc.strerror or exc})") from None
+        raise
+
+
+def _fsync_tree(folder: Path) -> None:
+    """Every file and folder under ``folder``, deepest first, then ``folder`` itself."""
+    for here, dirs, files in os.walk(folder, topdown=False):
+        for name in sorted(files) + sorted(dirs):
+            fsync_path(Path(here) / name)
+    fsync_path(folder)
+
+
+def _remove_empty(folders: list[Path]) -> None:
+    """Remove the folders a failed write created, deepest first, as long as they are empty."""
+    for folder in folders:
+        try:
+            folder.rmdir()
+        except OSError:
+            return
+
+
+@contextmanager
+def placed_folder(
+    final: Path, *, kind: FolderKind, temp_name: str, numbered: bool = False, force: bool = False
+) -> Iterator[Placement]:
+    """The one procedure by which trapctl writes a folder (run, compare, reproduce):
+
+    1. an explicit name (``numbered=False``) that could not be placed is refused first
+       (:func:`preflight`), before any work;
+    2. the missing parents are made, then the temporary sibling ``.partial-<temp_name>-XXXXXXXX``,
+       locked from its creation (:func:`locked_temp`: ``trapctl clean`` leaves it alone);
+    3. the ``with`` block fills ``placement.tmp``;
+    4. every file and folder in it is flushed to disk, the folder is checked to be still the
+       one created (:func:`still_there`), placed (:func:`place`: numbered, refused or, with
+       ``force``, replaced atomically when provably a ``kind`` folder), and the parent flushed;
+    5. on any failure or signal (Ctrl-C included) at any step, the temporary folder and the
+       parents made for it are removed: nothing is left, and an ``OutputError`` (or a plain
+       ``OSError``) names ``final``, never the temporary folder, and says nothing was kept.
+    """
+    what = f"{final}: cannot create the {kind} folder"
+    if not numbered:
+        preflight(final, force=force, kind=kind)
+    parent = final.parent
+    made: dict[str, Any] = {"tmp": None, "lock": None}
+    created: list[Path] = []
+    try:
+        created = [p for p in (parent, *parent.parents) if not p.exists() and not p.is_symlink()]
+        try:
+            parent.mkdir(parents=True, exist_ok=True)
+        except FileExistsError:
+            raise OutputError(f"{what}: {parent} is a file, not a folder") from None
+        except OSError as exc:
+            raise OutputError(f"{what}: {exc.filename or parent}: {exc.strerror or exc}") from None
+        tmp, lock = locked_temp(parent, temp_name, what, made)
+        placement = Placement(final=final, tmp=tmp, lock=lock)
+        yield placement
+        _fsync_tree(tmp)
+        deliver_pending()  # a Ctrl-C a finaliser swallowed interrupts before the folder lands
+        still_there(tmp, lock, what)
+        placement.path = place(tmp, final, force=force, numbered=numbered, kind=kind)
+        fsync_path(placement.path.parent, strict=False)
+    except BaseException as exc:
+        tmp_made: Path | None = made["tmp"]
+        if tmp_made is not None:
+            shutil.rmtree(tmp_made, ignore_errors=True)
+        _remove_empty(created)
+        tmp_text = str(tmp_made) if tmp_made is not None else str(final)
+        if isinstance(exc, OutputError):
+            text = str(exc).replace(tmp_text, str(final))
+            raise OutputError(text if text.endswith("nothing was kept") else f"{text}; nothing was kept") from None
+        if isinstance(exc, OSError) and not isinstance(exc, TrapctlError):
+            where = f"{exc.filename}: ".replace(tmp_text, str(final)) if exc.filename else ""
+            raise OutputError(
+                f"{final}: cannot write the {kind} folder: {where}{exc.strerror or exc}; nothing was kept"
+            ) from None
+        raise
+    finally:
+        unlock(made["lock"])

@@ -4,7 +4,7 @@
     s.t.      |V_n+1(k_v)| <= V_max,  |W_n+1(k_v, k_w)| <= W_max   (eq. 23, two-sided)
               k_min <= k_v, k_w <= k_max                     (eqs. 25-26)
 
-Structure (DESIGN §2). With e_n = p_ref,n − p_n the vector of eqs. (10)-(11) is affine in k_v,
+Structure (docs/architecture.md#control-law). With e_n = p_ref,n − p_n the vector of eqs. (10)-(11) is affine in k_v,
 
     b(k_v) = c + k_v·d,   c = (2/T0)(p_ref,n+1 − p_n) − ṗ_ref,n,   d = −(2/T0)·e_n,
 
@@ -27,7 +27,7 @@ angle), then checked by evaluating the law; a candidate that rounding puts outsi
 inwards with the same test. The closed forms only say where to look. A solution is
 ``feasible`` exactly when its (V, W) meet both limits, whatever path found it.
 
-**Infeasible samples and the least-violation rule** (DESIGN §2, fallback ``least_violation``).
+**Infeasible samples and the least-violation rule** (docs/architecture.md#control-law, fallback ``least_violation``).
 When no (k_v, k_w) in the box meets both limits, the gains minimise the violation
 max(|V_n+1|/V_max, |W_n+1|/W_max) over the box. Ties are broken in this order:
 
@@ -54,8 +54,9 @@ Both solvers share :class:`GainProblem` and return :class:`GainSolution`.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable, Literal
+from typing import Literal
 
 __all__ = [
     "GainProblem",
@@ -77,7 +78,13 @@ _MARGIN = 1.0 - 1e-12
 # SLSQP's cold starts, as fractions of the box [k_min, k_max] for (k_v, k_w): fixed, so a run is
 # reproducible. The upper corner first (the paper's k → 1⁻ makes V → V_ref, W → W_ref).
 COLD_STARTS: tuple[tuple[float, float], ...] = (
-    (1.0, 1.0), (0.0, 0.0), (0.5, 0.5), (1.0, 0.0), (0.0, 1.0), (0.5, 1.0), (1.0, 0.5),
+    (1.0, 1.0),
+    (0.0, 0.0),
+    (0.5, 0.5),
+    (1.0, 0.0),
+    (0.0, 1.0),
+    (0.5, 1.0),
+    (1.0, 0.5),
 )
 
 
@@ -578,7 +585,7 @@ def _golden(f: Callable[[float], float], a: float, b: float, tol: float = 1e-13)
 
 
 def solve_fallback(p: GainProblem, kind: Literal["least_violation", "k_max"]) -> GainSolution:
-    """Gains for an infeasible sample (DESIGN §2), with the law's own verdict in ``feasible``.
+    """Gains for an infeasible sample (docs/architecture.md#control-law), with the law's own verdict in ``feasible``.
 
     ``least_violation`` minimises max(|V|/V_max, |W|/W_max) over the box (k_v by a scan and
     golden refinement; for each k_v the k_w minimising |W| is in closed form), then breaks ties

@@ -1,4 +1,4 @@
-"""Trace ⇄ MCAP (DESIGN §6): a log that Foxglove, Rerun and any MCAP reader can decode.
+"""Trace ⇄ MCAP (docs/architecture.md#mcap-log): a log that Foxglove, Rerun and any MCAP reader can decode.
 
 The log is written by the Foxglove SDK (``foxglove-sdk``: its Rust MCAP writer, its typed
 channels). Log format 2 (metadata record ``trapctl.log_format``, ``version`` 2):
@@ -40,8 +40,12 @@ from __future__ import annotations
 import heapq
 import json
 import math
+import os
 import re
+import struct
+import zlib
 from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import cache
 from pathlib import Path
@@ -50,16 +54,28 @@ from typing import IO, Any
 
 import numpy as np
 
-from trapctl import __version__
-from trapctl.errors import LogError, OutputError, RunError, SpecError, TrapctlError
 from trapctl import topics
+from trapctl.errors import LogError, OutputError, RunError, SpecError, TrapctlError
+from trapctl.signals import HeldSignals
 from trapctl.topics import (  # noqa: F401 - re-exported: the names stay mcaplog's too
-    CONTROL, LOG, REFERENCE_PATH, REFERENCE_POSE, REFERENCE_STATE, ROBOT_BODY, ROBOT_PATH,
-    ROBOT_POSE, ROBOT_STATE, TF, TRACKING_ERROR, WORLD_FRAME,
+    CONTROL,
+    LOG,
+    REFERENCE_PATH,
+    REFERENCE_POSE,
+    REFERENCE_STATE,
+    ROBOT_BODY,
+    ROBOT_PATH,
+    ROBOT_POSE,
+    ROBOT_STATE,
+    TF,
+    TRACKING_ERROR,
+    WORLD_FRAME,
 )
 from trapctl.trace import TRACE_ARRAYS, Trace
+from trapctl.version import __version__
 
 __all__ = [
+    "is_trapctl_log",
     *topics.__all__,
     "TOPIC_SCHEMAS",
     "FOXGLOVE_SCHEMAS",
@@ -71,6 +87,8 @@ __all__ = [
     "log_format",
     "TraceLogWriter",
     "write_trace",
+    "open_log",
+    "log_reader",
     "read_trace",
     "read_metadata",
     "read_messages",
@@ -165,8 +183,12 @@ CONTROL_FIELDS: _FieldTable = (
     ("feasible", "feasible", "boolean", "the gain NLP had a feasible point"),
     ("clipped", "clipped", "boolean", "the command was clipped to the limits"),
     ("iterations", "iterations", "integer", "solver iterations at this sample"),
-    ("solver_failure", "solver_failure", "boolean",
-     "the solver found no feasible point although the exact solver exhibits one (not infeasible)"),
+    (
+        "solver_failure",
+        "solver_failure",
+        "boolean",
+        "the solver found no feasible point although the exact solver exhibits one (not infeasible)",
+    ),
 )
 # Fields added after the first logs were written, with the value a log without them means.
 _ADDED_FIELDS: dict[str, Any] = {"solver_failure": False}
@@ -184,7 +206,7 @@ _CUSTOM: dict[str, tuple[str, str, _FieldTable]] = {
 }
 # The topics read_trace rebuilds the Trace from, and which arrays they carry.
 _READ_BACK = {ROBOT_STATE: ROBOT_STATE_FIELDS, REFERENCE_STATE: REFERENCE_STATE_FIELDS, CONTROL: CONTROL_FIELDS}
-_NOT_LOGGED = ("solve_time",)  # wall-clock: never in the log (DESIGN §6)
+_NOT_LOGGED = ("solve_time",)  # wall-clock: never in the log (docs/architecture.md#mcap-log)
 
 _TIME_SCHEMA: dict[str, Any] = {
     "type": "object",
@@ -240,9 +262,7 @@ def ns_of(sample_time: float) -> int:
 
 def _check_prefix(prefix: str) -> str:
     if not _PREFIX_RE.match(prefix):
-        raise SpecError(
-            f"topic prefix {prefix!r}: expected '' or '/name' (letters, digits, '.', '_', '-')"
-        )
+        raise SpecError(f"topic prefix {prefix!r}: expected '' or '/name' (letters, digits, '.', '_', '-')")
     return prefix
 
 
@@ -462,8 +482,9 @@ class _Sink:
     The SDK turns anything its Python stream raises into one generic error, so we keep the
     first OSError (to report the OS's words, e.g. ``No space left on device``) and the first
     interrupt a stream of the caller's raised (it must stay an interrupt, not become a write
-    error; Ctrl-C and SIGTERM themselves are held by :class:`_HeldSignals` while the SDK
-    runs, since a signal handler can raise at the entry of a callback, before any ``try``).
+    error; Ctrl-C and SIGTERM themselves are held by :class:`~trapctl.signals.HeldSignals`
+    while the SDK runs, since a signal handler can raise at the entry of a callback, before any
+    ``try``).
     A buffered file writes its buffer out on ``seek`` too, so that is watched as well;
     ``tell`` is the stream's own."""
 
@@ -503,59 +524,6 @@ class _Sink:
         except BaseException as exc:
             self._keep(exc)
             raise
-
-
-class _HeldSignals:
-    """SIGINT and SIGTERM held while the SDK's writer may call back into Python, then acted on.
-
-    A Python signal handler runs at the next bytecode, which can be the first one of a stream
-    callback the SDK's Rust writer is calling: the KeyboardInterrupt then goes into Rust and
-    comes back as a generic write error (a Ctrl-C reported as "cannot write the log"). So
-    inside the block the two signals only set a flag; :meth:`deliver` (called where it is safe:
-    between chunks, and on leaving) runs the handlers that were in place. Outside the main
-    thread, or for a signal without a Python handler, nothing changes (Python runs signal
-    handlers in the main thread only)."""
-
-    _SIGNALS = ("SIGINT", "SIGTERM")
-
-    def __init__(self) -> None:
-        self.pending: list[int] = []
-        self.saved: dict[int, Any] = {}
-
-    def __enter__(self) -> _HeldSignals:
-        import signal
-        import threading
-
-        if threading.current_thread() is not threading.main_thread():
-            return self
-        for name in self._SIGNALS:
-            sig = getattr(signal, name, None)
-            if sig is None:
-                continue
-            handler = signal.getsignal(sig)
-            if callable(handler):
-                self.saved[sig] = handler
-                signal.signal(sig, self._hold)
-        return self
-
-    def _hold(self, signum: int, frame: Any) -> None:
-        self.pending.append(signum)
-
-    def deliver(self) -> None:
-        """Run the held signals' own handlers now (they raise, e.g. KeyboardInterrupt)."""
-        while self.pending:
-            signum = self.pending.pop(0)
-            self.saved[signum](signum, None)
-
-    def __exit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
-    ) -> None:
-        import signal
-
-        for sig, handler in self.saved.items():
-            signal.signal(sig, handler)
-        if exc_type is None or not issubclass(exc_type, (KeyboardInterrupt, SystemExit)):
-            self.deliver()  # an interrupt outranks the error on its way out
 
 
 class TraceLogWriter:
@@ -629,7 +597,7 @@ class TraceLogWriter:
 
     def _guard(self, fn: Any, *args: Any, **kwargs: Any) -> Any:
         try:
-            with _HeldSignals():
+            with HeldSignals():
                 return fn(*args, **kwargs)
         except TrapctlError:
             raise
@@ -755,7 +723,7 @@ class TraceLogWriter:
         # The per-message loop is the hot path: one try around it rather than _guard per call,
         # and the signals held for all of it, acted on between chunks.
         try:
-            with _HeldSignals() as held:
+            with HeldSignals() as held:
                 for t_ns, _index, batch in merged:
                     if next_flush is None:
                         next_flush = (t_ns // chunk_ns + 1) * chunk_ns
@@ -775,16 +743,14 @@ class TraceLogWriter:
                 self.add_metadata(SUMMARY_METADATA, summary, prefix)
 
     def _write_spec(self, trace: Trace, prefix: str) -> None:
-        from trapctl.runs import spec_yaml  # the same text as the run folder's spec.yaml
+        from trapctl.spec import spec_yaml  # the same text as the run folder's spec.yaml
 
         spec = trace.experiment.model_dump(mode="json")
         self.add_metadata(SPEC_METADATA, spec, prefix)
         name = f"{prefix.strip('/')}/spec.yaml" if prefix else "spec.yaml"
         self.add_attachment(name, "application/yaml", spec_yaml(trace.experiment).encode("utf-8"))
 
-    def _trace_messages(
-        self, index: int, trace: Trace, ch: _Channels
-    ) -> Iterator[tuple[int, int, list[_Message]]]:
+    def _trace_messages(self, index: int, trace: Trace, ch: _Channels) -> Iterator[tuple[int, int, list[_Message]]]:
         from foxglove.messages import (
             FrameTransform,
             FrameTransforms,
@@ -835,14 +801,29 @@ class TraceLogWriter:
                 pose = Pose(position=position, orientation=rotation)
                 ref = Pose(position=ref_position, orientation=ref_rotation)
                 batch: list[_Message] = [] if n else self._first_messages(trace, ch, stamp, logs)
-                # One FrameTransforms carries both frames (issue 13: one message, not two).
+                # One FrameTransforms carries both frames (one message, not two).
                 batch += (
-                    (tf, FrameTransforms(transforms=[
-                        FrameTransform(timestamp=stamp, parent_frame_id=world, child_frame_id=robot_frame,
-                                       translation=position, rotation=rotation),
-                        FrameTransform(timestamp=stamp, parent_frame_id=world, child_frame_id=reference_frame,
-                                       translation=ref_position, rotation=ref_rotation),
-                    ])),
+                    (
+                        tf,
+                        FrameTransforms(
+                            transforms=[
+                                FrameTransform(
+                                    timestamp=stamp,
+                                    parent_frame_id=world,
+                                    child_frame_id=robot_frame,
+                                    translation=position,
+                                    rotation=rotation,
+                                ),
+                                FrameTransform(
+                                    timestamp=stamp,
+                                    parent_frame_id=world,
+                                    child_frame_id=reference_frame,
+                                    translation=ref_position,
+                                    rotation=ref_rotation,
+                                ),
+                            ]
+                        ),
+                    ),
                     (robot_pose, PoseInFrame(timestamp=stamp, frame_id=world, pose=pose)),
                     (reference_pose, PoseInFrame(timestamp=stamp, frame_id=world, pose=ref)),
                 )
@@ -860,33 +841,73 @@ class TraceLogWriter:
                 feasible, clipped = values["feasible"][i], values["clipped"][i]
                 if values["solver_failure"][i]:
                     counts["solver_failures"] += 1
-                    batch.append((log, _log(stamp, 3, ch.prefix, (
-                        f"solver failure at t = {values['t'][i]:.6g} s: {exp.controller.variant} found no "
-                        f"feasible (k_v, k_w) although the exact solver exhibits one; fallback gains used, "
-                        f"k_v = {values['k_v'][i]:.6g}, k_w = {values['k_w'][i]:.6g}"
-                    ))))
+                    batch.append(
+                        (
+                            log,
+                            _log(
+                                stamp,
+                                3,
+                                ch.prefix,
+                                (
+                                    f"solver failure at t = {values['t'][i]:.6g} s: {exp.controller.variant} found no "
+                                    f"feasible (k_v, k_w) although the exact solver exhibits one; fallback gains used, "
+                                    f"k_v = {values['k_v'][i]:.6g}, k_w = {values['k_w'][i]:.6g}"
+                                ),
+                            ),
+                        )
+                    )
                 if not feasible or clipped:
                     t, v_cmd, w_cmd = values["t"][i], values["v_cmd"][i], values["w_cmd"][i]
                     if not feasible:
                         counts["infeasible"] += 1
-                        batch.append((log, _log(stamp, 3, ch.prefix, (
-                            f"infeasible at t = {t:.6g} s: no (k_v, k_w) in the box meets the limits; "
-                            f"V_cmd = {v_cmd:.6g} m/s, W_cmd = {w_cmd:.6g} rad/s, "
-                            f"applied V = {values['v'][i]:.6g}, W = {values['w'][i]:.6g}"
-                        ))))
+                        batch.append(
+                            (
+                                log,
+                                _log(
+                                    stamp,
+                                    3,
+                                    ch.prefix,
+                                    (
+                                        f"infeasible at t = {t:.6g} s: no (k_v, k_w) in the box meets the limits; "
+                                        f"V_cmd = {v_cmd:.6g} m/s, W_cmd = {w_cmd:.6g} rad/s, "
+                                        f"applied V = {values['v'][i]:.6g}, W = {values['w'][i]:.6g}"
+                                    ),
+                                ),
+                            )
+                        )
                     elif not was_clipped:
                         # One warning where a run of clipped samples starts, not one per sample.
-                        batch.append((log, _log(stamp, 3, ch.prefix, (
-                            f"command clipped to the limits from t = {t:.6g} s: "
-                            f"V_cmd = {v_cmd:.6g} m/s, W_cmd = {w_cmd:.6g} rad/s"
-                        ))))
+                        batch.append(
+                            (
+                                log,
+                                _log(
+                                    stamp,
+                                    3,
+                                    ch.prefix,
+                                    (
+                                        f"command clipped to the limits from t = {t:.6g} s: "
+                                        f"V_cmd = {v_cmd:.6g} m/s, W_cmd = {w_cmd:.6g} rad/s"
+                                    ),
+                                ),
+                            )
+                        )
                 counts["clipped"] += bool(clipped)
                 was_clipped = bool(clipped)
                 if n == last:
-                    batch.append((log, _log(stamp, 2, ch.prefix, (
-                        f"end: {n_total} samples, {counts['infeasible']} infeasible, "
-                        f"{counts['clipped']} clipped, {counts['solver_failures']} solver failures"
-                    ))))
+                    batch.append(
+                        (
+                            log,
+                            _log(
+                                stamp,
+                                2,
+                                ch.prefix,
+                                (
+                                    f"end: {n_total} samples, {counts['infeasible']} infeasible, "
+                                    f"{counts['clipped']} clipped, {counts['solver_failures']} solver failures"
+                                ),
+                            ),
+                        )
+                    )
                 yield t_ns, index, batch
 
     def _first_messages(self, trace: Trace, ch: _Channels, stamp: Any, logs: dict[str, Any]) -> list[_Message]:
@@ -896,12 +917,20 @@ class TraceLogWriter:
         return [
             (logs[REFERENCE_PATH], self._reference_path(trace, stamp, ch.prefix)),
             (logs[ROBOT_BODY], self._robot_body(ch, stamp)),
-            (logs[LOG], _log(stamp, 2, ch.prefix, (
-                f"start: {exp.name}, controller {exp.controller.variant}, "
-                f"{exp.trajectory.type} trajectory, T0 = {exp.sample_time} s, "
-                f"{len(trace)} samples, v_max = {exp.limits.v_max} m/s, "
-                f"w_max = {exp.limits.w_max} rad/s"
-            ))),
+            (
+                logs[LOG],
+                _log(
+                    stamp,
+                    2,
+                    ch.prefix,
+                    (
+                        f"start: {exp.name}, controller {exp.controller.variant}, "
+                        f"{exp.trajectory.type} trajectory, T0 = {exp.sample_time} s, "
+                        f"{len(trace)} samples, v_max = {exp.limits.v_max} m/s, "
+                        f"w_max = {exp.limits.w_max} rad/s"
+                    ),
+                ),
+            ),
         ]
 
     @staticmethod
@@ -950,8 +979,13 @@ def _identity_pose() -> Any:
 
 
 def _scene_update(
-    stamp: Any, frame_id: str, entity_id: str, *, frame_locked: bool,
-    lines: list[Any] | None = None, cubes: list[Any] | None = None,
+    stamp: Any,
+    frame_id: str,
+    entity_id: str,
+    *,
+    frame_locked: bool,
+    lines: list[Any] | None = None,
+    cubes: list[Any] | None = None,
 ) -> Any:
     from foxglove.messages import Duration, SceneEntity, SceneUpdate
 
@@ -975,10 +1009,8 @@ def _log(stamp: Any, level: int, prefix: str, message: str) -> Any:
     return Log(timestamp=stamp, level=levels[level], message=message, name="trapctl" + prefix, file="", line=0)
 
 
-def write_trace(
-    trace: Trace, path: str | Path, *, summary: dict[str, Any] | None = None, prefix: str = ""
-) -> Path:
-    """Write one Trace to an MCAP file (DESIGN §6) and return its path.
+def write_trace(trace: Trace, path: str | Path, *, summary: dict[str, Any] | None = None, prefix: str = "") -> Path:
+    """Write one Trace to an MCAP file (docs/architecture.md#mcap-log) and return its path.
 
     Parameters
     ----------
@@ -996,10 +1028,13 @@ def write_trace(
 # --- reading ----------------------------------------------------------------------------
 
 
-def _open_reader(stream: IO[bytes]) -> Any:
+def log_reader(stream: IO[bytes]) -> Any:
+    """The mcap library's reader of a log opened by :func:`open_log`, checking the CRC of every
+    chunk it decompresses (``validate_crcs``; the library never checks the summary CRC, and
+    the data section CRC only in a full linear pass: :func:`open_log` checks both)."""
     from mcap.reader import make_reader
 
-    return make_reader(stream)
+    return make_reader(stream, validate_crcs=True)
 
 
 def _mcap_errors() -> tuple[type[BaseException], ...]:
@@ -1009,8 +1044,16 @@ def _mcap_errors() -> tuple[type[BaseException], ...]:
     from mcap.exceptions import McapError
 
     errors: tuple[type[BaseException], ...] = (
-        McapError, struct.error, EOFError, OSError, ValueError, KeyError, TypeError, IndexError,
-        RecursionError, OverflowError,
+        McapError,
+        struct.error,
+        EOFError,
+        OSError,
+        ValueError,
+        KeyError,
+        TypeError,
+        IndexError,
+        RecursionError,
+        OverflowError,
     )
     try:
         import zstandard
@@ -1022,39 +1065,42 @@ def _mcap_errors() -> tuple[type[BaseException], ...]:
 
 
 _MAGIC = b"\x89MCAP0\r\n"
+_FOOTER = struct.Struct("<BQQQI")  # opcode, length 20, summary_start, summary_offset_start, summary_crc
+_DATA_END = struct.Struct("<BQI")  # opcode, length 4, data_section_crc
+_OP_FOOTER, _OP_MESSAGE, _OP_CHUNK, _OP_MESSAGE_INDEX, _OP_DATA_END = 0x02, 0x05, 0x06, 0x07, 0x0F  # MCAP opcodes
+_CRC_BLOCK = 1 << 20  # bytes read at a time while checking a CRC
+_CANNOT = "the run cannot be read back from it"
 
 
-def _damage(path: Path, exc: BaseException) -> LogError:
+def _damage(path: Path, exc: BaseException, stream: IO[bytes] | None = None) -> LogError:
     """One line saying, in the user's terms, why ``path`` cannot be read as a log."""
-    import struct
-
-    from mcap.exceptions import InvalidMagic, McapError
+    from mcap.exceptions import EndOfFile, InvalidMagic, McapError
 
     text = " ".join(str(exc).split())
     text = text if len(text) <= 200 else text[:200] + " …"
     low = text.lower()
     if isinstance(exc, InvalidMagic):
         return LogError(f"{path}: not an MCAP file; give a run folder or a run.mcap log")
-    if type(exc).__name__ == "ZstdError" or "zstd" in low or "crc" in low or "decompress" in low:
-        return LogError(f"{path}: the MCAP log is damaged (a compressed chunk does not decode or fails "
-                        f"its checksum: {text}); the run cannot be read back from it")
-    if isinstance(exc, (EOFError, struct.error)) or "end of file" in low:
-        return LogError(f"{path}: the MCAP log is truncated or damaged ({text or type(exc).__name__}); "
-                        f"the run cannot be read back from it")
+    if type(exc).__name__ in ("ZstdError", "CRCValidationError") or "zstd" in low or "decompress" in low:
+        where = (_damaged_chunk(stream) if stream is not None else None) or "a compressed chunk"
+        return LogError(f"{path}: the MCAP log is damaged: {where} does not decode or fails its checksum; {_CANNOT}")
+    if isinstance(exc, (EOFError, EndOfFile, struct.error)):
+        return LogError(f"{path}: the MCAP log is truncated or damaged (a record ends past its end); {_CANNOT}")
     if isinstance(exc, OSError):
         return LogError(f"{path}: cannot read ({exc.strerror or exc})")
     if isinstance(exc, McapError):
-        return LogError(f"{path}: the MCAP log is damaged ({text or type(exc).__name__})")
-    return LogError(f"{path}: the MCAP log holds records trapctl cannot read "
-                    f"({type(exc).__name__}: {text}); it is damaged or was not written by trapctl")
+        return LogError(f"{path}: the MCAP log is damaged ({text or type(exc).__name__}); {_CANNOT}")
+    return LogError(
+        f"{path}: the MCAP log holds records trapctl cannot read "
+        f"({type(exc).__name__}: {text}); it is damaged or was not written by trapctl"
+    )
 
 
-def _open(path: str | Path) -> IO[bytes]:
-    """Open a log for reading: a regular file only (a FIFO would block forever) that starts
+def _open(path: Path) -> IO[bytes]:
+    """A log file for reading: a regular file only (a FIFO would block forever) that starts
     like an MCAP file."""
     from trapctl.folders import SpecialFileError, open_regular
 
-    path = Path(path)
     try:
         f = open_regular(path)
     except FileNotFoundError:
@@ -1078,20 +1124,197 @@ def _open(path: str | Path) -> IO[bytes]:
     return f
 
 
-def read_metadata(path: str | Path, name: str, prefix: str = "") -> dict[str, Any] | None:
-    """The metadata record ``name`` written for ``prefix``, unflattened; None if absent."""
+@contextmanager
+def open_log(path: str | Path) -> Iterator[IO[bytes]]:
+    """The one way to open an MCAP log for reading (run.mcap, compare.mcap): every reader of a
+    log goes through it, and reads it with :func:`log_reader`.
+
+    The file must be a regular file (a FIFO would block forever), start and end like an MCAP
+    file, and its summary section and data section must match their CRCs (the footer's
+    ``summary_crc``, the data end record's ``data_section_crc``), so that a flipped byte is
+    refused rather than read as a slightly different run. Inside the ``with`` block, what a
+    damaged or foreign log raises (the mcap library, zstd, decoding) becomes a LogError too.
+
+    Raises
+    ------
+    LogError
+        One line naming the file and what is wrong: not found, not a regular file, not an
+        MCAP file, truncated, or damaged (naming the chunk, by number and byte offset, where
+        it can).
+    """
     path = Path(path)
     with _open(path) as f:
         try:
-            reader = _open_reader(f)
-            for record in reader.iter_metadata():
-                data = dict(record.metadata)
-                if record.name == name and data.pop(PREFIX_KEY, "") == prefix:
-                    return _unflatten(data)
+            _check_crcs(f, path)
+            f.seek(0)
+            yield f
         except TrapctlError:
             raise
         except _mcap_errors() as exc:
-            raise _damage(path, exc) from None
+            raise _damage(path, exc, f) from None
+
+
+def _crc(stream: IO[bytes], start: int, end: int) -> int:
+    """The CRC32 of the bytes ``start``..``end`` (end excluded) of ``stream``."""
+    stream.seek(start)
+    crc, left = 0, end - start
+    while left > 0:
+        block = stream.read(min(left, _CRC_BLOCK))
+        if not block:
+            break  # shorter than it was a moment ago: the CRC cannot match
+        crc, left = zlib.crc32(block, crc), left - len(block)
+    return crc
+
+
+def _check_crcs(stream: IO[bytes], path: Path) -> None:
+    """Refuse a log whose footer is missing or whose summary or data section fails its CRC
+    (MCAP spec: the summary CRC covers the summary section and the footer up to the CRC; the
+    data section CRC every byte from the start of the file to the data end record)."""
+    size = os.fstat(stream.fileno()).st_size
+    footer_at = size - _FOOTER.size - len(_MAGIC)
+    stream.seek(max(footer_at, 0))
+    tail = stream.read(_FOOTER.size + len(_MAGIC))
+    if footer_at < len(_MAGIC) or tail[_FOOTER.size :] != _MAGIC or tail[0] != _OP_FOOTER:
+        raise LogError(
+            f"{path}: the MCAP log is truncated or damaged: it does not end with an MCAP footer "
+            f"(cut short, or its writer was stopped before it finished); {_CANNOT}"
+        )
+    _op, length, summary_start, _offsets, summary_crc = _FOOTER.unpack_from(tail)
+    summary_at = summary_start or footer_at  # no summary section: the CRC covers the footer alone
+    if length != _FOOTER.size - 9 or not len(_MAGIC) < summary_at <= footer_at:
+        raise LogError(f"{path}: the MCAP log is damaged: its footer does not point into the file; {_CANNOT}")
+    if summary_crc and _crc(stream, summary_at, footer_at + _FOOTER.size - 4) != summary_crc:
+        raise LogError(
+            f"{path}: the MCAP log is damaged: its summary section (bytes {summary_at}.."
+            f"{size}) fails its checksum; {_CANNOT}"
+        )
+    data_end = _data_end(stream, summary_at)
+    if data_end is not None:
+        at, data_crc = data_end
+        if data_crc == 0 or _crc(stream, 0, at) == data_crc:
+            return  # intact (or written without a CRC: then log_reader checks each chunk it reads)
+    chunk = _damaged_chunk(stream)
+    if chunk is not None:
+        where = f"in {chunk}"
+    elif data_end is None:
+        where = "at its end (no data end record before the summary section)"
+    else:
+        where = "outside its chunks (in its header, metadata or attachments)"
+    raise LogError(f"{path}: the MCAP log is damaged: its data section fails its checksum {where}; {_CANNOT}")
+
+
+def _data_end(stream: IO[bytes], end: int) -> tuple[int, int] | None:
+    """(offset, data section CRC) of the data end record that ends at ``end``, where the
+    summary section starts (or the footer, without one); None if there is none. Its bytes are
+    covered by neither CRC, so it must be exactly where the records lead."""
+    if end >= len(_MAGIC) + _DATA_END.size:
+        stream.seek(end - _DATA_END.size)
+        opcode, length, crc = _DATA_END.unpack(stream.read(_DATA_END.size))
+        if opcode == _OP_DATA_END and length == _DATA_END.size - 9:
+            return end - _DATA_END.size, crc
+    # Not the plain 13-byte record there (a longer one from a newer writer, or damage): walk the
+    # records from the start, by their lengths.
+    at, head = len(_MAGIC), struct.Struct("<BQ")
+    while at + head.size <= end:
+        stream.seek(at)
+        opcode, length = head.unpack(stream.read(head.size))
+        if opcode == _OP_DATA_END:
+            if at + head.size + length != end or length < 4:
+                return None
+            (crc,) = struct.unpack("<I", stream.read(4))
+            return at, crc
+        at += head.size + length
+    return None
+
+
+def _damaged_chunk(stream: IO[bytes]) -> str | None:
+    """ "chunk K of N (at byte B)" for the first chunk of the summary's chunk indexes that fails
+    its CRC, does not decode, differs from its index, or whose message index does not match
+    its messages; None if every chunk holds (or there is no readable summary)."""
+    from mcap.reader import make_reader
+
+    try:
+        stream.seek(0)
+        summary = make_reader(stream).get_summary()
+    except Exception:  # noqa: BLE001 - no summary to locate anything with
+        return None
+    if summary is None:
+        return None
+    indexes = sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
+    for k, index in enumerate(indexes, 1):
+        try:
+            intact = _chunk_intact(stream, index)
+        except Exception:  # noqa: BLE001 - whatever a damaged chunk raises
+            intact = False
+        if not intact:
+            return f"chunk {k} of {len(indexes)} (at byte {index.chunk_start_offset})"
+    return None
+
+
+def _chunk_intact(stream: IO[bytes], index: Any) -> bool:
+    """The chunk at ``index`` is what its chunk index says, decodes, matches its CRC, and each
+    message index entry after it points at a message of its channel at its log time."""
+    from mcap.data_stream import ReadDataStream
+    from mcap.records import Chunk, MessageIndex
+    from mcap.stream_reader import get_chunk_data_stream
+
+    stream.seek(index.chunk_start_offset)
+    records = ReadDataStream(stream)
+    if records.read1() != _OP_CHUNK or records.read8() != index.chunk_length - 9:
+        return False
+    chunk = Chunk.read(records)
+    if (
+        chunk.compression,
+        len(chunk.data),
+        chunk.uncompressed_size,
+        chunk.message_start_time,
+        chunk.message_end_time,
+    ) != (
+        index.compression,
+        index.compressed_size,
+        index.uncompressed_size,
+        index.message_start_time,
+        index.message_end_time,
+    ):
+        return False
+    data, size = get_chunk_data_stream(chunk, validate_crc=True)
+    body = data.read(size)
+    messages: dict[int, tuple[int, int]] = {}  # offset in the chunk -> (channel, log time)
+    at = 0
+    while at < size:
+        opcode, length = struct.unpack_from("<BQ", body, at)
+        if opcode == _OP_MESSAGE:
+            channel, _sequence, log_time = struct.unpack_from("<HIQ", body, at + 9)
+            messages[at] = (channel, log_time)
+        at += 9 + length
+    if at != size:
+        return False
+    start = index.chunk_start_offset + index.chunk_length
+    for channel, offset in index.message_index_offsets.items():
+        if not start <= offset < start + index.message_index_length:
+            return False
+        stream.seek(offset)
+        records = ReadDataStream(stream)
+        if records.read1() != _OP_MESSAGE_INDEX:
+            return False
+        records.read8()
+        entry = MessageIndex.read(records)
+        if entry.channel_id != channel or any(messages.get(o) != (channel, t) for t, o in entry.records):
+            return False
+    return True
+
+
+def read_metadata(path: str | Path, name: str, prefix: str = "") -> dict[str, Any] | None:
+    """The metadata record ``name`` written for ``prefix``, unflattened; None if absent."""
+    with open_log(path) as f:
+        return _metadata(log_reader(f), name, prefix)
+
+
+def _metadata(reader: Any, name: str, prefix: str) -> dict[str, Any] | None:
+    for record in reader.iter_metadata():
+        data = dict(record.metadata)
+        if record.name == name and data.pop(PREFIX_KEY, "") == prefix:
+            return _unflatten(data)
     return None
 
 
@@ -1105,7 +1328,13 @@ def log_format(path: str | Path) -> int:
         The file is unreadable, or was written by a newer trapctl (a version this one does
         not know).
     """
-    record = read_metadata(path, LOG_FORMAT_METADATA)
+    with open_log(path) as f:
+        return _log_format(log_reader(f), Path(path))
+
+
+def _log_format(reader: Any, path: Path) -> int:
+    # One open log serves every query of a reader (each open checks the CRCs of the whole file).
+    record = _metadata(reader, LOG_FORMAT_METADATA, "")
     if record is None:
         return 1
     version = record.get("version")
@@ -1122,18 +1351,12 @@ def log_format(path: str | Path) -> int:
 def log_prefixes(path: str | Path) -> list[str]:
     """The topic prefixes of the traces a log holds (``[""]`` for a run's ``run.mcap``,
     ``["/c1", "/c2", …]`` for a ``compare.mcap``), in the order they were written."""
-    path = Path(path)
     found: list[str] = []
-    with _open(path) as f:
-        try:
-            for record in _open_reader(f).iter_metadata():
-                prefix = record.metadata.get(PREFIX_KEY, "")
-                if record.name == SPEC_METADATA and prefix not in found:
-                    found.append(prefix)
-        except TrapctlError:
-            raise
-        except _mcap_errors() as exc:
-            raise LogError(f"{path}: not a readable MCAP log ({type(exc).__name__}: {exc})") from None
+    with open_log(path) as f:
+        for record in log_reader(f).iter_metadata():
+            prefix = record.metadata.get(PREFIX_KEY, "")
+            if record.name == SPEC_METADATA and prefix not in found:
+                found.append(prefix)
     return found
 
 
@@ -1154,45 +1377,40 @@ def read_trace(path: str | Path, prefix: str = "") -> Trace:
     from trapctl.spec import parse_spec
 
     path = Path(path)
-    version = log_format(path)
-    spec = read_metadata(path, SPEC_METADATA, prefix)
-    if spec is None:
-        where = f" for topic prefix {prefix!r}" if prefix else ""
-        raise LogError(f"{path}: no {SPEC_METADATA} metadata{where}; not a trapctl log")
-    try:
-        experiment = parse_spec(spec, f"{path} ({SPEC_METADATA})")
-    except SpecError as exc:
-        raise LogError(f"{path}: the logged spec does not validate: {exc}") from None
-    n_total = experiment.n_samples + 1
-    t0_ns = ns_of(experiment.sample_time)
-    arrays: dict[str, np.ndarray] = {}
-    dtypes = {"boolean": np.bool_, "integer": np.int64, "number": np.float64}
-    for table in _READ_BACK.values():
-        for _f, attr, jtype, _d in table:
-            arrays[attr] = np.zeros(n_total, dtype=dtypes[jtype])
-    seen = {topic: np.zeros(n_total, dtype=bool) for topic in _READ_BACK}
-    topics = {prefix + topic: topic for topic in _READ_BACK}
-    with _open(path) as f:
+    with open_log(path) as f:
+        reader = log_reader(f)
+        version = _log_format(reader, path)
+        spec = _metadata(reader, SPEC_METADATA, prefix)
+        if spec is None:
+            where = f" for topic prefix {prefix!r}" if prefix else ""
+            raise LogError(f"{path}: no {SPEC_METADATA} metadata{where}; not a trapctl log")
         try:
-            reader = _open_reader(f)
-            for _schema, channel, message in reader.iter_messages(topics=list(topics)):
-                topic = topics[channel.topic]
-                n, off = divmod(message.log_time, t0_ns)
-                if version == 1:  # format 1 numbered the messages by sample
-                    n, off = message.sequence, message.log_time - message.sequence * t0_ns
-                if off or not 0 <= n < n_total:
-                    raise LogError(
-                        f"{path}: {channel.topic} has a message at {message.log_time} ns, not a sample "
-                        f"time n * {t0_ns} ns with n in 0..{n_total - 1}"
-                    )
-                body = json.loads(message.data)
-                for fname, attr, _t, _d in _READ_BACK[topic]:
-                    arrays[attr][n] = body[fname] if fname in body else _ADDED_FIELDS[fname]
-                seen[topic][n] = True
-        except TrapctlError:
-            raise
-        except _mcap_errors() as exc:
-            raise _damage(path, exc) from None
+            experiment = parse_spec(spec, f"{path} ({SPEC_METADATA})")
+        except SpecError as exc:
+            raise LogError(f"{path}: the logged spec does not validate: {exc}") from None
+        n_total = experiment.n_samples + 1
+        t0_ns = ns_of(experiment.sample_time)
+        arrays: dict[str, np.ndarray] = {}
+        dtypes = {"boolean": np.bool_, "integer": np.int64, "number": np.float64}
+        for table in _READ_BACK.values():
+            for _f, attr, jtype, _d in table:
+                arrays[attr] = np.zeros(n_total, dtype=dtypes[jtype])
+        seen = {topic: np.zeros(n_total, dtype=bool) for topic in _READ_BACK}
+        topics = {prefix + topic: topic for topic in _READ_BACK}
+        for _schema, channel, message in reader.iter_messages(topics=list(topics)):
+            topic = topics[channel.topic]
+            n, off = divmod(message.log_time, t0_ns)
+            if version == 1:  # format 1 numbered the messages by sample
+                n, off = message.sequence, message.log_time - message.sequence * t0_ns
+            if off or not 0 <= n < n_total:
+                raise LogError(
+                    f"{path}: {channel.topic} has a message at {message.log_time} ns, not a sample "
+                    f"time n * {t0_ns} ns with n in 0..{n_total - 1}"
+                )
+            body = json.loads(message.data)
+            for fname, attr, _t, _d in _READ_BACK[topic]:
+                arrays[attr][n] = body[fname] if fname in body else _ADDED_FIELDS[fname]
+            seen[topic][n] = True
     for topic, mask in seen.items():
         if not mask.all():
             missing = int(np.count_nonzero(~mask))
@@ -1216,27 +1434,22 @@ def read_messages(path: str | Path, topics: Sequence[str] | None = None) -> Iter
     """
     path = Path(path)
     decoders: dict[int, Any] = {}
-    with _open(path) as f:
-        try:
-            reader = _open_reader(f)
-            for schema, channel, message in reader.iter_messages(topics=list(topics) if topics is not None else None):
-                if channel.message_encoding == "json":
-                    yield channel.topic, message.log_time, json.loads(message.data)
-                    continue
-                if channel.message_encoding != "protobuf" or schema is None or schema.encoding != "protobuf":
-                    raise LogError(
-                        f"{path}: {channel.topic} is {channel.message_encoding!r} with schema encoding "
-                        f"{schema.encoding if schema else None!r}; trapctl reads json and protobuf"
-                    )
-                if schema.id not in decoders:
-                    decoders[schema.id] = _protobuf_class(schema.name, bytes(schema.data))
-                msg = decoders[schema.id]()
-                msg.ParseFromString(message.data)
-                yield channel.topic, message.log_time, _proto_dict(msg)
-        except TrapctlError:
-            raise
-        except _mcap_errors() as exc:
-            raise LogError(f"{path}: not a readable MCAP log ({type(exc).__name__}: {exc})") from None
+    with open_log(path) as f:
+        reader = log_reader(f)
+        for schema, channel, message in reader.iter_messages(topics=list(topics) if topics is not None else None):
+            if channel.message_encoding == "json":
+                yield channel.topic, message.log_time, json.loads(message.data)
+                continue
+            if channel.message_encoding != "protobuf" or schema is None or schema.encoding != "protobuf":
+                raise LogError(
+                    f"{path}: {channel.topic} is {channel.message_encoding!r} with schema encoding "
+                    f"{schema.encoding if schema else None!r}; trapctl reads json and protobuf"
+                )
+            if schema.id not in decoders:
+                decoders[schema.id] = _protobuf_class(schema.name, bytes(schema.data))
+            msg = decoders[schema.id]()
+            msg.ParseFromString(message.data)
+            yield channel.topic, message.log_time, _proto_dict(msg)
 
 
 def _protobuf_class(name: str, file_descriptor_set: bytes) -> Any:
@@ -1289,41 +1502,37 @@ def log_info(path: str | Path) -> dict[str, Any]:
         :func:`log_format`).
     """
     path = Path(path)
-    with _open(path) as f:
-        try:
-            reader = _open_reader(f)
-            header = reader.get_header()
-            summary = reader.get_summary()
-            topics: dict[str, dict[str, Any]] = {}
-            if summary is not None and summary.statistics is not None:
-                stats = summary.statistics
-                for cid, channel in sorted(summary.channels.items()):
-                    schema = summary.schemas.get(channel.schema_id)
-                    topics[channel.topic] = {
-                        "schema": schema.name if schema else "",
-                        "messages": int(stats.channel_message_counts.get(cid, 0)),
-                    }
-                total, start, end = stats.message_count, stats.message_start_time, stats.message_end_time
-                metadata = [m.name for m in summary.metadata_indexes]
-                attachments = [a.name for a in summary.attachment_indexes]
-            else:  # no summary section (truncated file): count by scanning
-                total, start, end = 0, None, None
-                for schema, channel, message in reader.iter_messages(log_time_order=False):
-                    entry = topics.setdefault(channel.topic, {"schema": schema.name if schema else "", "messages": 0})
-                    entry["messages"] += 1
-                    total += 1
-                    start = message.log_time if start is None else min(start, message.log_time)
-                    end = message.log_time if end is None else max(end, message.log_time)
-                metadata = [m.name for m in reader.iter_metadata()]
-                attachments = [a.name for a in reader.iter_attachments()]
-                start, end = start or 0, end or 0
-        except TrapctlError:
-            raise
-        except _mcap_errors() as exc:
-            raise _damage(path, exc) from None
+    with open_log(path) as f:
+        reader = log_reader(f)
+        header = reader.get_header()
+        summary = reader.get_summary()
+        topics: dict[str, dict[str, Any]] = {}
+        if summary is not None and summary.statistics is not None:
+            stats = summary.statistics
+            for cid, channel in sorted(summary.channels.items()):
+                schema = summary.schemas.get(channel.schema_id)
+                topics[channel.topic] = {
+                    "schema": schema.name if schema else "",
+                    "messages": int(stats.channel_message_counts.get(cid, 0)),
+                }
+            total, start, end = stats.message_count, stats.message_start_time, stats.message_end_time
+            metadata = [m.name for m in summary.metadata_indexes]
+            attachments = [a.name for a in summary.attachment_indexes]
+        else:  # no summary section (truncated file): count by scanning
+            total, start, end = 0, None, None
+            for schema, channel, message in reader.iter_messages(log_time_order=False):
+                entry = topics.setdefault(channel.topic, {"schema": schema.name if schema else "", "messages": 0})
+                entry["messages"] += 1
+                total += 1
+                start = message.log_time if start is None else min(start, message.log_time)
+                end = message.log_time if end is None else max(end, message.log_time)
+            metadata = [m.name for m in reader.iter_metadata()]
+            attachments = [a.name for a in reader.iter_attachments()]
+            start, end = start or 0, end or 0
+        version = _log_format(reader, path)
     return {
         "path": str(path),
-        "log_format": log_format(path),
+        "log_format": version,
         "library": header.library,
         "topics": dict(sorted(topics.items())),
         "messages": int(total),
@@ -1333,3 +1542,13 @@ def log_info(path: str | Path) -> dict[str, Any]:
         "metadata": metadata,
         "attachments": attachments,
     }
+
+
+def is_trapctl_log(path: Path) -> bool:
+    """A log trapctl wrote: an intact MCAP file (:func:`open_log`) holding trapctl's spec
+    metadata. The run and compare folder rules ask it before a folder may be replaced."""
+    try:
+        with open_log(path) as f:
+            return any(m.name == SPEC_METADATA for m in log_reader(f).iter_metadata())
+    except Exception:  # noqa: BLE001 - any damage means: not provably ours
+        return False

@@ -1,4 +1,4 @@
-"""Figures of merit of a run: pure functions of a Trace (DESIGN §7).
+"""Figures of merit of a run: pure functions of a Trace (docs/architecture.md#metrics).
 
 :func:`compute_metrics` gives the reproducible figures (summary.json); :func:`timing_metrics`
 the wall-clock ones, kept apart because they differ between two runs of the same spec.
@@ -122,7 +122,7 @@ def compute_metrics(trace: Trace) -> dict[str, Any]:
         out[f"settle_{_mm(band)}_s"] = None if stay is None else grid_time(stay, T0)
     m = steady_window_samples(n_last, T0)
     out["steady_window_s"] = grid_time(m, T0)  # the window is (duration_s − this, duration_s]
-    out["steady_state_max_error"] = float(np.max(e[n_last - m + 1:]))
+    out["steady_state_max_error"] = float(np.max(e[n_last - m + 1 :]))
     v_max, w_max = exp.limits.v_max, exp.limits.w_max
     out["max_abs_v"] = float(np.max(np.abs(trace.v)))
     out["max_abs_w"] = float(np.max(np.abs(trace.w)))
@@ -131,9 +131,7 @@ def compute_metrics(trace: Trace) -> dict[str, Any]:
     # What the robot achieved (its velocity loop may overshoot the applied command).
     out["max_abs_v_robot"] = float(np.max(np.abs(trace.v_robot)))
     out["max_abs_w_robot"] = float(np.max(np.abs(trace.w_robot)))
-    at_limit = (np.abs(trace.v) >= v_max * (1 - _AT_LIMIT_RTOL)) | (
-        np.abs(trace.w) >= w_max * (1 - _AT_LIMIT_RTOL)
-    )
+    at_limit = (np.abs(trace.v) >= v_max * (1 - _AT_LIMIT_RTOL)) | (np.abs(trace.w) >= w_max * (1 - _AT_LIMIT_RTOL))
     out["samples_at_limit"] = int(np.count_nonzero(at_limit))
     out["clipped_samples"] = int(np.count_nonzero(trace.clipped))
     out["infeasible_samples"] = int(np.count_nonzero(~trace.feasible))
@@ -150,8 +148,15 @@ def compute_metrics(trace: Trace) -> dict[str, Any]:
 def reference_admissibility(trace: Trace) -> Admissibility:
     """Admissibility of the trace's reference over the samples it covers (t_0 .. t_N)."""
     exp = trace.experiment
-    ref = ReferenceSamples(trace.t, trace.x_ref, trace.y_ref, trace.theta_ref, trace.v_ref,
-                           trace.w_ref, corner_count(exp.trajectory, float(trace.t[-1])))
+    ref = ReferenceSamples(
+        trace.t,
+        trace.x_ref,
+        trace.y_ref,
+        trace.theta_ref,
+        trace.v_ref,
+        trace.w_ref,
+        corner_count(exp.trajectory, float(trace.t[-1])),
+    )
     return admissibility(ref, exp.limits.v_max, exp.limits.w_max)
 
 

@@ -76,15 +76,20 @@ def figure_velocity_panels(runs: Mapping[str, Trace], quantity: str, title: str)
         peak = float(np.max(np.abs(cmd)))
         off = f" (peak {peak:.3g} {unit}, off scale)" if peak > hi else ""
         ax.plot(t, ref, color="black", lw=1.0, ls=":", label=f"{Q}_ref", gid=f"{q}_ref/{label}")
-        ax.plot(t, cmd, color="tab:orange", lw=0.9, alpha=0.85, label=f"{Q} commanded{off}",
-                gid=f"{q}_cmd/{label}")
+        ax.plot(t, cmd, color="tab:orange", lw=0.9, alpha=0.85, label=f"{Q} commanded{off}", gid=f"{q}_cmd/{label}")
         ax.plot(t, applied, color="tab:blue", lw=1.3, label=f"{Q} applied", gid=f"{q}/{label}")
-        ax.plot(t, robot, color="tab:green", lw=1.1, ls="-.", label=f"{Q} achieved by the robot",
-                gid=f"{q}_robot/{label}")
+        ax.plot(
+            t, robot, color="tab:green", lw=1.1, ls="-.", label=f"{Q} achieved by the robot", gid=f"{q}_robot/{label}"
+        )
         for sign in (1.0, -1.0):
-            ax.axhline(sign * lim, color="red", ls="--", lw=1.0,
-                       label=f"±{Q}_max = {lim:g} {unit}" if sign > 0 else None,
-                       gid=f"limit/{label}/{'+' if sign > 0 else '-'}")
+            ax.axhline(
+                sign * lim,
+                color="red",
+                ls="--",
+                lw=1.0,
+                label=f"±{Q}_max = {lim:g} {unit}" if sign > 0 else None,
+                gid=f"limit/{label}/{'+' if sign > 0 else '-'}",
+            )
         ax.set_ylim(-hi, hi)
         ax.set_ylabel(f"{Q} [{unit}]")
         ax.set_title(label, fontsize="small", loc="left")
@@ -94,8 +99,9 @@ def figure_velocity_panels(runs: Mapping[str, Trace], quantity: str, title: str)
     return fig
 
 
-def figure_appendix(series: Mapping[str, Mapping[str, Any]], title: str,
-                    signed: Mapping[str, Mapping[str, Any]] | None = None) -> Figure:
+def figure_appendix(
+    series: Mapping[str, Mapping[str, Any]], title: str, signed: Mapping[str, Mapping[str, Any]] | None = None
+) -> Figure:
     """The appendix's decay: one log panel per entry of ``series`` ("heading", "position"),
     |e_n| measured (dots) over (2k − 1)^n |e_0| (wide pale line); with ``signed``, a last
     linear panel of e_n / e_0 (for k ≈ 0, where the sign flips and |e| does not decay).
@@ -107,17 +113,24 @@ def figure_appendix(series: Mapping[str, Mapping[str, Any]], title: str,
 
     panels = len(series) + (1 if signed else 0)
     fig, axes = _new(panels, height=3.0 * panels + 0.8, sharex=False)
-    colours = matplotlib.colormaps["tab10"].colors
+    colours = matplotlib.color_sequences["tab10"]
     for ax, (panel, lines) in zip(axes, series.items()):
         for i, (label, d) in enumerate(lines.items()):
             n = np.asarray(d["n"], dtype=float)
             e = np.abs(np.asarray(d["e"], dtype=float))
             k = float(d["k"])
             c = colours[i % len(colours)]
-            ax.plot(n, e[0] * np.abs(2 * k - 1) ** (n - n[0]), color=c, lw=4.0, alpha=0.3,
-                    label=f"|2k−1|ⁿ |e₀|, {label}", gid=f"{panel}/{label}/theory", zorder=1)
-            ax.plot(n, e, color=c, lw=0, marker=".", ms=5, label=f"measured, {label}",
-                    gid=f"{panel}/{label}", zorder=2)
+            ax.plot(
+                n,
+                e[0] * np.abs(2 * k - 1) ** (n - n[0]),
+                color=c,
+                lw=4.0,
+                alpha=0.3,
+                label=f"|2k−1|ⁿ |e₀|, {label}",
+                gid=f"{panel}/{label}/theory",
+                zorder=1,
+            )
+            ax.plot(n, e, color=c, lw=0, marker=".", ms=5, label=f"measured, {label}", gid=f"{panel}/{label}", zorder=2)
         ax.set_yscale("log")
         ax.set_ylabel(f"|e_{'θ' if panel == 'heading' else 'x'}| [{'rad' if panel == 'heading' else 'm'}]")
         ax.set_title(f"{panel} error", fontsize="small", loc="left")
@@ -125,13 +138,22 @@ def figure_appendix(series: Mapping[str, Mapping[str, Any]], title: str,
     if signed:
         ax = axes[-1]
         for i, (label, d) in enumerate(signed.items()):
-            ax.plot(d["n"], d["e"], color=colours[(i + 4) % len(colours)], lw=1.0, marker="o", ms=5,
-                    label=label, gid=f"signed/{label}")
+            ax.plot(
+                d["n"],
+                d["e"],
+                color=colours[(i + 4) % len(colours)],
+                lw=1.0,
+                marker="o",
+                ms=5,
+                label=label,
+                gid=f"signed/{label}",
+            )
         ax.axhline(0.0, color="black", lw=0.8)
         ax.set_ylim(-1.3, 1.3)
         ax.set_ylabel("e_n / e_0")
-        ax.set_title("k ≈ 0: the error flips sign every sample instead of vanishing after one",
-                     fontsize="small", loc="left")
+        ax.set_title(
+            "k ≈ 0: the error flips sign every sample instead of vanishing after one", fontsize="small", loc="left"
+        )
         ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="x-small")
     for ax in axes:
         ax.set_xlabel("sample n")

@@ -48,10 +48,14 @@ from typing import TYPE_CHECKING, Any, Union
 import numpy as np
 
 from trapctl.errors import OutputError, TrapctlError
+from trapctl.folders import read_small
 from trapctl.metrics import THRESHOLDS
 from trapctl.metrics import ise as ise_of
 
 if TYPE_CHECKING:
+    from os import PathLike
+
+    from matplotlib.artist import Artist
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
@@ -88,6 +92,11 @@ __all__ = [
     "plot_comparison",
     "RUN_FIGURES",
     "COMPARISON_FIGURES",
+    "RUN_FIGURE_FILES",
+    "COMPARISON_FIGURE_FILES",
+    "drawn_by_trapctl",
+    "figure_optimum_path",
+    "plot_optimum_path",
 ]
 
 #: Resolution of the saved PNGs, dots per inch.
@@ -108,6 +117,12 @@ _LOG_FLOOR = 1e-6
 _INSTALL_HINT = "pip install matplotlib"
 #: File formats of the saved figures.
 FORMATS = ("png", "svg", "pdf")
+#: Every file name a run folder's / a compare folder's figures can have (``compare --bound``
+#: adds the optimum's path), in every format: what the folder rules accept as trapctl's.
+RUN_FIGURE_FILES = frozenset(Path(n).stem + "." + f for n in RUN_FIGURES for f in FORMATS)
+COMPARISON_FIGURE_FILES = frozenset(
+    stem + "." + f for stem in [Path(n).stem for n in COMPARISON_FIGURES] + ["optimum_path"] for f in FORMATS
+)
 #: Span of the transient panels, s (the first seconds hold all the action on a 90 s run).
 TRANSIENT_S = 15.0
 
@@ -175,8 +190,13 @@ def prepare_errors(traces: Traces) -> dict[str, dict[str, np.ndarray]]:
     """Per label: ``t`` (s), ``abs_e_x``, ``abs_e_y``, ``e_norm`` (m), ``e_theta`` (θ_ref − θ
     wrapped to (−π, π], rad) — Figs. 3, 8, 15, 16."""
     return {
-        label: {"t": tr.t, "abs_e_x": np.abs(tr.e_x), "abs_e_y": np.abs(tr.e_y), "e_norm": tr.e_norm,
-                "e_theta": tr.e_theta}
+        label: {
+            "t": tr.t,
+            "abs_e_x": np.abs(tr.e_x),
+            "abs_e_y": np.abs(tr.e_y),
+            "e_norm": tr.e_norm,
+            "e_theta": tr.e_theta,
+        }
         for label, tr in _as_mapping(traces).items()
     }
 
@@ -190,9 +210,16 @@ def prepare_velocities(traces: Traces) -> dict[str, dict[str, Any]]:
         lim = tr.experiment.limits
         out[label] = {
             "t": tr.t,
-            "v_cmd": tr.v_cmd, "v": tr.v, "v_robot": tr.v_robot, "v_ref": tr.v_ref,
-            "w_cmd": tr.w_cmd, "w": tr.w, "w_robot": tr.w_robot, "w_ref": tr.w_ref,
-            "v_max": float(lim.v_max), "w_max": float(lim.w_max),
+            "v_cmd": tr.v_cmd,
+            "v": tr.v,
+            "v_robot": tr.v_robot,
+            "v_ref": tr.v_ref,
+            "w_cmd": tr.w_cmd,
+            "w": tr.w,
+            "w_robot": tr.w_robot,
+            "w_ref": tr.w_ref,
+            "v_max": float(lim.v_max),
+            "w_max": float(lim.w_max),
         }
     return out
 
@@ -211,7 +238,9 @@ def prepare_gains(traces: Traces) -> dict[str, dict[str, Any]]:
             continue
         bounds = getattr(tr.experiment.controller, "k_bounds", None)
         out[label] = {
-            "t": tr.t, "k_v": tr.k_v, "k_w": tr.k_w,
+            "t": tr.t,
+            "k_v": tr.k_v,
+            "k_w": tr.k_w,
             "k_bounds": None if bounds is None else (float(bounds[0]), float(bounds[1])),
         }
     return out
@@ -273,15 +302,21 @@ def _matplotlib() -> tuple[Any, Any]:
 
 
 def _new_grid(
-    nrows: int, ncols: int = 1, *, height: float, width: float, sharex: Any = True,
+    nrows: int,
+    ncols: int = 1,
+    *,
+    height: float,
+    width: float,
+    sharex: Any = True,
     width_ratios: list[float] | None = None,
 ) -> tuple[Figure, list[list[Axes]]]:
     """A figure on its own Agg canvas and its axes as rows × columns."""
     Figure, FigureCanvasAgg = _matplotlib()
     fig = Figure(figsize=(width, height), dpi=DPI, layout="constrained")
     FigureCanvasAgg(fig)  # the headless Agg canvas, attached to this figure only
-    grid = fig.subplots(nrows, ncols, sharex=sharex, squeeze=False,
-                        gridspec_kw={"width_ratios": width_ratios} if width_ratios else None)
+    grid = fig.subplots(
+        nrows, ncols, sharex=sharex, squeeze=False, gridspec_kw={"width_ratios": width_ratios} if width_ratios else None
+    )
     rows = [list(r) for r in grid]
     for row in rows:
         for ax in row:
@@ -299,7 +334,7 @@ def _new_figure(
 def _colors(labels: list[str]) -> dict[str, Any]:
     import matplotlib
 
-    cycle = matplotlib.colormaps["tab10"].colors
+    cycle = matplotlib.color_sequences["tab10"]
     return {label: cycle[i % len(cycle)] for i, label in enumerate(labels)}
 
 
@@ -312,8 +347,9 @@ def _scenario_title(ts: dict[str, Trace]) -> str:
 
 def _legend_outside(ax: Axes, **kw: Any) -> None:
     """The legend to the right of ``ax``, off the data (constrained layout makes room)."""
-    ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0,
-              fontsize=kw.pop("fontsize", "small"), **kw)
+    ax.legend(
+        loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0, fontsize=kw.pop("fontsize", "small"), **kw
+    )
 
 
 def transient_window(t_end: float) -> float | None:
@@ -357,16 +393,35 @@ def figure_paths(traces: Traces) -> Figure:
     col = _colors(list(ts))
     for i, (name, (rx, ry)) in enumerate(data["references"].items()):
         # Drawn over the robot paths (which converge onto it), thin and dashed.
-        ax.plot(rx, ry, color="black", lw=1.0, ls=(0, (4, 2 + 2 * i)), label=name,
-                gid=f"reference/{name}", zorder=4)
+        ax.plot(rx, ry, color="black", lw=1.0, ls=(0, (4, 2 + 2 * i)), label=name, gid=f"reference/{name}", zorder=4)
         sx, sy = data["reference_starts"][name]
-        ax.plot([sx], [sy], marker="s", ms=8, color="black", ls="none", zorder=5,
-                label="reference start" if i == 0 else None, gid=f"reference_start/{name}")
+        ax.plot(
+            [sx],
+            [sy],
+            marker="s",
+            ms=8,
+            color="black",
+            ls="none",
+            zorder=5,
+            label="reference start" if i == 0 else None,
+            gid=f"reference_start/{name}",
+        )
     for label, (x, y) in data["robots"].items():
         ax.plot(x, y, color=col[label], lw=1.4, label=f"robot {label}", gid=f"robot/{label}", zorder=2)
         sx, sy = data["robot_starts"][label]
-        ax.plot([sx], [sy], marker="o", ms=8, mfc="white", mec=col[label], mew=2, ls="none",
-                label=None, gid=f"robot_start/{label}", zorder=3)
+        ax.plot(
+            [sx],
+            [sy],
+            marker="o",
+            ms=8,
+            mfc="white",
+            mec=col[label],
+            mew=2,
+            ls="none",
+            label=None,
+            gid=f"robot_start/{label}",
+            zorder=3,
+        )
     ax.plot([], [], marker="o", ms=8, mfc="white", mec="gray", mew=2, ls="none", label="robot start")
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x [m]")
@@ -388,8 +443,14 @@ def figure_errors(traces: Traces) -> Figure:
     ts = _as_mapping(traces)
     data = prepare_errors(ts)
     cols = _columns(ts)
-    fig, grid = _new_grid(3, len(cols), height=8.0, width=13.0 if len(cols) > 1 else 9.5,
-                          sharex="col", width_ratios=[2.2, 1.0] if len(cols) > 1 else None)
+    fig, grid = _new_grid(
+        3,
+        len(cols),
+        height=8.0,
+        width=13.0 if len(cols) > 1 else 9.5,
+        sharex="col",
+        width_ratios=[2.2, 1.0] if len(cols) > 1 else None,
+    )
     col = _colors(list(ts))
     one = len(ts) == 1
     for c, (prefix, t_max) in enumerate(cols):
@@ -397,23 +458,57 @@ def figure_errors(traces: Traces) -> Figure:
         for label, d in data.items():
             # One run: x and y in two colours; several: a colour per controller, y dashed.
             cx, cy = ("tab:blue", "tab:orange") if one else (col[label], col[label])
-            ax.plot(d["t"], d["abs_e_x"], color=cx, lw=1.2, label="|e_x|" if one else f"|e_x| {label}",
-                    gid=f"{prefix}abs_e_x/{label}")
-            ax.plot(d["t"], d["abs_e_y"], color=cy, lw=1.2, ls="-" if one else "--",
-                    label="|e_y|" if one else f"|e_y| {label}", gid=f"{prefix}abs_e_y/{label}")
-            axn.plot(d["t"], d["e_norm"], color=col[label] if not one else "tab:purple", lw=1.2,
-                     label=f"‖e‖ {label}", gid=f"{prefix}e_norm/{label}")
-            axt.plot(d["t"], d["e_theta"], color=col[label] if not one else "tab:green", lw=1.2,
-                     label=f"e_θ {label}", gid=f"{prefix}e_theta/{label}")
+            ax.plot(
+                d["t"],
+                d["abs_e_x"],
+                color=cx,
+                lw=1.2,
+                label="|e_x|" if one else f"|e_x| {label}",
+                gid=f"{prefix}abs_e_x/{label}",
+            )
+            ax.plot(
+                d["t"],
+                d["abs_e_y"],
+                color=cy,
+                lw=1.2,
+                ls="-" if one else "--",
+                label="|e_y|" if one else f"|e_y| {label}",
+                gid=f"{prefix}abs_e_y/{label}",
+            )
+            axn.plot(
+                d["t"],
+                d["e_norm"],
+                color=col[label] if not one else "tab:purple",
+                lw=1.2,
+                label=f"‖e‖ {label}",
+                gid=f"{prefix}e_norm/{label}",
+            )
+            axt.plot(
+                d["t"],
+                d["e_theta"],
+                color=col[label] if not one else "tab:green",
+                lw=1.2,
+                label=f"e_θ {label}",
+                gid=f"{prefix}e_theta/{label}",
+            )
         for band in THRESHOLDS:
             axn.axhline(band, color="gray", ls=":", lw=1.0)
-            axn.annotate(f"{band * 100:g} cm", xy=(1.0, band), xycoords=("axes fraction", "data"),
-                         xytext=(-4, 2), textcoords="offset points", ha="right", fontsize="x-small",
-                         color="gray")
+            axn.annotate(
+                f"{band * 100:g} cm",
+                xy=(1.0, band),
+                xycoords=("axes fraction", "data"),
+                xytext=(-4, 2),
+                textcoords="offset points",
+                ha="right",
+                fontsize="x-small",
+                color="gray",
+            )
         axt.axhline(0.0, color="gray", lw=0.8)
         axn.set_yscale("log")
-        win = {k: [_in_window(d["t"], d[k], t_max) for d in data.values()]
-               for k in ("abs_e_x", "abs_e_y", "e_norm", "e_theta")}
+        win = {
+            k: [_in_window(d["t"], d[k], t_max) for d in data.values()]
+            for k in ("abs_e_x", "abs_e_y", "e_norm", "e_theta")
+        }
         _fit_linear(ax, win["abs_e_x"] + win["abs_e_y"], floor=0.0)
         _fit_log(axn, win["e_norm"])
         _fit_linear(axt, win["e_theta"])
@@ -440,8 +535,14 @@ def figure_error_component(traces: Traces, component: str = "x") -> Figure:
     ts = _as_mapping(traces)
     data = prepare_errors(ts)
     cols = _columns(ts)
-    fig, grid = _new_grid(1, len(cols), height=4.4, width=12.0 if len(cols) > 1 else 8.5,
-                          sharex=False, width_ratios=[2.2, 1.0] if len(cols) > 1 else None)
+    fig, grid = _new_grid(
+        1,
+        len(cols),
+        height=4.4,
+        width=12.0 if len(cols) > 1 else 8.5,
+        sharex=False,
+        width_ratios=[2.2, 1.0] if len(cols) > 1 else None,
+    )
     col = _colors(list(ts))
     key = f"abs_e_{component}"
     for c, (prefix, t_max) in enumerate(cols):
@@ -465,8 +566,14 @@ def _limit_lines(ax: Axes, limit: float, name: str, signs: tuple[float, ...] = (
     both = len(signs) == 2
     for k, sign in enumerate(signs):
         text = f"±{name}_max = {limit:g}" if both else f"{'+' if sign > 0 else '−'}{name}_max = {limit:g}"
-        ax.axhline(sign * limit, color="red", ls="--", lw=1.0, gid=f"limit/{name}/{'+' if sign > 0 else '-'}",
-                   label=text if k == 0 else None)
+        ax.axhline(
+            sign * limit,
+            color="red",
+            ls="--",
+            lw=1.0,
+            gid=f"limit/{name}/{'+' if sign > 0 else '-'}",
+            label=text if k == 0 else None,
+        )
 
 
 def velocity_range(
@@ -492,8 +599,17 @@ def velocity_range(
     return lo - pad, hi + pad, signs
 
 
-def _velocity_panel(ax: Axes, d: dict[str, Any], q: str, label: str, t_max: float | None,
-                    prefix: str, *, full_labels: bool = True, reference: bool = True) -> float:
+def _velocity_panel(
+    ax: Axes,
+    d: dict[str, Any],
+    q: str,
+    label: str,
+    t_max: float | None,
+    prefix: str,
+    *,
+    full_labels: bool = True,
+    reference: bool = True,
+) -> float:
     """Draw one V or W panel (commanded, applied, achieved, reference, limits); return the
     commanded peak |value| off the axis range (0 when on scale)."""
     Q = q.upper()
@@ -501,17 +617,41 @@ def _velocity_panel(ax: Axes, d: dict[str, Any], q: str, label: str, t_max: floa
     t = d["t"]
     cmd = d[f"{q}_cmd"]
     if reference:
-        ax.plot(t, d[f"{q}_ref"], color="black", lw=1.0, ls=":",
-                label=f"{Q}_ref (reference)" if full_labels else "reference", gid=f"{prefix}{q}_ref/{label}")
-    ax.plot(t, cmd, color="tab:orange", lw=0.9, alpha=0.8,
-            label=f"{Q} commanded (before clipping)" if full_labels else "commanded",
-            gid=f"{prefix}{q}_cmd/{label}")
-    ax.plot(t, d[q], color="tab:blue", lw=1.3,
-            label=f"{Q} applied (after clipping, |{Q}| ≤ {Q}_max)" if full_labels else "applied",
-            gid=f"{prefix}{q}/{label}")
-    ax.plot(t, d[f"{q}_robot"], color="tab:green", lw=1.1, ls="-.",
-            label=f"{Q} achieved by the robot" if full_labels else "achieved by the robot",
-            gid=f"{prefix}{q}_robot/{label}")
+        ax.plot(
+            t,
+            d[f"{q}_ref"],
+            color="black",
+            lw=1.0,
+            ls=":",
+            label=f"{Q}_ref (reference)" if full_labels else "reference",
+            gid=f"{prefix}{q}_ref/{label}",
+        )
+    ax.plot(
+        t,
+        cmd,
+        color="tab:orange",
+        lw=0.9,
+        alpha=0.8,
+        label=f"{Q} commanded (before clipping)" if full_labels else "commanded",
+        gid=f"{prefix}{q}_cmd/{label}",
+    )
+    ax.plot(
+        t,
+        d[q],
+        color="tab:blue",
+        lw=1.3,
+        label=f"{Q} applied (after clipping, |{Q}| ≤ {Q}_max)" if full_labels else "applied",
+        gid=f"{prefix}{q}/{label}",
+    )
+    ax.plot(
+        t,
+        d[f"{q}_robot"],
+        color="tab:green",
+        lw=1.1,
+        ls="-.",
+        label=f"{Q} achieved by the robot" if full_labels else "achieved by the robot",
+        gid=f"{prefix}{q}_robot/{label}",
+    )
     shown = [_in_window(t, d[k], t_max) for k in (q, f"{q}_robot") + ((f"{q}_ref",) if reference else ())]
     lo, hi, signs = velocity_range(lim, shown, [_in_window(t, cmd, t_max)])
     _limit_lines(ax, lim, Q, signs)
@@ -521,10 +661,17 @@ def _velocity_panel(ax: Axes, d: dict[str, Any], q: str, label: str, t_max: floa
 
 
 def _off_scale_note(ax: Axes, Q: str, peak: float, unit: str) -> None:
-    ax.annotate(f"commanded peak |{Q}| = {peak:.3g} {unit}, off scale", xy=(0.99, 0.97),
-                xycoords="axes fraction", ha="right", va="top", fontsize="x-small", color="tab:orange",
-                bbox={"boxstyle": "round,pad=0.2", "facecolor": "white", "edgecolor": "none", "alpha": 0.85},
-                gid="off_scale_note")
+    ax.annotate(
+        f"commanded peak |{Q}| = {peak:.3g} {unit}, off scale",
+        xy=(0.99, 0.97),
+        xycoords="axes fraction",
+        ha="right",
+        va="top",
+        fontsize="x-small",
+        color="tab:orange",
+        bbox={"boxstyle": "round,pad=0.2", "facecolor": "white", "edgecolor": "none", "alpha": 0.85},
+        gid="off_scale_note",
+    )
 
 
 def figure_velocities(traces: Traces) -> Figure:
@@ -537,13 +684,17 @@ def figure_velocities(traces: Traces) -> Figure:
     """
     ts = _as_mapping(traces)
     if len(ts) != 1:
-        raise ValueError(
-            "figure_velocities draws one run; use figure_velocity_comparison for several"
-        )
-    (label, d), = prepare_velocities(ts).items()
+        raise ValueError("figure_velocities draws one run; use figure_velocity_comparison for several")
+    ((label, d),) = prepare_velocities(ts).items()
     cols = _columns(ts)
-    fig, grid = _new_grid(2, len(cols), height=6.8, width=14.0 if len(cols) > 1 else 11.0,
-                          sharex="col", width_ratios=[2.2, 1.0] if len(cols) > 1 else None)
+    fig, grid = _new_grid(
+        2,
+        len(cols),
+        height=6.8,
+        width=14.0 if len(cols) > 1 else 11.0,
+        sharex="col",
+        width_ratios=[2.2, 1.0] if len(cols) > 1 else None,
+    )
     for r, (q, unit) in enumerate((("v", "m/s"), ("w", "rad/s"))):
         peaks = []
         for c, (prefix, t_max) in enumerate(cols):
@@ -596,11 +747,16 @@ def figure_velocity_comparison(traces: Traces) -> Figure:
     grid[0][0].set_title("V", fontsize="medium")
     grid[0][1].set_title("W", fontsize="medium")
     handles, labels = grid[0][1].get_legend_handles_labels()
-    keep = {}
+    keep: dict[str, tuple[Artist, str]] = {}
     for h, lab in zip(handles, labels):
         keep.setdefault("limit" if "max" in lab else lab, (h, "limit" if "max" in lab else lab))
-    fig.legend([h for h, _ in keep.values()], [lab for _, lab in keep.values()], loc="outside lower center",
-               ncols=len(keep), fontsize="small")
+    fig.legend(
+        [h for h, _ in keep.values()],
+        [lab for _, lab in keep.values()],
+        loc="outside lower center",
+        ncols=len(keep),
+        fontsize="small",
+    )
     fig.suptitle(f"Velocities: commanded, applied, achieved\n{_scenario_title(ts)}")
     return fig
 
@@ -623,8 +779,14 @@ def figure_gains(traces: Traces) -> Figure:
     for ax in (axv, axw):
         for i, (lo, hi) in enumerate(sorted(boxes)):
             for j, k in enumerate((lo, hi)):
-                ax.axhline(k, color="red", ls="--", lw=1.0, gid=f"k_bound/{'min' if j == 0 else 'max'}/{i}",
-                           label=f"k bounds [{lo:g}, {hi:g}]" if j == 0 else None)
+                ax.axhline(
+                    k,
+                    color="red",
+                    ls="--",
+                    lw=1.0,
+                    gid=f"k_bound/{'min' if j == 0 else 'max'}/{i}",
+                    label=f"k bounds [{lo:g}, {hi:g}]" if j == 0 else None,
+                )
         vals = np.concatenate([d[k] for d in data.values() for k in ("k_v", "k_w")] + [np.ravel(list(boxes))])
         lo, hi = float(np.min(vals)), float(np.max(vals))
         pad = max(0.05 * (hi - lo), 0.005)
@@ -699,8 +861,7 @@ def plot_errors(traces: Traces, path: str | Path, *, dpi: float | None = None) -
     return _save(figure_errors(traces), path, dpi=dpi)
 
 
-def plot_error_component(traces: Traces, path: str | Path, component: str = "x", *,
-                         dpi: float | None = None) -> Path:
+def plot_error_component(traces: Traces, path: str | Path, component: str = "x", *, dpi: float | None = None) -> Path:
     """Save :func:`figure_error_component` at ``path``."""
     return _save(figure_error_component(traces, component), path, dpi=dpi)
 
@@ -725,7 +886,7 @@ def plot_ise(traces: Traces, path: str | Path, *, dpi: float | None = None) -> P
     return _save(figure_ise(traces), path, dpi=dpi)
 
 
-def _out_dir(out_dir: str | Path) -> Path:
+def _out_dir(out_dir: str | PathLike[str]) -> Path:
     out = Path(out_dir)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -738,7 +899,7 @@ def _named(out: Path, name: str, fmt: str) -> Path:
     return out / Path(name).with_suffix(f".{_format_of(Path(name), fmt)}").name
 
 
-def plot_run(trace: Trace, out_dir: str | Path, *, fmt: str = "png", dpi: float | None = None) -> list[Path]:
+def plot_run(trace: Trace, out_dir: str | PathLike[str], *, fmt: str = "png", dpi: float | None = None) -> list[Path]:
     """A single run's figures in ``out_dir`` (created if needed): paths, errors, velocities, and
     gains when the controller has gains (C1, C2, euler), as ``fmt`` files (png, svg, pdf) at
     ``dpi`` dots per inch (default :data:`DPI`). Returns the files written."""
@@ -775,3 +936,41 @@ def plot_comparison(
         plot_ise(ts, names["ise"], dpi=dpi),
         plot_velocity_comparison(ts, names["vel"], dpi=dpi),
     ]
+
+
+def figure_optimum_path(traces: dict[str, Any], opt: Any) -> Any:
+    """The paths figure of a comparison with the optimum's path drawn over it.
+
+    The optimum's path is the re-simulated one (its poses through our plant), a thick grey
+    line with ``gid="optimum"``. A mapping label → Optimum draws one optimum per scenario
+    (``gid="optimum/<label>"``), for a figure of several scenarios (the paper's Fig. 2).
+    ``opt`` is a :class:`trapctl.optimum.Optimum` (its ``x``, ``y``, ``ise``, ``converged``)."""
+    opts = dict(opt) if isinstance(opt, dict) else {"": opt}
+    fig = figure_paths(traces)
+    ax = fig.axes[0]
+    for name, o in opts.items():
+        ax.plot(
+            o.x,
+            o.y,
+            color="0.35",
+            lw=4.0,
+            alpha=0.35,
+            zorder=1,
+            gid=f"optimum/{name}" if name else "optimum",
+            label=f"best known optimum{' ' + name if name else ''} "
+            f"(ISE {o.ise:.4g}{'' if o.converged else ', not converged'})",
+        )
+    ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize="small")
+    return fig
+
+
+def plot_optimum_path(traces: dict[str, Any], opt: Any, path: Any, *, dpi: float | None = None) -> Any:
+    """Save :func:`figure_optimum_path` at ``path`` (format from its suffix); returns the path."""
+    return _save(figure_optimum_path(traces, opt), path, dpi=dpi)
+
+
+def drawn_by_trapctl(path: Path) -> bool:
+    """A regular file written by matplotlib (its PNG, SVG and PDF writers sign files): how the
+    folder rules tell a figure of trapctl's from another file of the same name."""
+    raw = read_small(path)
+    return raw is not None and b"Matplotlib" in raw

@@ -1,9 +1,9 @@
-"""Reference trajectories: circle, square, figure eight, line, waypoints (DESIGN §1–2).
+"""Reference trajectories: circle, square, figure eight, line, waypoints (docs/architecture.md#data-flow, #control-law).
 
 Every trajectory is evaluated in closed form at any times by :func:`reference_at`; the
 controller consumes it sampled at t_n = n·T0 through :func:`sample_reference`.
 
-Conventions (DESIGN §2):
+Conventions (docs/architecture.md#control-law):
 
 - Sample times are ``np.arange(n_last + 1) * T0``, computed from integers, never by
   accumulating T0, so t_n is the same number however long the run.
@@ -20,8 +20,9 @@ Conventions (DESIGN §2):
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable, Union
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -47,12 +48,10 @@ __all__ = [
 ]
 
 FloatArray = NDArray[np.float64]
-AnyTrajectory = Union[
-    CircleTrajectory, SquareTrajectory, EightTrajectory, LineTrajectory, WaypointsTrajectory
-]
+AnyTrajectory = CircleTrajectory | SquareTrajectory | EightTrajectory | LineTrajectory | WaypointsTrajectory
 RefTuple = tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
 
-#: Time tolerance of the right-continuous corner rule, s (DESIGN §2).
+#: Time tolerance of the right-continuous corner rule, s (docs/architecture.md#control-law).
 CORNER_TOL = 1e-9
 
 # A corner whose turn is below this is a collinear waypoint, not a heading jump, rad.
@@ -161,9 +160,7 @@ def _square_as_waypoints(traj: SquareTrajectory) -> WaypointsTrajectory:
     for k in range(3):
         h = traj.heading + s * (np.pi / 2) * k
         corners.append(corners[-1] + traj.side * np.array([math.cos(h), math.sin(h)]))
-    return WaypointsTrajectory(
-        points=[(float(c[0]), float(c[1])) for c in corners], speed=traj.speed, loop=True
-    )
+    return WaypointsTrajectory(points=[(float(c[0]), float(c[1])) for c in corners], speed=traj.speed, loop=True)
 
 
 # --- closed forms --------------------------------------------------------------------------
@@ -187,18 +184,17 @@ def _square(traj: SquareTrajectory, t: FloatArray) -> RefTuple:
     s = _direction_sign(traj.direction)
     side, speed = traj.side, traj.speed
     t_side = side / speed
-    # Right-continuous side index, the tolerance taken in time (DESIGN §2).
+    # Right-continuous side index, the tolerance taken in time (docs/architecture.md#control-law).
     k = np.floor((t + CORNER_TOL) / t_side)
     # Four corners and unit directions computed once; k mod 4 picks them, so the path closes
     # exactly however many laps are asked for.
     dirs = np.array(
-        [[math.cos(traj.heading + s * (np.pi / 2) * j), math.sin(traj.heading + s * (np.pi / 2) * j)]
-         for j in range(4)]
+        [[math.cos(traj.heading + s * (np.pi / 2) * j), math.sin(traj.heading + s * (np.pi / 2) * j)] for j in range(4)]
     )
     corners = np.empty((4, 2))
     corners[0] = traj.start
-    for j in range(1, 4):
-        corners[j] = corners[j - 1] + side * dirs[j - 1]
+    for i in range(1, 4):
+        corners[i] = corners[i - 1] + side * dirs[i - 1]
     j = np.mod(k, 4).astype(np.intp)
     along = np.clip((t - k * t_side) * speed, 0.0, side)  # distance along the current side, m
     x = corners[j, 0] + along * dirs[j, 0]
@@ -361,7 +357,7 @@ def sample_reference(traj: AnyTrajectory, sample_time: float, n_last: int) -> Re
         raise ValueError(f"sample_time must be > 0 s, got {sample_time}")
     if n_last < 0:
         raise ValueError(f"n_last must be >= 0, got {n_last}")
-    t = np.arange(n_last + 1, dtype=np.int64) * float(sample_time)
+    t = np.arange(n_last + 1, dtype=np.int64) * np.float64(sample_time)
     x, y, theta, v, w = reference_at(traj, t)
     return ReferenceSamples(t, x, y, theta, v, w, corner_count(traj, float(t[-1])))
 
@@ -380,7 +376,7 @@ def admissibility(ref: ReferenceSamples, v_max: float, w_max: float) -> Admissib
     Admissibility
         ``admissible`` is True when both limits hold at every sample and the reference has no
         corners: a corner is a heading jump that no bounded W follows in one sample, so the
-        controller will log infeasible samples there (DESIGN §2).
+        controller will log infeasible samples there (docs/architecture.md#control-law).
     """
     max_v = float(np.max(np.abs(ref.v))) if len(ref) else 0.0
     max_w = float(np.max(np.abs(ref.w))) if len(ref) else 0.0
@@ -390,8 +386,7 @@ def admissibility(ref: ReferenceSamples, v_max: float, w_max: float) -> Admissib
     parts = [
         f"max V_ref {max_v:.3f} m/s {'<=' if v_ok else '> (exceeds)'} v_max {v_max:g}",
         f"max |W_ref| {max_w:.3f} rad/s {'<=' if w_ok else '> (exceeds)'} w_max {w_max:g}",
-        f"{n_c} corner{'' if n_c == 1 else 's'}"
-        + (" (heading jumps: W_ref is unbounded there)" if n_c else ""),
+        f"{n_c} corner{'' if n_c == 1 else 's'}" + (" (heading jumps: W_ref is unbounded there)" if n_c else ""),
     ]
     return Admissibility(max_v, max_w, n_c, v_ok and w_ok and n_c == 0, "; ".join(parts))
 

@@ -1,17 +1,17 @@
-"""Plant models of the robot (DESIGN §3): the exact unicycle and the Pioneer 3AT velocity loop.
+"""Plant models of the robot (docs/architecture.md#robot-models): the exact unicycle and the Pioneer 3AT velocity loop.
 
 A plant is advanced one sample T0 at a time with the command (V, W) the controller applies
 from now (:meth:`Plant.step`). The per-sample code is scalar ``math`` on Python floats: a run
 takes up to tens of thousands of steps and numpy's per-call overhead would dominate.
 
-The heading θ is integrated, never wrapped (DESIGN §2).
+The heading θ is integrated, never wrapped (docs/architecture.md#control-law).
 """
 
 from __future__ import annotations
 
 import math
 from collections import deque
-from typing import Protocol, Union, runtime_checkable
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
@@ -29,7 +29,7 @@ _PANEL_TURN = 4.0  # most heading change per quadrature panel, rad
 
 @runtime_checkable
 class Plant(Protocol):
-    """A robot advanced one sample at a time (DESIGN §3)."""
+    """A robot advanced one sample at a time (docs/architecture.md#robot-models)."""
 
     def pose(self) -> tuple[float, float, float]:
         """True pose (x m, y m, θ rad), θ integrated, never wrapped."""
@@ -79,9 +79,7 @@ class KinematicPlant:
     pose equals the true pose.
     """
 
-    def __init__(
-        self, sample_time: float, initial_pose: tuple[float, float, float], hold: str = "zoh"
-    ) -> None:
+    def __init__(self, sample_time: float, initial_pose: tuple[float, float, float], hold: str = "zoh") -> None:
         if not sample_time > 0:
             raise ValueError(f"sample_time must be > 0 s, got {sample_time}")
         if hold not in ("zoh", "foh"):
@@ -155,7 +153,7 @@ class KinematicPlant:
 
 
 class Pioneer3ATPlant:
-    """The unicycle behind the velocity loop of Martins et al. (2008) (DESIGN §3).
+    """The unicycle behind the velocity loop of Martins et al. (2008) (docs/architecture.md#robot-models).
 
     State (x, y, θ, u, ω) with
 
@@ -298,12 +296,10 @@ class Pioneer3ATPlant:
         self._meas = self._measure()
 
 
-AnyPlant = Union[KinematicPlant, Pioneer3ATPlant]
+AnyPlant = KinematicPlant | Pioneer3ATPlant
 
 
-def make_plant(
-    robot_spec: KinematicRobot | Pioneer3ATRobot, sample_time: float, rng: np.random.Generator
-) -> Plant:
+def make_plant(robot_spec: KinematicRobot | Pioneer3ATRobot, sample_time: float, rng: np.random.Generator) -> Plant:
     """Build the plant a robot spec describes.
 
     Parameters

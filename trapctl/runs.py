@@ -1,4 +1,4 @@
-"""Run folders (DESIGN §5): one self-describing folder per run, written atomically.
+"""Run folders (docs/architecture.md#run-folder): one self-describing folder per run, written atomically.
 
 A run folder ``runs/<UTC YYYYmmdd-HHMMSS>-<name>-<controller>[-<field>=<value>…]/`` (the
 overrides of the command line, :func:`override_tag`) holds
@@ -6,7 +6,7 @@ overrides of the command line, :func:`override_tag`) holds
 - ``spec.yaml``: the resolved spec (every default filled in), enough to redo the run;
 - ``summary.json``: the reproducible figures (compute_metrics) with the trapctl version, seed,
   controller and scenario name: the same spec gives the same bytes;
-- ``run.mcap``: the Foxglove-ready log (DESIGN §6);
+- ``run.mcap``: the Foxglove-ready log (docs/architecture.md#mcap-log);
 - ``timing.json``: the wall-clock figures (solve times, run time, start time), the only file
   that differs between two runs of the same spec.
 
@@ -23,7 +23,6 @@ File names are fixed constants, so nothing is written outside the run folder.
 
 from __future__ import annotations
 
-import errno
 import json
 import os
 import shutil
@@ -31,19 +30,33 @@ import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from trapctl import __version__
-from trapctl.errors import OutputError, RunError, TrapctlError
-from trapctl.folders import PARTIAL_PREFIX, in_use, locked_temp, place, preflight, still_there, try_flock, unlock
+from trapctl.errors import OutputError, RunError
+from trapctl.folders import (
+    PARTIAL_PREFIX,
+    FolderKind,
+    in_use,
+    json_object,
+    placed_folder,
+    read_small,
+    try_flock,
+    unlock,
+)
+from trapctl.mcaplog import is_trapctl_log
+from trapctl.plots import RUN_FIGURE_FILES, drawn_by_trapctl
+from trapctl.spec import spec_yaml
+from trapctl.version import __version__
 
 if TYPE_CHECKING:
     from trapctl.spec import Experiment
     from trapctl.trace import Trace
 
 __all__ = [
+    "RUN_FOLDER",
+    "run_folder_problem",
     "SPEC_FILE",
     "SUMMARY_FILE",
     "LOG_FILE",
@@ -55,12 +68,10 @@ __all__ = [
     "run_folder_name",
     "override_tag",
     "build_summary",
-    "spec_yaml",
     "run_experiment",
     "write_run",
     "CleanResult",
     "clean",
-    "clean_partial",
     "list_runs",
     "lock_partial",
 ]
@@ -93,11 +104,60 @@ class RunResult:
     trace: Trace
 
 
+def run_folder_problem(folder: Path, entries: list[Path]) -> str | None:
+    """Why ``folder`` (its ``entries``) is not a run folder as trapctl writes it, or None: it
+    holds run.mcap (a trapctl log) and summary.json (naming the trapctl version, the scenario
+    and the controller); besides them only spec.yaml (naming the same scenario), timing.json
+    and the run figures, each as trapctl writes it."""
+    names = {e.name for e in entries}
+    for required in (LOG_FILE, SUMMARY_FILE):
+        if required not in names:
+            return f"no {required}"
+    if not is_trapctl_log(folder / LOG_FILE):
+        return f"its {LOG_FILE} is not a trapctl log"
+    summary = json_object(folder / SUMMARY_FILE)
+    if summary is None or not {"trapctl_version", "scenario", "controller"} <= set(summary):
+        return f"its {SUMMARY_FILE} is not trapctl's"
+    for e in entries:
+        if e.name in (LOG_FILE, SUMMARY_FILE):
+            continue
+        if e.name == SPEC_FILE:
+            if not _spec_of(e, summary.get("scenario")):
+                return f"its {SPEC_FILE} is not the run's spec"
+        elif e.name == TIMING_FILE:
+            timing = json_object(e)
+            if timing is None or "started_utc" not in timing:
+                return f"its {TIMING_FILE} is not trapctl's"
+        elif e.name in RUN_FIGURE_FILES:
+            if not drawn_by_trapctl(e):
+                return f"{e.name} was not drawn by trapctl"
+        else:
+            return f"{e.name} is not a file trapctl writes"
+    return None
+
+
+def _spec_of(path: Path, scenario: Any) -> bool:
+    raw = read_small(path, 1_000_000)
+    if raw is None:
+        return False
+    import yaml
+
+    try:
+        data = yaml.safe_load(raw.decode("utf-8"))
+    except (yaml.YAMLError, UnicodeDecodeError, RecursionError):
+        return False
+    return isinstance(data, dict) and data.get("name") == scenario
+
+
+#: The run folder, as :func:`trapctl.folders.place` places it.
+RUN_FOLDER = FolderKind("run", run_folder_problem)
+
+
 def run_folder_name(experiment: Experiment, started: datetime, tag: str = "") -> str:
     """``<UTC YYYYmmdd-HHMMSS>-<name>-<controller>[<tag>]``; the name is already restricted to
     ``[A-Za-z0-9._-]`` by the spec, and ``tag`` comes from :func:`override_tag`, so the result
     is one safe path component."""
-    stamp = started.astimezone(timezone.utc).strftime("%Y%m%d-%H%M%S")
+    stamp = started.astimezone(UTC).strftime("%Y%m%d-%H%M%S")
     return f"{stamp}-{experiment.name}-{experiment.controller.variant}{tag}"
 
 
@@ -136,30 +196,6 @@ def override_tag(overrides: Sequence[str | tuple[str, str]]) -> str:
         digest = hashlib.sha256("\n".join(texts).encode("utf-8")).hexdigest()[:8]
         tag = f"-set-{digest}"
     return tag
-
-
-def spec_yaml(experiment: Experiment) -> str:
-    """The resolved spec as YAML (every default filled in), readable by ``load_spec``.
-
-    Remembered for the last few specs: a run writes it twice (spec.yaml and the log's
-    attachment), and PyYAML's dump is a few ms, a tenth of a short run's log."""
-    key = experiment.model_dump_json()
-    text = _SPEC_YAML.get(key)
-    if text is None:
-        import yaml
-
-        # libyaml's emitter when present (4x faster for 70 000 waypoints); it writes the same
-        # bytes as the pure-Python one for every spec (tests/test_safety.py checks), so a run
-        # folder does not depend on which one the machine has.
-        dumper = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
-        text = yaml.dump(experiment.model_dump(mode="json"), Dumper=dumper, sort_keys=False)
-        if len(_SPEC_YAML) >= 16:
-            _SPEC_YAML.clear()
-        _SPEC_YAML[key] = text
-    return text
-
-
-_SPEC_YAML: dict[str, str] = {}  # spec_yaml's memory: the spec as JSON -> its YAML text
 
 
 def build_summary(trace: Trace) -> dict[str, Any]:
@@ -208,102 +244,27 @@ def write_run(folder: Path, trace: Trace) -> dict[str, Any]:
     return summary
 
 
-def _make_temp(final: Path, name: str, made: dict[str, Any] | None = None) -> tuple[Path, list[Path], int | None]:
-    """Create and lock the temporary sibling of ``final``; every failure names ``final``.
-
-    Returns the temporary folder, the parent folders created for it (deepest first), which a
-    failed run removes again if they are still empty, and the lock (see
-    :func:`trapctl.folders.locked_temp`). ``made`` learns all three (``"tmp"``, ``"created"``,
-    ``"lock"``) *before* they exist on disk, so a Ctrl-C that lands between the ``mkdir`` and
-    the caller's ``try`` still finds what to remove.
-    """
-    parent = final.parent
-    what = f"{final}: cannot create the run folder"
-    made = {} if made is None else made
-    try:
-        created = [p for p in (parent, *parent.parents) if not p.exists() and not p.is_symlink()]
-        made["created"] = created
-        parent.mkdir(parents=True, exist_ok=True)
-    except FileExistsError:
-        raise OutputError(f"{what}: {parent} is a file, not a folder") from None
-    except OSError as exc:
-        raise OutputError(f"{what}: {exc.filename or parent}: {exc.strerror or exc}") from None
-    try:
-        tmp, fd = locked_temp(parent, name, what, made)
-    except OutputError:
-        _remove_empty(created)
-        raise
-    return tmp, created, fd
-
-
-def _remove_empty(folders: list[Path]) -> None:
-    """Remove the folders a failed run created, deepest first, as long as they are empty."""
-    for folder in folders:
-        try:
-            folder.rmdir()
-        except OSError:
-            return
-
-
-def _lock(folder: Path) -> int | None:
-    """Hold an exclusive ``flock`` on ``folder`` until :func:`_unlock` (or the process dies,
-    even by SIGKILL): the mark of a temporary folder that a live process is writing."""
-    return try_flock(folder)[0]
-
-
-_unlock = unlock
-_in_use = in_use
-
-
 @contextmanager
 def lock_partial(folder: str | Path) -> Iterator[None]:
     """Hold the lock that tells :func:`clean` a live process is writing ``folder`` (a
     ``.partial-*`` folder), for as long as the ``with`` block runs."""
-    fd = _lock(Path(folder))
+    fd = try_flock(Path(folder))[0]
     try:
         yield
     finally:
-        _unlock(fd)
-
-
-def _fsync(path: Path, *, strict: bool = True) -> None:
-    """Flush a file or folder to disk, so the rename never lands before the data.
-
-    ``strict=False``: best effort (after the rename the run is complete either way).
-    """
-    try:
-        fd = os.open(path, os.O_RDONLY)
-    except OSError as exc:
-        if strict:
-            raise OutputError(f"{path}: cannot flush to disk ({exc.strerror or exc})") from None
-        return
-    try:
-        os.fsync(fd)
-    except OSError as exc:
-        # Folders cannot be fsynced on some systems (EINVAL, EBADF); that is no write error.
-        if strict and exc.errno not in (errno.EINVAL, errno.ENOTSUP, errno.EBADF, errno.EACCES):
-            raise OutputError(f"{path}: cannot flush to disk ({exc.strerror or exc})") from None
-    finally:
-        os.close(fd)
-
-
-def _place(tmp: Path, final: Path, *, force: bool, numbered: bool) -> Path:
-    """Rename the finished temporary folder to ``final`` (:func:`trapctl.folders.place`):
-    numbered when the name is automatic, else refused or, with ``force``, replaced atomically
-    when it is provably a run folder trapctl wrote."""
-    return place(tmp, final, force=force, numbered=numbered, kind="run")
+        unlock(fd)
 
 
 def run_experiment(
     experiment: Experiment,
     *,
-    out: str | Path | None = None,
-    root: str | Path = DEFAULT_ROOT,
+    out: str | os.PathLike[str] | None = None,
+    root: str | os.PathLike[str] = DEFAULT_ROOT,
     force: bool = False,
     progress: Progress | None = None,
     trace: Trace | None = None,
     tag: str = "",
-    before_place: Callable[[Path], None] | None = None,
+    before_place: Callable[[Path], object] | None = None,
 ) -> RunResult:
     """Simulate ``experiment`` and write its run folder atomically.
 
@@ -327,22 +288,18 @@ def run_experiment(
     OutputError
         The folder cannot be created or written, or ``out`` exists without ``force``.
     """
-    from trapctl.metrics import timing_metrics
     from trapctl.closedloop import simulate
+    from trapctl.metrics import timing_metrics
 
-    started = datetime.now(timezone.utc)
+    started = datetime.now(UTC)
     if out is None:
-        final = Path(root) / run_folder_name(experiment, started, tag)
-        numbered = True
+        final, numbered = Path(root) / run_folder_name(experiment, started, tag), True
     else:
-        final = Path(out)
-        numbered = False
-        preflight(final, force=force, kind="run")  # before simulating: don't wait for a run that cannot land
-    # The temporary folder is a sibling, so the final rename stays on one file system. It is
-    # made inside the try: a Ctrl-C right after its mkdir must remove it too (`made` knows it).
-    made: dict[str, Any] = {"tmp": None, "created": [], "lock": None}
-    try:
-        tmp, _created, _lock_fd = _make_temp(final, experiment.name, made)
+        final, numbered = Path(out), False
+    # The temporary folder is a sibling, so the final rename stays on one file system; an
+    # explicit out that cannot land is refused before simulating.
+    with placed_folder(final, kind=RUN_FOLDER, temp_name=experiment.name, numbered=numbered, force=force) as folder:
+        tmp = folder.tmp
         t_start = time.perf_counter()
         simulated = trace is None
         if trace is None:
@@ -357,28 +314,8 @@ def run_experiment(
         _write_text(tmp / TIMING_FILE, _json_text(timing, TIMING_FILE))
         if before_place is not None:
             before_place(tmp)
-        for entry in sorted(tmp.iterdir()):
-            _fsync(entry)
-        _fsync(tmp)
-        still_there(tmp, made["lock"], f"{final}: cannot create the run folder")
-        path = _place(tmp, final, force=force, numbered=numbered)
-        _fsync(path.parent, strict=False)
-    except BaseException as exc:
-        tmp_made: Path | None = made["tmp"]
-        if tmp_made is not None:
-            shutil.rmtree(tmp_made, ignore_errors=True)
-        _remove_empty(made["created"])
-        tmp_text = str(tmp_made) if tmp_made is not None else str(final)
-        if isinstance(exc, OutputError):
-            # Name the run folder the user asked for, not the temporary one that is gone now.
-            raise OutputError(f"{str(exc).replace(tmp_text, str(final))}; nothing was kept") from None
-        if isinstance(exc, OSError) and not isinstance(exc, TrapctlError):
-            where = f"{exc.filename}: " if exc.filename else ""
-            where = where.replace(tmp_text, str(final))
-            raise OutputError(f"{final}: cannot write the run: {where}{exc.strerror or exc}; nothing was kept") from None
-        raise
-    finally:
-        _unlock(made["lock"])
+    assert folder.path is not None
+    path = folder.path
     return RunResult(path=path, summary=summary, timing=timing, trace=trace)
 
 
@@ -398,27 +335,19 @@ def clean(root: str | Path = DEFAULT_ROOT) -> CleanResult:
     """
     root = Path(root)
     removed: list[Path] = []
-    in_use: list[Path] = []
+    held: list[Path] = []
     if not root.is_dir():
-        return CleanResult(removed, in_use)
+        return CleanResult(removed, held)
     for entry in sorted(root.iterdir()):
         if entry.name.startswith(PARTIAL_PREFIX) and entry.is_dir() and not entry.is_symlink():
-            if _in_use(entry):
-                in_use.append(entry)
+            if in_use(entry):
+                held.append(entry)
                 continue
             shutil.rmtree(entry, ignore_errors=True)
             if entry.exists():
                 raise OutputError(f"{entry}: cannot remove it (check its permissions)")
             removed.append(entry)
-    return CleanResult(removed, in_use)
-
-
-def clean_partial(root: str | Path = DEFAULT_ROOT) -> list[Path]:
-    """Remove the ``.partial-*`` folders that killed runs left in ``root``; return them.
-
-    The folders of runs still writing are kept (see :func:`clean`).
-    """
-    return clean(root).removed
+    return CleanResult(removed, held)
 
 
 def list_runs(root: str | Path) -> list[Path]:
@@ -431,7 +360,9 @@ def list_runs(root: str | Path) -> list[Path]:
     if not root.is_dir():
         return []
     return [
-        entry for entry in sorted(root.iterdir())
-        if not entry.name.startswith(PARTIAL_PREFIX) and entry.is_dir()
+        entry
+        for entry in sorted(root.iterdir())
+        if not entry.name.startswith(PARTIAL_PREFIX)
+        and entry.is_dir()
         and ((entry / LOG_FILE).is_file() or (entry / "comparison.json").is_file())
     ]

@@ -8,9 +8,11 @@ message names the file, the line where it can, and the field path.
 
 from __future__ import annotations
 
+import functools
 import math
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Annotated, Any, Literal, NamedTuple, Union
+from typing import Annotated, Any, Final, Literal, NamedTuple
 
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
 
@@ -23,6 +25,7 @@ __all__ = [
     "EightTrajectory",
     "LineTrajectory",
     "WaypointsTrajectory",
+    "spec_yaml",
     "Trajectory",
     "C1Controller",
     "C2Controller",
@@ -44,6 +47,7 @@ __all__ = [
     "load_spec",
     "parse_spec",
     "apply_overrides",
+    "set_fields",
     "format_validation_error",
     "validation_problems",
 ]
@@ -63,18 +67,19 @@ NotBool = BeforeValidator(_not_bool)
 Float = Annotated[float, Field(allow_inf_nan=False), NotBool]
 PosFloat = Annotated[float, Field(gt=0, allow_inf_nan=False), NotBool]
 
-# Physical bounds (issue 15): a spec that validates must run. Beyond these, double precision
+
+# Physical bounds: a spec that validates must run. Beyond these, double precision
 # breaks down (an error of 1e300 m squares to inf) or the model means nothing (a 1 µm circle).
 def _bounded(lo: float, hi: float, *, gt: bool = False) -> Any:
-    low = {"gt": lo} if gt else {"ge": lo}
-    return Annotated[float, Field(**low, le=hi, allow_inf_nan=False), NotBool]
+    """The Field of a finite float in [lo, hi] (in (lo, hi] with gt): ``Annotated[float, _bounded(…), NotBool]``."""
+    return Field(gt=lo, le=hi, allow_inf_nan=False) if gt else Field(ge=lo, le=hi, allow_inf_nan=False)
 
 
 MAX_COORD = 1e6  # m: every position within 1000 km of the origin
-Coord = _bounded(-MAX_COORD, MAX_COORD)
-Length = _bounded(1e-3, MAX_COORD)  # m: radius, side, amplitudes
-Speed = _bounded(1e-6, 1e3)  # m/s: reference speeds
-Gain = _bounded(0.0, 1e6, gt=True)  # feedback gains without a natural bound
+Coord = Annotated[float, _bounded(-MAX_COORD, MAX_COORD), NotBool]
+Length = Annotated[float, _bounded(1e-3, MAX_COORD), NotBool]  # m: radius, side, amplitudes
+Speed = Annotated[float, _bounded(1e-6, 1e3), NotBool]  # m/s: reference speeds
+Gain = Annotated[float, _bounded(0.0, 1e6, gt=True), NotBool]  # feedback gains without a natural bound
 Point2 = tuple[Coord, Coord]
 
 
@@ -136,7 +141,7 @@ class EightTrajectory(_Model):
     start: Point2 = Field((1.0, -1.0), description="(x0, y0): position at t = 0, m")
     amplitude_x: Length = Field(1.5, description="A, half-width along x, m")
     amplitude_y: Length = Field(1.0, description="B, half-height of each lobe along y, m")
-    period: _bounded(0.0, 1e9, gt=True) = Field(  # type: ignore[valid-type]
+    period: Annotated[float, _bounded(0.0, 1e9, gt=True), NotBool] = Field(
         60.0, description="time for one full figure eight, s (>= 2 sample_time)"
     )
 
@@ -154,9 +159,7 @@ class WaypointsTrajectory(_Model):
     """A polyline through the points at constant speed (abrupt corners, like the square)."""
 
     type: Literal["waypoints"] = "waypoints"
-    points: list[Point2] = Field(
-        ..., min_length=2, description="waypoints [[x, y], ...], m; the first is the start"
-    )
+    points: list[Point2] = Field(..., min_length=2, description="waypoints [[x, y], ...], m; the first is the start")
     speed: Speed = Field(0.3, description="reference speed, m/s")
     loop: bool = Field(False, description="return to the first point and repeat")
 
@@ -170,9 +173,7 @@ class WaypointsTrajectory(_Model):
 
 
 Trajectory = Annotated[
-    Union[
-        CircleTrajectory, SquareTrajectory, EightTrajectory, LineTrajectory, WaypointsTrajectory
-    ],
+    CircleTrajectory | SquareTrajectory | EightTrajectory | LineTrajectory | WaypointsTrajectory,
     Field(discriminator="type"),
 ]
 
@@ -276,23 +277,23 @@ class TanhController(_Model):
     """
 
     variant: Literal["tanh"] = "tanh"
-    a: _bounded(1e-3, 1e3) = Field(  # type: ignore[valid-type]
+    a: Annotated[float, _bounded(1e-3, 1e3), NotBool] = Field(
         1.1, description="distance of the control point ahead of the axle, m"
     )
-    k1: _bounded(0.0, 1e3, gt=True) = Field(  # type: ignore[valid-type]
+    k1: Annotated[float, _bounded(0.0, 1e3, gt=True), NotBool] = Field(
         0.12, description="K1, saturation level of the feedback per axis, m/s"
     )
     k2: Gain = Field(5.0, description="K2, slope of the tanh, 1/m (linear gain K1·K2, 1/s)")
 
 
-# --- issue 14: MPC baselines (controllers/mpc.py) -------------------------------------------
+# --- MPC baselines (controllers/mpc.py) -------------------------------------------
 
 Horizon = Annotated[int, Field(ge=1, le=1000), NotBool]
 NonNegFloat = Annotated[float, Field(ge=0, allow_inf_nan=False), NotBool]
-# Bounds of issue 15 (whatever validates runs): weights up to 1e6, tolerances up to 1.
-Weight = _bounded(0.0, 1e6)
-PosWeight = _bounded(0.0, 1e6, gt=True)
-Tolerance = _bounded(0.0, 1.0, gt=True)
+# Physical bounds (whatever validates runs): weights up to 1e6, tolerances up to 1.
+Weight = Annotated[float, _bounded(0.0, 1e6), NotBool]
+PosWeight = Annotated[float, _bounded(0.0, 1e6, gt=True), NotBool]
+Tolerance = Annotated[float, _bounded(0.0, 1.0, gt=True), NotBool]
 
 
 class NMPCController(_Model):
@@ -330,7 +331,8 @@ class LTVMPCController(_Model):
     r_v: Weight = Field(1e-5, description="r_v, weight of V², s/m²")
     r_w: Weight = Field(1e-5, description="r_w, weight of W², s/rad²")
     trust: Weight = Field(
-        1e-3, description="ρ, weight of the squared change from the linearisation point (keeps the QP where the model is valid)"
+        1e-3,
+        description="ρ, weight of the squared change from the linearisation point (keeps the QP where the model is valid)",
     )
     first_iterations: Annotated[int, Field(ge=1, le=100), NotBool] = Field(
         10, description="QP iterations at n = 0 (no previous plan to linearise along yet)"
@@ -338,7 +340,7 @@ class LTVMPCController(_Model):
     eps: Tolerance = Field(1e-7, description="OSQP absolute and relative tolerance")
 
 
-# --- issue 14: ours (controllers/preview_gn.py) ---------------------------------------------
+# --- ours (controllers/preview_gn.py) ---------------------------------------------
 
 
 class PreviewGNController(_Model):
@@ -353,27 +355,38 @@ class PreviewGNController(_Model):
     # The default is a tuple (validated into the list): spec code that collects field defaults
     # in a set needs them hashable.
     blocks: list[Annotated[int, Field(ge=1, le=1000), NotBool]] = Field(
-        (1, 1, 2, 4, 8, 12, 12), min_length=1, max_length=64, validate_default=True,
+        (1, 1, 2, 4, 8, 12, 12),
+        min_length=1,
+        max_length=64,
+        validate_default=True,
         description="samples per move block, nearest first (their sum is the preview H)",
     )
     r: Weight = Field(1e-5, description="r, weight of ‖u‖² per sample, s·(m/s)⁻² (small: the limits do the work)")
-    trust: Weight = Field(1e-2, description="ρ, weight of the squared step ‖δ‖² (damps the step: keeps it where the model holds; 1e-2 also absorbs the pioneer3at velocity loop's lag)")
+    trust: Weight = Field(
+        1e-2,
+        description="ρ, weight of the squared step ‖δ‖² (damps the step: keeps it where the model holds; 1e-2 also absorbs the pioneer3at velocity loop's lag)",
+    )
     first_iterations: Annotated[int, Field(ge=1, le=100), NotBool] = Field(
         10, description="Gauss–Newton steps at n = 0 (the plan starts from the reference's speeds)"
     )
 
 
 Controller = Annotated[
-    Union[
-        C1Controller, C2Controller, C3Controller, C4Controller, EulerController, TanhController,
-        NMPCController, LTVMPCController, PreviewGNController,
-    ],
+    C1Controller
+    | C2Controller
+    | C3Controller
+    | C4Controller
+    | EulerController
+    | TanhController
+    | NMPCController
+    | LTVMPCController
+    | PreviewGNController,
     Field(discriminator="variant"),
 ]
 
 # --- robots --------------------------------------------------------------------------------
 
-Pose = tuple[Coord, Coord, _bounded(-1e6, 1e6)]  # x, y within ±1e6 m; θ within ±1e6 rad
+Pose = tuple[Coord, Coord, Annotated[float, _bounded(-1e6, 1e6), NotBool]]  # x, y within ±1e6 m; θ within ±1e6 rad
 
 
 class KinematicRobot(_Model):
@@ -389,10 +402,10 @@ class KinematicRobot(_Model):
 class OdometryNoise(_Model):
     """Seeded white noise added to the measured pose (the robot's true pose is unaffected)."""
 
-    position_std: _bounded(0.0, 1e3) = Field(  # type: ignore[valid-type]
+    position_std: Annotated[float, _bounded(0.0, 1e3), NotBool] = Field(
         0.0, description="standard deviation of x and y noise, m"
     )
-    heading_std: _bounded(0.0, 1e3) = Field(  # type: ignore[valid-type]
+    heading_std: Annotated[float, _bounded(0.0, 1e3), NotBool] = Field(
         0.0, description="standard deviation of heading noise, rad"
     )
 
@@ -420,16 +433,15 @@ ROBOT_PRESETS: dict[str, DynamicsPreset] = {
         "Control Engineering Practice 16 (2008) 1354-1363",
     ),
 }
-DEFAULT_PRESET = "p3dx-aurora"
+DEFAULT_PRESET: Final = "p3dx-aurora"
 # The default set, by its old name (tests and older code).
 P3DX_THETA = ROBOT_PRESETS[DEFAULT_PRESET].theta
 
 _PRESET_HELP = "; ".join(
-    f"{name}: {p.robot}, θ = [{', '.join(f'{v:g}' for v in p.theta)}] ({p.source})"
-    for name, p in ROBOT_PRESETS.items()
+    f"{name}: {p.robot}, θ = [{', '.join(f'{v:g}' for v in p.theta)}] ({p.source})" for name, p in ROBOT_PRESETS.items()
 )
 
-Theta = _bounded(-1e3, 1e3)
+Theta = Annotated[float, _bounded(-1e3, 1e3), NotBool]
 Theta6 = tuple[Theta, Theta, Theta, Theta, Theta, Theta]
 
 
@@ -450,21 +462,16 @@ class Pioneer3ATRobot(_Model):
     )
     dynamics: Theta6 | None = Field(
         None,
-        description="θ1..θ6 of the velocity-input model (θ1, θ2 > 0), with preset: custom; "
-        "null: the preset's values",
+        description="θ1..θ6 of the velocity-input model (θ1, θ2 > 0), with preset: custom; null: the preset's values",
     )
-    v_limit: _bounded(0.0, 1e3, gt=True) = Field(  # type: ignore[valid-type]
+    v_limit: Annotated[float, _bounded(0.0, 1e3, gt=True), NotBool] = Field(
         0.7, description="robot's own maximum |u|, m/s (datasheet)"
     )
-    w_limit: _bounded(0.0, 1e3, gt=True) = Field(  # type: ignore[valid-type]
+    w_limit: Annotated[float, _bounded(0.0, 1e3, gt=True), NotBool] = Field(
         math.radians(140.0), description="robot's own maximum |omega|, rad/s (datasheet 140 deg/s)"
     )
-    substeps: Annotated[int, Field(ge=1, le=10_000), NotBool] = Field(
-        20, description="RK4 steps per sample T0"
-    )
-    delay_samples: Annotated[int, Field(ge=0, le=1000), NotBool] = Field(
-        0, description="command delay, whole samples"
-    )
+    substeps: Annotated[int, Field(ge=1, le=10_000), NotBool] = Field(20, description="RK4 steps per sample T0")
+    delay_samples: Annotated[int, Field(ge=0, le=1000), NotBool] = Field(0, description="command delay, whole samples")
     noise: OdometryNoise = Field(default_factory=OdometryNoise)
 
     @model_validator(mode="before")
@@ -520,18 +527,25 @@ def _check_rk4(robot: Pioneer3ATRobot, sample_time: float) -> None:
     w_limit) for ω̇.
     """
     t1, t2, t3, t4, t5, t6 = robot.theta
-    rate = max(abs(t4 / t1) + 2 * abs(t3 / t1) * robot.w_limit,
-               abs(t6 / t2) + abs(t5 / t2) * (robot.v_limit + robot.w_limit))
+    rate = max(
+        abs(t4 / t1) + 2 * abs(t3 / t1) * robot.w_limit, abs(t6 / t2) + abs(t5 / t2) * (robot.v_limit + robot.w_limit)
+    )
     h = sample_time / robot.substeps
     if h * rate > RK4_LIMIT:
         need = math.ceil(sample_time * rate / RK4_LIMIT)
-        hint = (f"raise robot.substeps to at least {need}" if need <= 10_000
-                else "check robot.dynamics (theta1, theta2 are inertias, ~0.1-1)")
-        raise _field_error("robot.dynamics", f"the velocity loop (rate {rate:.3g} 1/s) is too fast for "
-                           f"{robot.substeps} RK4 substeps per sample of {sample_time:g} s; {hint}")
+        hint = (
+            f"raise robot.substeps to at least {need}"
+            if need <= 10_000
+            else "check robot.dynamics (theta1, theta2 are inertias, ~0.1-1)"
+        )
+        raise _field_error(
+            "robot.dynamics",
+            f"the velocity loop (rate {rate:.3g} 1/s) is too fast for "
+            f"{robot.substeps} RK4 substeps per sample of {sample_time:g} s; {hint}",
+        )
 
 
-Robot = Annotated[Union[KinematicRobot, Pioneer3ATRobot], Field(discriminator="model")]
+Robot = Annotated[KinematicRobot | Pioneer3ATRobot, Field(discriminator="model")]
 
 # --- experiment ----------------------------------------------------------------------------
 
@@ -541,7 +555,7 @@ MAX_SAMPLES = 10_000_000
 
 
 class Experiment(_Model):
-    """One closed-loop experiment (DESIGN §4)."""
+    """One closed-loop experiment (docs/architecture.md#experiment-spec)."""
 
     name: Annotated[str, Field(pattern=NAME_PATTERN)] = Field(
         "experiment", description="run name: letters, digits, '.', '_', '-' (no '/')"
@@ -549,7 +563,7 @@ class Experiment(_Model):
     sample_time: Annotated[float, Field(ge=1e-6, allow_inf_nan=False), NotBool] = Field(
         0.1, description="T0, s (>= 1 µs: the log times samples in whole nanoseconds)"
     )
-    duration: _bounded(0.0, MAX_DURATION, gt=True) = Field(  # type: ignore[valid-type]
+    duration: Annotated[float, _bounded(0.0, MAX_DURATION, gt=True), NotBool] = Field(
         90.0, description="simulated time, s (>= sample_time; <= 4.2e9 s, the log's 32-bit seconds)"
     )
     limits: Limits = Field(default_factory=Limits)
@@ -566,8 +580,11 @@ class Experiment(_Model):
             raise ValueError(f"duration / sample_time exceeds {MAX_SAMPLES} samples")
         period = getattr(self.trajectory, "period", None)
         if period is not None and period < 2 * self.sample_time:
-            raise _field_error("trajectory.period", f"{period:g} s is shorter than two samples "
-                               f"(2 sample_time = {2 * self.sample_time:g} s): the eight would be aliased")
+            raise _field_error(
+                "trajectory.period",
+                f"{period:g} s is shorter than two samples "
+                f"(2 sample_time = {2 * self.sample_time:g} s): the eight would be aliased",
+            )
         if isinstance(self.robot, Pioneer3ATRobot):
             _check_rk4(self.robot, self.sample_time)
         return self
@@ -598,12 +615,13 @@ def _clean_loc(loc: tuple[Any, ...]) -> tuple[Any, ...]:
     return loc
 
 
-def _model_at(raw_loc: tuple[Any, ...]) -> type[BaseModel] | None:
-    """The spec model that holds the field at pydantic's ``raw_loc`` (with union tags in it,
-    e.g. ``("controller", "c1", "k_v")`` → C1Controller), or None."""
+def _model_at(raw_loc: tuple[Any, ...], root: type[BaseModel] | None = None) -> type[BaseModel] | None:
+    """The spec model (or a model inside ``root``, another document's) that holds the field at
+    pydantic's ``raw_loc`` (with union tags in it, e.g. ``("controller", "c1", "k_v")`` →
+    C1Controller), or None."""
     import typing
 
-    model: type[BaseModel] = Experiment
+    model: type[BaseModel] = root or Experiment
     items = list(raw_loc[:-1])
     while items:
         key = items.pop(0)
@@ -613,6 +631,8 @@ def _model_at(raw_loc: tuple[Any, ...]) -> type[BaseModel] | None:
         members = [m for m in typing.get_args(field.annotation) if isinstance(m, type) and issubclass(m, BaseModel)]
         if isinstance(field.annotation, type) and issubclass(field.annotation, BaseModel):
             model = field.annotation
+        elif len(members) == 1:  # an optional block (`X | None`): no tag in the location
+            model = members[0]
         elif members and items and isinstance(items[0], str):
             tag = items.pop(0)
             # The union's discriminator (type / variant / model) names the member; compare the
@@ -627,25 +647,26 @@ def _model_at(raw_loc: tuple[Any, ...]) -> type[BaseModel] | None:
     return model
 
 
-def _unknown_key(raw_loc: tuple[Any, ...], loc: tuple[Any, ...]) -> str:
+def _unknown_key(raw_loc: tuple[Any, ...], loc: tuple[Any, ...], root: type[BaseModel] | None = None) -> str:
     """``unknown key``, with where the key belongs (another variant of the block) or the
     closest field name (difflib), as the command names get."""
     import difflib
 
     key = str(raw_loc[-1]) if raw_loc else ""
     block = loc[0] if loc else ""
-    if len(loc) == 2 and block in union_tags() and len(raw_loc) == 3:
+    if root is None and len(loc) == 2 and block in union_tags() and len(raw_loc) == 3:
         tag_key, tags = union_tags()[block]
         union = typing_members(block)
         owners = [m.model_fields[tag_key].default for m in union if key in m.model_fields]
         if owners:
             current = raw_loc[1]
             them = " or ".join(f"{block} {o}" for o in owners)
-            how = (f"--controller {owners[0]}" if block == "controller"
-                   else f"--set {block}.{tag_key}={owners[0]}")
-            return (f"unknown key for {block} {current}; {key} belongs to {them} "
-                    f"(switch with {how}, or {tag_key}: {owners[0]} in the spec)")
-    model = _model_at(raw_loc)
+            how = f"--controller {owners[0]}" if block == "controller" else f"--set {block}.{tag_key}={owners[0]}"
+            return (
+                f"unknown key for {block} {current}; {key} belongs to {them} "
+                f"(switch with {how}, or {tag_key}: {owners[0]} in the spec)"
+            )
+    model = _model_at(raw_loc, root)
     names = list(model.model_fields) if model is not None else []
     close = difflib.get_close_matches(key, names, n=1, cutoff=0.6)
     if close:
@@ -663,13 +684,13 @@ def typing_members(block: str) -> tuple[type[BaseModel], ...]:
 _WHAT = {"Limits": "{v_max: …, w_max: …}", "OdometryNoise": "{position_std: …, heading_std: …}"}
 
 
-def _message(e: Any, raw_loc: tuple[Any, ...], loc: tuple[Any, ...]) -> str:
+def _message(e: Any, raw_loc: tuple[Any, ...], loc: tuple[Any, ...], root: type[BaseModel] | None = None) -> str:
     """pydantic's message for one problem, said in the spec's terms."""
     import difflib
 
     kind, ctx, msg = e["type"], e.get("ctx") or {}, str(e["msg"])
     if kind == "extra_forbidden":
-        return _unknown_key(raw_loc, loc)
+        return _unknown_key(raw_loc, loc, root)
     if kind == "union_tag_invalid":
         tag, expected = str(ctx.get("tag")), union_tags().get(loc[0] if loc else "", ("tag", ()))[1]
         close = difflib.get_close_matches(tag, expected, n=1)
@@ -681,14 +702,26 @@ def _message(e: Any, raw_loc: tuple[Any, ...], loc: tuple[Any, ...]) -> str:
     if kind == "missing":
         return "required field is missing"
     if kind == "string_pattern_mismatch" and loc == ("name",):
-        return ("expected 1 to 64 letters, digits, '.', '_' or '-', starting with a letter or a "
-                "digit (it names the run folder)")
+        return (
+            "expected 1 to 64 letters, digits, '.', '_' or '-', starting with a letter or a "
+            "digit (it names the run folder)"
+        )
     if kind in ("model_type", "model_attributes_type", "dict_type"):
         what = _WHAT.get(str(ctx.get("class_name")), "of its fields")
         value = e.get("input")
-        got = ("nothing" if value is None else "a boolean" if isinstance(value, bool)
-               else "a number" if isinstance(value, (int, float)) else "a string" if isinstance(value, str)
-               else "a list" if isinstance(value, (list, tuple)) else type(value).__name__)
+        got = (
+            "nothing"
+            if value is None
+            else "a boolean"
+            if isinstance(value, bool)
+            else "a number"
+            if isinstance(value, (int, float))
+            else "a string"
+            if isinstance(value, str)
+            else "a list"
+            if isinstance(value, (list, tuple))
+            else type(value).__name__
+        )
         return f"expected a mapping {what}, got {got}"
     if kind in ("float_parsing", "float_type"):
         return "expected a number"
@@ -696,10 +729,14 @@ def _message(e: Any, raw_loc: tuple[Any, ...], loc: tuple[Any, ...]) -> str:
         return "expected a whole number"
     if kind in ("bool_parsing", "bool_type"):
         return "expected true or false"
-    for prefix, replacement in (("Value error, ", ""), ("Input should be greater", "must be greater"),
-                                ("Input should be less", "must be less"), ("Input should be ", "expected ")):
+    for prefix, replacement in (
+        ("Value error, ", ""),
+        ("Input should be greater", "must be greater"),
+        ("Input should be less", "must be less"),
+        ("Input should be ", "expected "),
+    ):
         if msg.startswith(prefix):
-            msg = replacement + msg[len(prefix):]
+            msg = replacement + msg[len(prefix) :]
     return msg
 
 
@@ -712,20 +749,30 @@ def _where(loc: tuple[Any, ...], source: str, lines: dict[tuple[Any, ...], int] 
 
 
 def format_validation_error(
-    err: ValidationError, source: str, lines: dict[tuple[Any, ...], int] | None = None,
+    err: ValidationError,
+    source: str,
+    lines: dict[tuple[Any, ...], int] | None = None,
     blame: Any = None,
+    *,
+    model: type[BaseModel] | None = None,
 ) -> str:
     """The problems as one line, each with its own ``source:line: field.path: message``.
 
     ``blame(loc, message)`` may return the command-line option that set the field at ``loc``
-    (e.g. ``--set duration=abc``), which is then named instead of the file.
+    (e.g. ``--set duration=abc``), which is then named instead of the file. ``model``: the
+    model validated, when it is not the spec's (an unknown key is then told that model's keys).
     """
-    return "; ".join(validation_problems(err, source, lines, blame, limit=_MAX_LISTED + 1))
+    return "; ".join(validation_problems(err, source, lines, blame, limit=_MAX_LISTED + 1, model=model))
 
 
 def validation_problems(
-    err: ValidationError, source: str, lines: dict[tuple[Any, ...], int] | None = None,
-    blame: Any = None, limit: int | None = None,
+    err: ValidationError,
+    source: str,
+    lines: dict[tuple[Any, ...], int] | None = None,
+    blame: Any = None,
+    limit: int | None = None,
+    *,
+    model: type[BaseModel] | None = None,
 ) -> list[str]:
     """One ``where: field.path: message`` string per problem; past ``limit`` problems, the last
     item says how many more there are and where to see them all."""
@@ -740,7 +787,7 @@ def validation_problems(
         loc = _clean_loc(raw)
         if e["type"] == "spec_field":  # a cross-field check of ours: reported under its field
             loc = tuple(e["ctx"]["field"].split("."))
-        msg = _message(e, raw, loc)
+        msg = _message(e, raw, loc, model)
         where = (blame(loc, msg) if blame is not None else None) or _where(loc, source, lines)
         out.append(f"{where}: {_loc_str(loc)}: {msg}")
     return out
@@ -749,8 +796,9 @@ def validation_problems(
 _MAX_LISTED = 3  # problems spelled out after the first one
 
 
+@functools.cache  # a pure function of the models, asked once per override (a sweep: per point)
 def union_tags() -> dict[str, tuple[str, tuple[str, ...]]]:
-    """For each discriminated block: its tag key and the allowed tags."""
+    """For each discriminated block: its tag key and the allowed tags (read-only)."""
     import typing
 
     out: dict[str, tuple[str, tuple[str, ...]]] = {}
@@ -802,7 +850,7 @@ def _read_regular(path: Path, source: str) -> bytes:
             raise SpecError(f"{source}: cannot read ({exc.strerror or exc})") from None
 
 
-def _read_yaml(path: Path) -> tuple[Any, dict[tuple[Any, ...], int]]:
+def read_yaml(path: Path) -> tuple[Any, dict[tuple[Any, ...], int]]:
     import yaml
 
     source = str(path)
@@ -834,14 +882,72 @@ def _read_yaml(path: Path) -> tuple[Any, dict[tuple[Any, ...], int]]:
         raise SpecError(f"{source}: nested too deeply to be a spec") from None
 
 
+def parse_yaml(text: str, source: str) -> tuple[Any, dict[tuple[Any, ...], int]]:
+    """YAML text parsed as :func:`read_yaml` parses a file's (libyaml when present, aliases
+    bounded before anything is built, a key given twice refused), for a document that is not a
+    spec file and has no size limit of its own (a sweep folder's ``sweep.yaml``). Text that is
+    not YAML raises ``yaml.YAMLError``."""
+    import yaml
+
+    return _parse_yaml(text, source, getattr(yaml, "CSafeLoader", yaml.SafeLoader))
+
+
 def _parse_yaml(text: str, source: str, loader_class: Any) -> tuple[Any, dict[tuple[Any, ...], int]]:
     loader = loader_class(text)
     try:
         node = loader.get_single_node()
+        if node is not None and "*" in text:  # no alias without a '*'
+            _check_aliases(node, source)
         data = loader.construct_document(node) if node is not None else None
     finally:
         loader.dispose()
     return data, _line_map(node, source)
+
+
+MAX_YAML_VALUES = 1_000_000  # values of a document once its aliases are expanded
+
+
+def _check_aliases(node: Any, source: str) -> None:
+    """Refuse a document whose aliases expand it past MAX_YAML_VALUES values, or that holds
+    itself, before any of it is built: an alias is the same node again, so a "billion laughs"
+    bomb of a few hundred bytes would otherwise become 10**9 values wherever it is walked
+    (validated, copied, printed). Each node is sized once (iteratively: depth is no limit)."""
+    import yaml
+
+    def children(n: Any, path: tuple[Any, ...]) -> list[tuple[Any, tuple[Any, ...]]]:
+        if isinstance(n, yaml.SequenceNode):
+            return [(c, path + (i,)) for i, c in enumerate(n.value)]
+        if isinstance(n, yaml.MappingNode):
+            return [(c, path + (k.value,)) for k, v in n.value for c in (k, v)]
+        return []
+
+    sizes: dict[int, int] = {}
+    inside: set[int] = set()  # the nodes being sized: meeting one again is a loop
+    stack: list[tuple[Any, tuple[Any, ...], bool]] = [(node, (), False)]
+    while stack:
+        n, path, sized = stack.pop()
+        key = id(n)
+        if sized:
+            inside.discard(key)
+            total = 1 + sum(sizes[id(c)] for c, _ in children(n, path))
+            if total > MAX_YAML_VALUES:
+                raise SpecError(
+                    f"{source}:{n.start_mark.line + 1}: {_loc_str(path)}: its aliases expand to more "
+                    f"than {MAX_YAML_VALUES} values; write the values out, or use fewer aliases"
+                )
+            sizes[key] = total
+            continue
+        if key in sizes:
+            continue
+        if key in inside:
+            raise SpecError(
+                f"{source}:{n.start_mark.line + 1}: {_loc_str(path)}: an alias inside its own anchor "
+                f"(a loop); remove it"
+            )
+        inside.add(key)
+        stack.append((n, path, True))
+        # Reversed: the first child is sized first, so a message names the first culprit.
+        stack.extend((c, p, False) for c, p in reversed(children(n, path)) if id(c) not in sizes)
 
 
 def _line_map(node: Any, source: str = "<spec>") -> dict[tuple[Any, ...], int]:
@@ -865,8 +971,10 @@ def _line_map(node: Any, source: str = "<spec>") -> dict[tuple[Any, ...], int]:
                 line = k.start_mark.line + 1
                 if isinstance(k, yaml.ScalarNode) and key != "<<":
                     if (k.tag, key) in first:
-                        raise SpecError(f"{source}:{line}: {_loc_str(path + (key,))}: duplicate key "
-                                        f"(first on line {first[(k.tag, key)]}); give each key once")
+                        raise SpecError(
+                            f"{source}:{line}: {_loc_str(path + (key,))}: duplicate key "
+                            f"(first on line {first[(k.tag, key)]}); give each key once"
+                        )
                     first[(k.tag, key)] = line
                 out[path + (key,)] = line
                 walk(v, path + (key,))
@@ -887,7 +995,7 @@ _DEFAULT_TAGS: dict[str, dict[str, str]] = {
 }
 
 
-Override = Union[str, tuple[str, str]]
+Override = str | tuple[str, str]
 
 
 def _override_parts(item: Override, source: str) -> tuple[str, str]:
@@ -914,7 +1022,7 @@ def _switch_variant(block: str, node: dict[str, Any], tag: Any) -> None:
     node.update(kept)
 
 
-def override_paths(overrides: list[Override], source: str = "--set") -> list[tuple[str, tuple[str, ...]]]:
+def override_paths(overrides: Sequence[Override], source: str = "--set") -> list[tuple[str, tuple[str, ...]]]:
     """(label, field path) of each override, for naming the option that caused an error."""
     out = []
     for item in overrides:
@@ -923,13 +1031,14 @@ def override_paths(overrides: list[Override], source: str = "--set") -> list[tup
     return out
 
 
-def apply_overrides(data: dict[str, Any], overrides: list[Override], source: str = "--set") -> dict[str, Any]:
+def apply_overrides(data: dict[str, Any], overrides: Sequence[Override], source: str = "--set") -> dict[str, Any]:
     """Apply ``path.to.field=value`` overrides (value parsed as YAML) to a spec mapping.
 
     An override may be a ``(label, "path=value")`` pair, whose label names it in errors
     (``--controller c9``); a bare string is labelled ``--set path=value``. Setting the tag of
     a block (``trajectory.type``, ``controller.variant``, ``robot.model``) to another variant
-    starts the block from that variant's defaults, keeping the fields it has too.
+    starts the block from that variant's defaults, keeping the fields it has too. The result
+    shares nothing with ``data``.
     """
     import copy
 
@@ -941,26 +1050,45 @@ def apply_overrides(data: dict[str, Any], overrides: list[Override], source: str
         if "=" not in text:
             raise SpecError(f"{label}: expected path.to.field=value")
         path, _, value_text = text.partition("=")
-        keys = [k for k in path.strip().split(".") if k]
-        if not keys:
+        if not [k for k in path.strip().split(".") if k]:
             raise SpecError(f"{label}: empty field path; expected path.to.field=value")
         try:
             value = yaml.safe_load(value_text) if value_text.strip() else None
         except yaml.YAMLError:
             raise SpecError(f"{label}: the value is not valid YAML") from None
-        node: Any = out
+        out = set_fields(out, [(label, path, value)])
+    return out
+
+
+def set_fields(data: dict[str, Any], fields: list[tuple[str, str, Any]]) -> dict[str, Any]:
+    """``data`` with each ``(label, "path.to.field", value)`` set, in order, as
+    :func:`apply_overrides` sets an override whose value is already parsed (a sweep's axis
+    values are; ``label`` names the field in errors).
+
+    ``data`` is never modified: only the mappings along each path are copied, so the result
+    shares the other blocks, and the values, with its inputs; treat it as read-only (validate
+    it, dump it).
+    """
+    if not isinstance(data, dict):
+        raise SpecError(f"{fields[0][0] if fields else 'override'}: cannot set a field inside a non-mapping")
+    out = dict(data)
+    for label, path, value in fields:
+        keys = [k for k in path.strip().split(".") if k]
+        if not keys:
+            raise SpecError(f"{label}: empty field path; expected path.to.field=value")
+        node = out
         for i, key in enumerate(keys[:-1]):
-            child = node.get(key) if isinstance(node, dict) else None
+            child = node.get(key)
             if child is None:
                 # A missing union block gets the default's tag, so that e.g.
                 # `--set trajectory.radius=2` means "the default circle, radius 2".
                 child = dict(_DEFAULT_TAGS[key]) if i == 0 and key in _DEFAULT_TAGS else {}
-                node[key] = child
-            if not isinstance(child, dict):
+            elif isinstance(child, dict):
+                child = dict(child)  # copied on the way down: data's own blocks stay as they are
+            else:
                 raise SpecError(f"{label}: {'.'.join(keys[: i + 1])} is not a mapping")
+            node[key] = child
             node = child
-        if not isinstance(node, dict):
-            raise SpecError(f"{label}: cannot set a field inside a non-mapping")
         if len(keys) == 2 and keys[0] in _DEFAULT_TAGS and keys[1] == union_tags()[keys[0]][0]:
             _switch_variant(keys[0], node, value)
         else:
@@ -987,8 +1115,12 @@ def run_cost(experiment: Experiment) -> dict[str, int]:
     """
     samples = experiment.n_samples + 1
     substeps = int(getattr(experiment.robot, "substeps", 1))
-    return {"samples": samples, "substeps": substeps, "steps": samples * substeps,
-            "log_bytes": samples * LOG_BYTES_PER_SAMPLE}
+    return {
+        "samples": samples,
+        "substeps": substeps,
+        "steps": samples * substeps,
+        "log_bytes": samples * LOG_BYTES_PER_SAMPLE,
+    }
 
 
 def _si(value: float, unit: str) -> str:
@@ -1004,8 +1136,9 @@ def check_cost(experiment: Experiment, source: str) -> None:
     cost = run_cost(experiment)
     if cost["steps"] <= MAX_STEPS and cost["log_bytes"] <= MAX_LOG_BYTES:
         return
-    steps = (f" × {cost['substeps']} robot.substeps = {cost['steps']:.3g} integration steps"
-             if cost["substeps"] > 1 else "")
+    steps = (
+        f" × {cost['substeps']} robot.substeps = {cost['steps']:.3g} integration steps" if cost["substeps"] > 1 else ""
+    )
     raise SpecError(
         f"{source}: a very large run: {cost['samples']} samples (duration {experiment.duration:g} s "
         f"/ sample_time {experiment.sample_time:g} s){steps}, ≈ {_si(cost['log_bytes'], 'B')} of log; "
@@ -1014,7 +1147,7 @@ def check_cost(experiment: Experiment, source: str) -> None:
     )
 
 
-def _blamer(overrides: list[Override]) -> Any:
+def _blamer(overrides: Sequence[Override]) -> Any:
     """``blame`` for :func:`format_validation_error`: the last override that set the field at
     ``loc`` (or a field inside it, or the block it belongs to) is what the user must fix."""
     paths = override_paths(overrides)
@@ -1033,14 +1166,14 @@ def _blamer(overrides: list[Override]) -> Any:
 
 
 def load_spec(
-    path: str | Path, overrides: list[Override] | None = None, *, allow_large: bool = False
+    path: str | Path, overrides: Sequence[Override] | None = None, *, allow_large: bool = False
 ) -> Experiment:
     """Read, parse and validate a YAML spec file; ``--set`` style overrides validated the same
     way (see :func:`apply_overrides`). A problem in a field an override set names the override,
     not the file. A run above the cost limits (:func:`check_cost`) is refused unless
     ``allow_large``."""
     path = Path(path)
-    data, lines = _read_yaml(path)
+    data, lines = read_yaml(path)
     if overrides:
         if not isinstance(data, dict):
             parse_spec(data, str(path))  # raises the "not a mapping" error
@@ -1049,3 +1182,27 @@ def load_spec(
     if not allow_large:
         check_cost(experiment, str(path))
     return experiment
+
+
+def spec_yaml(experiment: Experiment) -> str:
+    """The resolved spec as YAML (every default filled in), readable by ``load_spec``.
+
+    Remembered for the last few specs: a run writes it twice (spec.yaml and the log's
+    attachment), and PyYAML's dump is a few ms, a tenth of a short run's log."""
+    key = experiment.model_dump_json()
+    text = _SPEC_YAML.get(key)
+    if text is None:
+        import yaml
+
+        # libyaml's emitter when present (4x faster for 70 000 waypoints); it writes the same
+        # bytes as the pure-Python one for every spec (tests/test_safety.py checks), so a run
+        # folder does not depend on which one the machine has.
+        dumper = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
+        text = yaml.dump(experiment.model_dump(mode="json"), Dumper=dumper, sort_keys=False)
+        if len(_SPEC_YAML) >= 16:
+            _SPEC_YAML.clear()
+        _SPEC_YAML[key] = text
+    return text
+
+
+_SPEC_YAML: dict[str, str] = {}  # spec_yaml's memory: the spec as JSON -> its YAML text

@@ -1,4 +1,4 @@
-"""The log's topic and frame names (DESIGN §6), in one place.
+"""The log's topic and frame names (docs/architecture.md#mcap-log), in one place.
 
 Plain strings and no imports, so that what needs only the names (the Foxglove layout, which
 `trapctl layout` builds without numpy) shares them with the writer in :mod:`trapctl.mcaplog`

@@ -1,4 +1,4 @@
-# Study 2 (issue 11): the paper's controller comparison on the eight (§V.C, Fig. 17) with a
+# Study 2: the paper's controller comparison on the eight (§V.C, Fig. 17) with a
 # realistic robot: the Pioneer 3AT velocity loop, odometry noise (1 cm, 0.02 rad per sample)
 # and a command delay of 0 or 2 samples (0.2 s). 30 seeds per point: each seed draws other
 # noise, the same for every controller (paired comparisons). All six controllers.

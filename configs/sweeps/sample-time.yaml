@@ -1,4 +1,4 @@
-# Study 3 (issue 11): the sample time T0 from 0.02 s to 0.3 s (the paper uses 0.1 s) for
+# Study 3: the sample time T0 from 0.02 s to 0.3 s (the paper uses 0.1 s) for
 # C1, C2 and C3 on the circle, the eight and the square, with the kinematic plant (exact
 # unicycle, command held over the sample) and the Pioneer 3AT plant (its velocity loop lags
 # the command); 90 s, the paper's limits (V_max 0.55 m/s, W_max 0.5 rad/s).

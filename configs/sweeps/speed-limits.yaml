@@ -1,4 +1,4 @@
-# Study 1 (issue 11): where does C1 (gains by the per-sample NLP) beat C2 (fixed gains and a
+# Study 1: where does C1 (gains by the per-sample NLP) beat C2 (fixed gains and a
 # saturator)? The paper's circle (r = 1.5 m, V_ref = 0.3 m/s, W_ref = 0.2 rad/s) and eight
 # (peak V_ref 0.26 m/s, peak |W_ref| 0.42 rad/s), Pioneer 3AT plant, 90 s, robot at the origin.
 # The reference is fixed and the limits move, so the axes are V_max against the reference

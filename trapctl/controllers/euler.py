@@ -2,7 +2,7 @@
 
 Source
 ------
-G. Scaglia et al., Control Engineering Practice, 2010: the paper's [11], cited in issue 4 as
+G. Scaglia et al., Control Engineering Practice, 2010: the paper's [11], cited as
 "Linear algebra based controller design applied to a mobile robot". (Our copy of the paper has
 no reference list, so the exact title, authors and pages are unverified.) The paper under
 study (Serrano et al.) replaces this law's Euler model by the trapezoidal one and tunes its
@@ -18,7 +18,7 @@ p_n+1 = p_ref,n+1 − k (p_ref,n − p_n), gives the linear system
     Δx_n = x_ref,n+1 − k_x (x_ref,n − x_n) − x_n,   Δy_n = y_ref,n+1 − k_y (y_ref,n − y_n) − y_n,
 
 which has an exact solution only if the heading points along Δ_n. That heading is the target,
-indexed as in the trapezoidal law (DESIGN §2) by the reference sample it reaches:
+indexed as in the trapezoidal law (docs/architecture.md#control-law) by the reference sample it reaches:
 θez,n+1 = atan2(Δy_n, Δx_n), computed at sample n from p_ref,n+1, unwrapped to the branch
 nearest θez,n (at n = 0 nearest θ_0; the robot heading is never wrapped). The least-squares
 speed and the heading law θ_n+1 − θez,n+1 = k_θ (θ_n − θez,n) give
@@ -26,14 +26,14 @@ speed and the heading law θ_n+1 − θez,n+1 = k_θ (θ_n − θez,n) give
     V_n = (Δx_n cos θez,n+1 + Δy_n sin θez,n+1) / T0          (= |Δ_n| / T0 ≥ 0)
     W_n = (θez,n+1 − k_θ (θez,n − θ_n) − θ_n) / T0              (``theta_ez_step: n+1``)
 
-with θez,n the target computed at the previous sample and θez,0 := θez,1 (as in DESIGN §2: no
+with θez,n the target computed at the previous sample and θez,0 := θez,1 (as in docs/architecture.md#control-law: no
 fictitious turn at rest). The increment θez,n+1 − θez,n is the law's feed-forward of the turn.
 
 ``theta_ez_step: n`` steers to θez,n instead, W_n = (θez,n − k_θ (θez,n − θ_n) − θ_n)/T0
 = (1 − k_θ)(θez,n − θ_n)/T0: the feed-forward is gone, and on a reference turning at ω_r the
 heading can follow only with the lag θez − θ = ω_r T0 / (1 − k_θ) (0.33 rad on the r = 1.5 m
 circle at k_θ = 0.94), so the robot keeps a steady error of decimetres (0.18 m there). Kept
-only as the documented comparison of issue 4.
+only as a documented comparison.
 
 Steady state of the default law on a circle (kinematic ZOH plant). The heading error obeys
 d_n+1 = k_θ d_n exactly (d_n = θez,n − θ_n), so θ_n → θez,n. But the ZOH unicycle moves over
@@ -68,7 +68,7 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING
 
-from trapctl.controllers import Command, register
+from trapctl.controllers.base import Command
 
 if TYPE_CHECKING:
     from trapctl.reference import ReferenceSamples
@@ -91,6 +91,7 @@ class EulerController:
 
     def __init__(self, experiment: Experiment, reference: ReferenceSamples) -> None:
         spec = experiment.controller
+        assert spec.variant == "euler"  # the registry builds this law for its variant only
         self._ref = reference
         self._T0 = float(experiment.sample_time)
         self._k_x = float(spec.k_x)
@@ -114,6 +115,3 @@ class EulerController:
         w = (target - self._k_th * (th_now - theta) - theta) / T0
         self._theta_ez_prev = th_next
         return Command(v, w, self._k_x, self._k_th, target)
-
-
-register("euler")(EulerController)

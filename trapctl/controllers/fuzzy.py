@@ -6,7 +6,7 @@ The paper's C4 is the controller of its reference [3], described only as "fuzzy 
 combining the heuristic knowledge of the problem, the sector non linearity approach and the
 inverse kinematic of the mobile platform" (§I); the paper gives neither its rules nor its
 memberships, and our copy has no reference list. This module is a controller built from those
-three ingredients (issue 4), not a reproduction of [3]:
+three ingredients, not a reproduction of [3]:
 
 - **inverse kinematics**: the feed-forward is the reference's own (V_r, W_r), the velocities a
   unicycle on the reference needs;
@@ -97,7 +97,7 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING
 
-from trapctl.controllers import Command, register
+from trapctl.controllers.base import Command
 from trapctl.controllers.kanayama import body_errors
 
 if TYPE_CHECKING:
@@ -138,8 +138,14 @@ def _clamp_unit(x: float) -> float:
 
 
 def infer(
-    e_x: float, e_y: float, e_th: float, v_hat: float, w_hat: float,
-    e_x_scale: float, e_y_scale: float, e_th_scale: float,
+    e_x: float,
+    e_y: float,
+    e_th: float,
+    v_hat: float,
+    w_hat: float,
+    e_x_scale: float,
+    e_y_scale: float,
+    e_th_scale: float,
 ) -> tuple[float, float]:
     """The normalised outputs (ψ_v, ψ_w) ∈ [−1, 1]² of the two rule bases.
 
@@ -179,6 +185,7 @@ class FuzzyController:
 
     def __init__(self, experiment: Experiment, reference: ReferenceSamples) -> None:
         spec = experiment.controller
+        assert spec.variant == "c4"  # the registry builds this law for its variant only
         self._ref = reference
         self._v_max = float(experiment.limits.v_max)
         self._w_max = float(experiment.limits.w_max)
@@ -196,6 +203,3 @@ class FuzzyController:
         w_hat = max(-cap, min(cap, float(ref.w[n]) / self._w_max))
         psi_v, psi_w = infer(e_x, e_y, e_th, v_hat, w_hat, self._ex, self._ey, self._et)
         return Command(self._v_max * psi_v, self._w_max * psi_w, 0.0, 0.0, th_r)
-
-
-register("c4")(FuzzyController)

@@ -5,7 +5,7 @@ Source
 Y. Kanayama, Y. Kimura, F. Miyazaki, T. Noguchi, "A stable tracking control method for an
 autonomous mobile robot", Proc. IEEE ICRA 1990, pp. 384–389. The paper's C3 cites a
 nonlinear tracking strategy ([18]) that its text does not identify; this classic law stands in
-for it (issue 4).
+for it.
 
 Law
 ---
@@ -61,7 +61,7 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING
 
-from trapctl.controllers import Command, register
+from trapctl.controllers.base import Command
 
 if TYPE_CHECKING:
     from trapctl.reference import ReferenceSamples
@@ -75,9 +75,7 @@ def wrap(angle: float) -> float:
     return math.pi - (math.pi - angle) % (2.0 * math.pi)
 
 
-def body_errors(
-    x: float, y: float, theta: float, x_r: float, y_r: float, theta_r: float
-) -> tuple[float, float, float]:
+def body_errors(x: float, y: float, theta: float, x_r: float, y_r: float, theta_r: float) -> tuple[float, float, float]:
     """(e_x m, e_y m, e_θ rad): the reference pose in the robot's frame, e_θ wrapped to (−π, π]."""
     dx, dy = x_r - x, y_r - y
     c, s = math.cos(theta), math.sin(theta)
@@ -89,6 +87,7 @@ class KanayamaController:
 
     def __init__(self, experiment: Experiment, reference: ReferenceSamples) -> None:
         spec = experiment.controller
+        assert spec.variant == "c3"  # the registry builds this law for its variant only
         self._ref = reference
         self._k_x = float(spec.k_x)
         self._k_y = float(spec.k_y)
@@ -102,6 +101,3 @@ class KanayamaController:
         v = v_r * math.cos(e_th) + self._k_x * e_x
         w = w_r + v_r * (self._k_y * e_y + self._k_th * math.sin(e_th))
         return Command(v, w, 0.0, 0.0, th_r)
-
-
-register("c3")(KanayamaController)

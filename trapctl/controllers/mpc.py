@@ -1,6 +1,6 @@
-"""MPC baselines (issue 14): ``nmpc`` (CasADi + IPOPT) and ``ltv-mpc`` (one OSQP QP per sample).
+"""MPC baselines: ``nmpc`` (CasADi + IPOPT) and ``ltv-mpc`` (one OSQP QP per sample).
 
-Both predict the robot with the exact discrete unicycle (DESIGN §9) over H samples of the
+Both predict the robot with the exact discrete unicycle (docs/architecture.md#whole-run-optimum) over H samples of the
 known reference and apply the first command of the plan (receding horizon). At sample n, from
 the measured pose s_n:
 
@@ -38,7 +38,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from trapctl.controllers import Command, register
+from trapctl.controllers.base import Command
+from trapctl.discrete import foh_step, require_casadi, zoh_step
 
 if TYPE_CHECKING:
     from trapctl.reference import ReferenceSamples
@@ -112,6 +113,7 @@ def zoh_jacobians(S: np.ndarray, U: np.ndarray, T0: float) -> tuple[np.ndarray, 
 class _MPCBase:
     def __init__(self, experiment: Experiment, reference: ReferenceSamples) -> None:
         spec = experiment.controller
+        assert spec.variant in ("nmpc", "ltv-mpc")  # the registry builds each for its variant
         self._spec = spec
         self._T0 = experiment.sample_time
         self._N = experiment.n_samples
@@ -134,10 +136,9 @@ class NMPC(_MPCBase):
 
     def __init__(self, experiment: Experiment, reference: ReferenceSamples) -> None:
         super().__init__(experiment, reference)
-        from trapctl.optimum import foh_step, require_casadi, zoh_step
-
         ca = require_casadi()
         spec = self._spec
+        assert spec.variant == "nmpc"
         H, T0 = self._H, self._T0
         model = spec.model
         if model == "auto":
@@ -164,8 +165,14 @@ class NMPC(_MPCBase):
         z = ca.veccat(X, U)
         p = ca.veccat(Pref, Wt, Uprev)
         opts = {
-            "ipopt": {"tol": spec.tol, "max_iter": spec.max_iter, "print_level": 0, "sb": "yes",
-                      "bound_relax_factor": 0.0, "mu_strategy": "adaptive"},
+            "ipopt": {
+                "tol": spec.tol,
+                "max_iter": spec.max_iter,
+                "print_level": 0,
+                "sb": "yes",
+                "bound_relax_factor": 0.0,
+                "mu_strategy": "adaptive",
+            },
             "print_time": False,
             "error_on_fail": False,
         }
@@ -173,8 +180,8 @@ class NMPC(_MPCBase):
         nz = 3 * (H + 1) + 2 * H
         self._lbz = np.full(nz, -np.inf)
         self._ubz = np.full(nz, np.inf)
-        self._lbz[3 * (H + 1):] = np.tile(self._lb, H)
-        self._ubz[3 * (H + 1):] = np.tile(-self._lb, H)
+        self._lbz[3 * (H + 1) :] = np.tile(self._lb, H)
+        self._ubz[3 * (H + 1) :] = np.tile(-self._lb, H)
         self._X: np.ndarray | None = None
         self._u_prev = np.zeros(2)
 
@@ -194,7 +201,7 @@ class NMPC(_MPCBase):
         zs = np.asarray(sol["x"]).ravel()
         if ok and np.all(np.isfinite(zs)):
             Xs = zs[: 3 * (H + 1)].reshape((3, H + 1), order="F")
-            Us = np.clip(zs[3 * (H + 1):].reshape((2, H), order="F"), self._lb[:, None], -self._lb[:, None])
+            Us = np.clip(zs[3 * (H + 1) :].reshape((2, H), order="F"), self._lb[:, None], -self._lb[:, None])
             self._X = Xs
         else:  # solver failure: the previous plan, shifted (inside the box)
             ok = False
@@ -204,8 +211,9 @@ class NMPC(_MPCBase):
         self._U = self._shift(Us)
         self._u_prev = np.array([v, w])
         dt = time.perf_counter() - t0
-        return Command(v, w, 0.0, 0.0, theta + w * self._T0, True, int(st.get("iter_count", 0)), dt,
-                       solver_failure=not ok)
+        return Command(
+            v, w, 0.0, 0.0, theta + w * self._T0, True, int(st.get("iter_count", 0)), dt, solver_failure=not ok
+        )
 
 
 class LTVMPC(_MPCBase):
@@ -221,6 +229,7 @@ class LTVMPC(_MPCBase):
 
             raise SpecError("ltv-mpc needs OSQP: pip install 'trapctl[mpc]'") from None
         spec = self._spec
+        assert spec.variant == "ltv-mpc"
         H = self._H
         m = 2 * H
         self._rdiag = self._T0 * np.tile([spec.r_v, spec.r_w], H)
@@ -235,11 +244,29 @@ class LTVMPC(_MPCBase):
         self._qp = osqp.OSQP()
         self._new_osqp = _osqp_new(osqp)
         self._qp.setup(
-            P=self._P_pattern, q=np.zeros(m), A=sp.identity(m, format="csc"), l=-np.ones(m), u=np.ones(m),
-            eps_abs=spec.eps, eps_rel=spec.eps, max_iter=20000, polishing=False, verbose=False, warm_starting=True,
+            P=self._P_pattern,
+            q=np.zeros(m),
+            A=sp.identity(m, format="csc"),
+            l=-np.ones(m),
+            u=np.ones(m),
+            eps_abs=spec.eps,
+            eps_rel=spec.eps,
+            max_iter=20000,
+            polishing=False,
+            verbose=False,
+            warm_starting=True,
         ) if self._new_osqp else self._qp.setup(
-            P=self._P_pattern, q=np.zeros(m), A=sp.identity(m, format="csc"), l=-np.ones(m), u=np.ones(m),
-            eps_abs=spec.eps, eps_rel=spec.eps, max_iter=20000, polish=False, verbose=False, warm_start=True,
+            P=self._P_pattern,
+            q=np.zeros(m),
+            A=sp.identity(m, format="csc"),
+            l=-np.ones(m),
+            u=np.ones(m),
+            eps_abs=spec.eps,
+            eps_rel=spec.eps,
+            max_iter=20000,
+            polish=False,
+            verbose=False,
+            warm_start=True,
         )
         self._lbU = np.tile(self._lb, H)
         self._ubU = -self._lbU
@@ -295,7 +322,3 @@ def _osqp_new(osqp: Any) -> bool:
         return int(str(osqp.__version__).split(".")[0]) >= 1
     except (AttributeError, ValueError):
         return True
-
-
-register("nmpc")(NMPC)
-register("ltv-mpc")(LTVMPC)

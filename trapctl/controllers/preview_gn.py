@@ -1,4 +1,4 @@
-"""``preview-gn``: one Gauss–Newton step per sample on a move-blocked preview (issue 14, ours).
+"""``preview-gn``: one Gauss–Newton step per sample on a move-blocked preview (trapctl's own).
 
 The law keeps a plan of the next H commands ū_0 … ū_{H−1} (ū_j = (V̄_j, W̄_j)) and, at every
 sample n, improves it by one Gauss–Newton step on the same objective as the whole-run optimum
@@ -77,7 +77,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from trapctl.controllers import Command, register
+from trapctl.controllers.base import Command
 
 if TYPE_CHECKING:
     from trapctl.reference import ReferenceSamples
@@ -152,6 +152,7 @@ class PreviewGN:
 
     def __init__(self, experiment: Experiment, reference: ReferenceSamples) -> None:
         spec = experiment.controller
+        assert spec.variant == "preview-gn"  # the registry builds this law for its variant only
         self._T0 = T0 = experiment.sample_time
         N = experiment.n_samples
         sizes = np.asarray(spec.blocks, dtype=np.int64)
@@ -175,7 +176,7 @@ class PreviewGN:
         self._cnt = (K - self._starts[None, :]).astype(float)
         self._Z = np.zeros((2, H + 1), dtype=complex)
         self._sinc_coef = (T0, -T0 / 6.0, T0 / 120.0, -T0 / 5040.0)
-        self._qp_cache: dict[str, Any] = {}
+        self._qp_cache: dict[bytes, Any] = {}
         self._Gc = np.empty((H, 2 * M + 1), dtype=complex)
         rdiag = float(spec.r) * T0 * np.concatenate([sizes, sizes]).astype(float)
         self._rdiag = rdiag + float(spec.trust)
@@ -270,8 +271,13 @@ class PreviewGN:
 
 
 def box_qp_warm(
-    Hm: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray, active: np.ndarray, max_iter: int = 64,
-    cache: dict[str, Any] | None = None,
+    Hm: np.ndarray,
+    g: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    active: np.ndarray,
+    max_iter: int = 64,
+    cache: dict[bytes, Any] | None = None,
 ) -> tuple[np.ndarray, int, np.ndarray]:
     """:func:`box_qp` started from a guess of the active set (−1 lo, +1 hi, 0 free).
 
@@ -287,7 +293,7 @@ def _dposv(A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
     global _dposv
     from scipy.linalg.lapack import dposv
 
-    _dposv = dposv  # type: ignore[assignment]
+    _dposv = dposv
     return dposv(A, b)
 
 
@@ -306,7 +312,7 @@ def _spd_solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _solve_on(
-    Hm: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray, at: np.ndarray, cache: dict[str, Any]
+    Hm: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray, at: np.ndarray, cache: dict[bytes, Any]
 ) -> np.ndarray:
     """The minimiser with the variables of ``at`` fixed at their bounds and the others free.
 
@@ -331,15 +337,20 @@ def _solve_on(
 
 
 def _active_set(
-    Hm: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray, at: np.ndarray, max_iter: int,
-    cache: dict[str, Any] | None = None,
+    Hm: np.ndarray,
+    g: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    at: np.ndarray,
+    max_iter: int,
+    cache: dict[bytes, Any] | None = None,
 ) -> tuple[np.ndarray, int, np.ndarray]:
     """Block principal pivoting from the active set ``at``: one linear solve per iteration.
 
     After each solve: free variables that crossed a bound are fixed at it (all at once);
     otherwise the KKT multipliers are checked (at lo the gradient must be >= 0, at hi <= 0,
     i.e. at·grad <= 0) and the worst violator is released; none left: the minimiser."""
-    c: dict[str, Any] = {} if cache is None else cache
+    c: dict[bytes, Any] = {} if cache is None else cache
     x = _solve_on(Hm, g, lo, hi, at, c)
     if not at.any() and ((x >= lo) & (x <= hi)).all():
         return x, 1, at  # the common case: nothing active, the Newton step inside the box
@@ -360,6 +371,3 @@ def _active_set(
         x = _solve_on(Hm, g, lo, hi, at, c)
         solves += 1
     return np.clip(x, lo, hi), solves, at
-
-
-register("preview-gn")(PreviewGN)

@@ -73,7 +73,7 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING
 
-from trapctl.controllers import Command, register
+from trapctl.controllers.base import Command
 
 if TYPE_CHECKING:
     from trapctl.reference import ReferenceSamples
@@ -93,6 +93,7 @@ class TanhController:
 
     def __init__(self, experiment: Experiment, reference: ReferenceSamples) -> None:
         spec = experiment.controller
+        assert spec.variant == "tanh"  # the registry builds this law for its variant only
         self._ref = reference
         self._a = float(spec.a)
         self._k1 = float(spec.k1)
@@ -111,6 +112,3 @@ class TanhController:
         v = c * qx + s * qy
         w = (-s * qx + c * qy) / a
         return Command(v, w, 0.0, 0.0, th_r)
-
-
-register("tanh")(TanhController)

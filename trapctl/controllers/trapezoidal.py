@@ -1,4 +1,4 @@
-"""The trapezoidal-approximation law (paper §III, DESIGN §2) and its variants C1 and C2.
+"""The trapezoidal-approximation law (paper §III; docs/architecture.md#control-law) and its variants C1 and C2.
 
     b(k_v)   = (2/T0)(p_ref,n+1 − k_v e_n − p_n) − ṗ_ref,n            eqs. (10)-(11), (5)
     θez,n+1  = atan2(b_y, b_x), unwrapped to the branch nearest θez,n   eq. (7)/(24)
@@ -16,7 +16,7 @@ import math
 import time
 from typing import TYPE_CHECKING
 
-from trapctl.controllers import Command, register
+from trapctl.controllers.base import Command
 from trapctl.gains import GainProblem, evaluate, solve_exact, solve_fallback, solve_slsqp
 
 if TYPE_CHECKING:
@@ -76,8 +76,17 @@ class TrapezoidalController:
     def problem(self, n: int, x: float, y: float, theta: float) -> GainProblem:
         """The NLP this sample would solve (also used to record problems for tests/benchmarks)."""
         return gain_problem(
-            n, x, y, theta, self._ref, self._theta_ez_prev, self._T0,
-            self._v_max, self._w_max, self._k_min, self._k_max,
+            n,
+            x,
+            y,
+            theta,
+            self._ref,
+            self._theta_ez_prev,
+            self._T0,
+            self._v_max,
+            self._w_max,
+            self._k_min,
+            self._k_max,
         )
 
     def step(self, n: int, x: float, y: float, theta: float) -> Command:
@@ -97,11 +106,16 @@ class TrapezoidalController:
             dt = time.perf_counter() - t0
             self._warm = (sol.k_v, sol.k_w)
             # feasible: the NLP has a feasible point (a solver failure is not an infeasible sample)
-            cmd = Command(sol.v, sol.w, sol.k_v, sol.k_w, sol.theta_ez, sol.feasible or sol.solver_failure,
-                          sol.iterations, dt, sol.solver_failure)
+            cmd = Command(
+                sol.v,
+                sol.w,
+                sol.k_v,
+                sol.k_w,
+                sol.theta_ez,
+                sol.feasible or sol.solver_failure,
+                sol.iterations,
+                dt,
+                sol.solver_failure,
+            )
         self._theta_ez_prev = cmd.theta_ez
         return cmd
-
-
-register("c1")(TrapezoidalController)
-register("c2")(TrapezoidalController)

@@ -1,4 +1,4 @@
-"""Sweeps (DESIGN §8): many runs from one sweep file, with statistics over seeds.
+"""Sweeps (docs/architecture.md#sweeps): many runs from one sweep file, with statistics over seeds.
 
 - :mod:`~trapctl.sweep.model`: the sweep file's pydantic model (a document of its own, so it
   lives here rather than in :mod:`trapctl.spec`, which holds the experiment spec);

@@ -1,12 +1,13 @@
-"""Sweep file → points → runs, every run validated before anything executes (DESIGN §8).
+"""Sweep file → points → runs, every run validated before anything executes (docs/architecture.md#sweeps).
 
 - **Points**: the grid's Cartesian product (first axis slowest), each crossed with the random
   samples (``point = grid_index · samples + random_index``). Random axes draw from
   ``numpy.random.default_rng(sweep.seed)``: plain draws, or a Latin hypercube (per axis, one
   draw in each of ``samples`` equal quantile strata, strata shuffled).
-- **Values** reach the spec through :func:`trapctl.spec.apply_overrides`, exactly as
+- **Values** reach the spec through :func:`trapctl.spec.set_fields`, exactly as
   ``--set path=value`` (whole blocks included, so ``trajectory: {type: eight}`` switches the
-  trajectory). Shallower paths go first, so ``trajectory`` then ``trajectory.speed`` compose.
+  trajectory), after the controller's block. Shallower paths go first, so ``trajectory`` then
+  ``trajectory.speed`` compose.
 - **Controllers**: a variant name keeps the base's block when the base has that variant, else
   the variant's defaults; a mapping is a whole controller block.
 - **Replica seeds**: ``SeedSequence([sweep.seed, point, replica])`` (63 bits), never the
@@ -28,10 +29,21 @@ from typing import Any
 from pydantic import ValidationError
 
 from trapctl.errors import SpecError
-from trapctl.spec import _read_yaml, apply_overrides, check_cost, format_validation_error, parse_spec
+from trapctl.spec import check_cost, format_validation_error, parse_spec, read_yaml, set_fields
 from trapctl.sweep.model import SweepFile
 
-__all__ = ["Point", "Run", "Expansion", "load_sweep", "expand", "canonical_json", "run_id", "replica_seed", "value_text"]
+__all__ = [
+    "Point",
+    "Run",
+    "Expansion",
+    "load_sweep",
+    "expand",
+    "canonical_json",
+    "run_id",
+    "replica_seed",
+    "replica_seeds",
+    "value_text",
+]
 
 
 @dataclass(frozen=True)
@@ -51,7 +63,7 @@ class Point:
         return f"point {self.index} ({label})" if label else f"point {self.index}"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)  # a sweep holds up to 10⁶ of them
 class Run:
     """One unit of work: (resolved spec, controller, seed). The spec text is built on demand
     by :meth:`Expansion.spec_json` so that a large sweep keeps one template per point and
@@ -74,17 +86,19 @@ class Expansion:
     points: list[Point]
     controllers: list[str]  # labels, in file order
     runs: list[Run]
-    _templates: dict[tuple[int, str], str] = field(repr=False, default_factory=dict)
+    # Per point and controller, the canonical spec split around its seed's digits.
+    _templates: dict[tuple[int, str], tuple[str, str]] = field(repr=False, default_factory=dict)
     base_input: dict[str, Any] = field(default_factory=dict)  # the base as given: overrides apply to it
 
     def spec_json(self, run: Run) -> str:
         """The canonical resolved spec of ``run`` (what its id hashes)."""
-        data = json.loads(self._templates[(run.point, run.controller)])
-        data["seed"] = run.seed
-        return canonical_json(data)
+        head, tail = self._templates[(run.point, run.controller)]
+        return f"{head}{run.seed}{tail}"
 
     def document(self) -> dict[str, Any]:
-        """The resolved sweep (``sweep.yaml``): the sweep with its base inlined, and every point."""
+        """The resolved sweep (``sweep.yaml``): the sweep with its base inlined. Every point's
+        values go to ``points.csv`` (:meth:`point_rows`): a table, written and read in a
+        fraction of the time a YAML list of 10⁵ points takes."""
         sweep = self.sweep.model_dump(mode="json")
         sweep["base"] = self.base
         return {
@@ -96,8 +110,11 @@ class Expansion:
             "runs": len(self.runs),
             "controllers": self.controllers,
             "axes": self.sweep.axes,
-            "points": [{"point": p.index, **p.values} for p in self.points],
         }
+
+    def point_rows(self) -> list[dict[str, Any]]:
+        """One row per point: its index and the value of every axis (``points.csv``)."""
+        return [{"point": p.index, **p.values} for p in self.points]
 
 
 def canonical_json(data: Any) -> str:
@@ -115,6 +132,69 @@ def replica_seed(sweep_seed: int, point: int, replica: int) -> int:
 
     state = np.random.SeedSequence([sweep_seed, point, replica]).generate_state(1, dtype=np.uint64)
     return int(state[0]) >> 1
+
+
+# numpy's SeedSequence (M. E. O'Neill's seed_seq alternative, pool of 4 32-bit words).
+_INIT_A, _MULT_A, _INIT_B, _MULT_B = 0x43B0D7E5, 0x931E8875, 0x8B51F9DD, 0x58F38DED
+_MIX_L, _MIX_R, _MASK32 = 0xCA01F9DD, 0x4973F715, 0xFFFFFFFF
+
+
+def _uint32_words(n: int) -> list[int]:
+    """An int as SeedSequence reads it: 32-bit words, least significant first ([0] for 0)."""
+    words = [n & _MASK32]
+    n >>= 32
+    while n:
+        words.append(n & _MASK32)
+        n >>= 32
+    return words
+
+
+def replica_seeds(sweep_seed: int, n_points: int, seeds: int) -> list[int]:
+    """:func:`replica_seed` of every (point, replica), point-major: the same numbers, computed
+    for all at once with numpy (a sweep of 10⁶ runs would spend ~25 s in SeedSequence).
+
+    SeedSequence's entropy here is the words of the three ints; while they fit its pool of
+    four words (a sweep seed below 2⁶⁴, points and replicas below 2³²) mixing them is the
+    same arithmetic on every run, done here on arrays; otherwise each seed is derived one by one.
+    """
+    import numpy as np
+
+    words = _uint32_words(sweep_seed)
+    if len(words) > 2 or n_points * seeds == 0 or max(n_points, seeds) > _MASK32:
+        return [replica_seed(sweep_seed, p, r) for p in range(n_points) for r in range(seeds)]
+    n = n_points * seeds
+    u32 = np.uint32
+    entropy = [np.full(n, w, dtype=u32) for w in words]
+    entropy += [np.repeat(np.arange(n_points, dtype=u32), seeds), np.tile(np.arange(seeds, dtype=u32), n_points)]
+    entropy += [np.zeros(n, dtype=u32)] * (4 - len(entropy))
+    const = _INIT_A
+
+    def hashmix(value: Any) -> Any:
+        nonlocal const
+        value = value ^ u32(const)
+        const = (const * _MULT_A) & _MASK32
+        value = value * u32(const)
+        return value ^ (value >> u32(16))
+
+    def mix(x: Any, y: Any) -> Any:
+        result = u32(_MIX_L) * x - u32(_MIX_R) * y
+        return result ^ (result >> u32(16))
+
+    with np.errstate(over="ignore"):  # uint32 arithmetic wraps, as in the C original
+        pool = [hashmix(e) for e in entropy]
+        for src in range(4):
+            for dst in range(4):
+                if src != dst:
+                    pool[dst] = mix(pool[dst], hashmix(pool[src]))
+        const = _INIT_B
+        state = []
+        for word in pool[:2]:  # generate_state(1, uint64): two 32-bit words, low first
+            word = word ^ u32(const)
+            const = (const * _MULT_B) & _MASK32
+            word = word * u32(const)
+            state.append(word ^ (word >> u32(16)))
+    seed64 = state[0].astype(np.uint64) | (state[1].astype(np.uint64) << np.uint64(32))
+    return (seed64 >> np.uint64(1)).tolist()
 
 
 def value_text(value: Any) -> str:
@@ -146,21 +226,34 @@ def load_sweep(path: str | Path) -> tuple[SweepFile, dict[str, Any]]:
     base file when ``base`` is a path). Problems raise one SpecError naming the file and the
     field."""
     path = Path(path)
-    data, lines = _read_yaml(path)
+    data, lines = read_yaml(path)
     if not isinstance(data, dict):
         kind = "empty" if data is None else type(data).__name__
         raise SpecError(f"{path}: a sweep file must be a YAML mapping (name, base, grid …), got {kind}")
     try:
         sweep = SweepFile.model_validate(data)
     except ValidationError as err:
-        raise SpecError(format_validation_error(err, str(path), lines)) from None
+        raise SpecError(format_validation_error(err, str(path), lines, model=SweepFile)) from None
     if isinstance(sweep.base, str):
         base_path = (path.parent / sweep.base) if not Path(sweep.base).is_absolute() else Path(sweep.base)
-        base_data, base_lines = _read_yaml(base_path)
+        base_data, base_lines = read_yaml(base_path)
         parse_spec(base_data, str(base_path), base_lines)  # the base alone must be valid
         return sweep, base_data
     parse_spec(sweep.base, f"{path}: base")
     return sweep, dict(sweep.base)
+
+
+_SEED_MARK = -(2**62) - 12345  # no spec seed (they are >= 0): marks where the seed's digits go
+
+
+def _split_at_seed(dumped: dict[str, Any]) -> tuple[str, str]:
+    """The canonical JSON of a resolved spec as (text before the seed's digits, text after):
+    each replica's spec is then ``head + str(seed) + tail``, byte for byte what
+    :func:`canonical_json` gives with that seed, without encoding the spec once per replica."""
+    text = canonical_json({**dumped, "seed": _SEED_MARK})
+    head, mark, tail = text.partition(f'"seed":{_SEED_MARK}')
+    assert mark and str(_SEED_MARK) not in tail, "the seed mark is unique"  # no spec value is near -2**62
+    return head + '"seed":', tail
 
 
 def _random_values(sweep: SweepFile) -> list[dict[str, Any]]:
@@ -211,6 +304,11 @@ def _controller_blocks(sweep: SweepFile, base_variant: str) -> list[tuple[str, A
 def expand(sweep: SweepFile, base: dict[str, Any], source: str = "<sweep>", *, allow_large: bool = True) -> Expansion:
     """Every point and run of ``sweep`` over ``base``, each validated as a spec.
 
+    Each controller's block is set first, then the point's values
+    (:func:`trapctl.spec.set_fields`, the ``--set`` of ``trapctl run`` with the value as the
+    sweep file gave it), so that an axis inside the controller block (``controller.k_bounds``)
+    reaches every controller, or is refused for one that has no such field.
+
     With ``allow_large=False`` each run is also held to the limits of ``trapctl run``
     (:func:`trapctl.spec.check_cost`: integration steps, and samples through the log size that
     also bounds a worker's memory), before anything executes.
@@ -229,16 +327,13 @@ def expand(sweep: SweepFile, base: dict[str, Any], source: str = "<sweep>", *, a
     randoms = _random_values(sweep)
     points: list[Point] = []
     runs: list[Run] = []
-    templates: dict[tuple[int, str], str] = {}
+    templates: dict[tuple[int, str], tuple[str, str]] = {}
     seen: dict[str, Run] = {}
-    memo: dict[tuple[str, int], str] = {}  # grid values recur at many points: dump each once
-    blocks = {label: None if block is None else f"controller={value_text(block)}" for label, block in controllers}
-
-    def item(path: str, value: Any) -> str:
-        key = (path, id(value))
-        if key not in memo:
-            memo[key] = f"{path}={value_text(value)}"
-        return memo[key]
+    seeds = replica_seeds(sweep.seed, sweep.n_points, sweep.seeds)
+    bases = [
+        (label, base if block is None else set_fields(base, [(f"{source}: controller {label}:", "controller", block)]))
+        for label, block in controllers
+    ]
 
     index = 0
     for gvals in _grid_values(sweep):
@@ -246,34 +341,34 @@ def expand(sweep: SweepFile, base: dict[str, Any], source: str = "<sweep>", *, a
             values = {**gvals, **rvals}
             point = Point(index, values)
             points.append(point)
-            items = [item(path, values[path]) if path in gvals else f"{path}={value_text(values[path])}"
-                     for path in order]
-            # Messages are built only on failure (labels cost a YAML dump per axis): the
-            # failing call is repeated with its full source, and raises the same error.
-            try:
-                data = apply_overrides(base, items, source="")
-            except SpecError:
-                data = base
-                for it in items:
-                    data = apply_overrides(data, [it], source=f"{source}: {point.where()}: axis")
-                raise  # pragma: no cover - the loop above raises
-            for label, block in controllers:
-                d = data if block is None else apply_overrides(
-                    data, [blocks[label]], source=f"{source}: controller {label}:"
-                )
+            fields = [("", path, values[path]) for path in order]
+            for label, cbase in bases:
+                # Messages are built only on failure (labels cost a YAML dump per axis): the
+                # failing call is repeated with its full source, and raises the same error.
+                try:
+                    d = set_fields(cbase, fields)
+                except SpecError:
+                    for path, value in ((f[1], f[2]) for f in fields):
+                        cbase = set_fields(
+                            cbase, [(f"{source}: {point.where()}: axis {path}={value_text(value)}", path, value)]
+                        )
+                    raise  # pragma: no cover - the loop above raises
                 try:
                     exp = parse_spec(d, "")
                 except SpecError:
                     parse_spec(d, f"{source}: {point.where()}, controller {label}")
                     raise  # pragma: no cover
                 if not allow_large:
-                    check_cost(exp, f"{source}: {point.where()}, controller {label}")
-                dumped = exp.model_dump(mode="json")
-                templates[(index, label)] = canonical_json(dumped)
+                    try:
+                        check_cost(exp, "")
+                    except SpecError:
+                        check_cost(exp, f"{source}: {point.where()}, controller {label}")
+                        raise  # pragma: no cover
+                head, tail = _split_at_seed(exp.model_dump(mode="json"))
+                templates[(index, label)] = (head, tail)
                 for replica in range(sweep.seeds):
-                    seed = replica_seed(sweep.seed, index, replica)
-                    dumped["seed"] = seed
-                    rid = run_id(canonical_json(dumped))
+                    seed = seeds[index * sweep.seeds + replica]
+                    rid = run_id(f"{head}{seed}{tail}")
                     run = Run(rid, index, label, replica, seed)
                     if rid in seen:
                         other = seen[rid]
@@ -284,5 +379,6 @@ def expand(sweep: SweepFile, base: dict[str, Any], source: str = "<sweep>", *, a
                     seen[rid] = run
                     runs.append(run)
             index += 1
-    return Expansion(sweep, source, base_resolved, points, [c for c, _ in controllers], runs, templates,
-                     base_input=base)
+    return Expansion(
+        sweep, source, base_resolved, points, [c for c, _ in controllers], runs, templates, base_input=base
+    )

@@ -1,9 +1,9 @@
-"""The sweep file: a pydantic model of its own (issue 11).
+"""The sweep file: a pydantic model of its own.
 
 A sweep file is a different document from an experiment spec, so its model lives here and
 not in :mod:`trapctl.spec` (which keeps every model *of the spec*). The spec itself is still
 validated only by :func:`trapctl.spec.parse_spec`, and every axis value is applied with the
-spec's own override machinery (:func:`trapctl.spec.apply_overrides`, the ``--set`` of
+spec's own override machinery (:func:`trapctl.spec.set_fields`, the ``--set`` of
 ``trapctl run``).
 
 .. code-block:: yaml
@@ -28,15 +28,18 @@ spec's own override machinery (:func:`trapctl.spec.apply_overrides`, the ``--set
 from __future__ import annotations
 
 import math
-from typing import Annotated, Any, Union
+from typing import Annotated, Any
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, model_validator
 
 from trapctl.spec import NAME_PATTERN, NotBool
 
-__all__ = ["Uniform", "LogUniform", "Choice", "Distribution", "RandomAxes", "SweepFile", "MAX_RUNS"]
+__all__ = ["Uniform", "LogUniform", "Choice", "Distribution", "RandomAxes", "SweepFile", "MAX_RUNS", "MAX_SPECS"]
 
 MAX_RUNS = 1_000_000  # a sweep larger than this is a typo, not a study
+# Specs validated before anything runs (points × controllers; the seeds of one spec cost
+# little): ~80 µs each, so about 8 s at the limit on the reference machine.
+MAX_SPECS = 100_000
 
 _Num = Annotated[float, Field(allow_inf_nan=False), NotBool]
 _AXIS_PATH = r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*$"
@@ -55,7 +58,7 @@ class Uniform(_Model):
     @model_validator(mode="after")
     def _ordered(self) -> Uniform:
         if not self.uniform[0] < self.uniform[1]:
-            raise ValueError("uniform: [lo, hi] needs lo < hi")
+            raise ValueError(f"[{self.uniform[0]:g}, {self.uniform[1]:g}] needs lo < hi")
         return self
 
     def ppf(self, u: float) -> float:
@@ -72,7 +75,7 @@ class LogUniform(_Model):
     def _ordered(self) -> LogUniform:
         lo, hi = self.loguniform
         if not 0 < lo < hi:
-            raise ValueError("loguniform: [lo, hi] needs 0 < lo < hi")
+            raise ValueError(f"[{lo:g}, {hi:g}] needs 0 < lo < hi (log-uniform: both bounds positive)")
         return self
 
     def ppf(self, u: float) -> float:
@@ -89,7 +92,26 @@ class Choice(_Model):
         return self.choice[min(int(u * len(self.choice)), len(self.choice) - 1)]
 
 
-Distribution = Union[Uniform, LogUniform, Choice]
+_KINDS = ("uniform", "loguniform", "choice")
+
+
+def _kind(value: Any) -> str | None:
+    """Which distribution a mapping is, by its one key (so that an error speaks of that one
+    alone, not of every member of the union)."""
+    if isinstance(value, dict):
+        keys = [k for k in _KINDS if k in value]
+        return keys[0] if len(keys) == 1 else None
+    return next((k for k, m in zip(_KINDS, (Uniform, LogUniform, Choice)) if isinstance(value, m)), None)
+
+
+Distribution = Annotated[
+    Annotated[Uniform, Tag("uniform")] | Annotated[LogUniform, Tag("loguniform")] | Annotated[Choice, Tag("choice")],
+    Discriminator(
+        _kind,
+        custom_error_type="distribution",
+        custom_error_message="expected one of {uniform: [lo, hi]}, {loguniform: [lo, hi]} or {choice: [...]}",
+    ),
+]
 
 
 class RandomAxes(_Model):
@@ -99,23 +121,26 @@ class RandomAxes(_Model):
         ..., description="number of random points (each crossed with every grid point)"
     )
     latin_hypercube: bool = Field(
-        False, description="stratify: each axis's [0, 1) quantile range cut in `samples` equal strata, one draw per stratum"
+        False,
+        description="stratify: each axis's [0, 1) quantile range cut in `samples` equal strata, one draw per stratum",
     )
     axes: dict[AxisPath, Distribution] = Field(
-        ..., min_length=1, description="dotted spec path → {uniform: [lo, hi]} | {loguniform: [lo, hi]} | {choice: [...]}"
+        ...,
+        min_length=1,
+        description="dotted spec path → {uniform: [lo, hi]} | {loguniform: [lo, hi]} | {choice: [...]}",
     )
 
 
 class SweepFile(_Model):
-    """A sweep: a base spec, axes to vary, controllers and seeds (issue 11)."""
+    """A sweep: a base spec, axes to vary, controllers and seeds."""
 
     name: Annotated[str, Field(pattern=NAME_PATTERN)] = Field(
         ..., description="sweep name: letters, digits, '.', '_', '-' (names the output folder)"
     )
-    base: Union[str, dict[str, Any]] = Field(
+    base: str | dict[str, Any] = Field(
         ..., description="a spec file (path relative to the sweep file) or an inline spec mapping"
     )
-    controllers: list[Union[str, dict[str, Any]]] | None = Field(
+    controllers: list[str | dict[str, Any]] | None = Field(
         None,
         min_length=1,
         description="controllers to run at every point: a variant name (the base's own block "
@@ -144,13 +169,25 @@ class SweepFile(_Model):
             seen.add(p)
             if p == "seed":
                 raise ValueError("'seed' cannot be an axis: use `seeds` (replicas) and the sweep `seed`")
-            if p == "controller":
-                raise ValueError("'controller' cannot be an axis: list the variants under `controllers`")
+            if p == "controller" or p == "controller.variant":
+                # The run's controller column is the `controllers` entry: an axis that changed
+                # the variant would run c2 in rows labelled c1.
+                raise ValueError(
+                    f"{p!r} cannot be an axis: list the variants under `controllers` (each is run at every point)"
+                )
         for p, values in self.grid.items():
             keys = [repr(v) for v in values]
             if len(set(keys)) != len(keys):
                 raise ValueError(f"grid axis {p!r} lists a value twice (the runs would be identical)")
-        n_runs = self.n_points * self.seeds * len(self.controllers or [None])
+        n_controllers = len(self.controllers) if self.controllers else 1
+        n_specs = self.n_points * n_controllers
+        if n_specs > MAX_SPECS:
+            raise ValueError(
+                f"{self.n_points} points × {n_controllers} controllers = {n_specs} specs "
+                f"to validate is more than {MAX_SPECS}; shrink the grid or the random samples "
+                f"(replicas are cheap: `seeds` may take the sweep to {MAX_RUNS} runs)"
+            )
+        n_runs = n_specs * self.seeds
         if n_runs > MAX_RUNS:
             raise ValueError(f"{n_runs} runs is more than {MAX_RUNS}; shrink the grid, samples or seeds")
         return self

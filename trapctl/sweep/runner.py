@@ -1,4 +1,4 @@
-"""Run a sweep: expansion → executor → sweep folder → statistics (issue 11).
+"""Run a sweep: expansion → executor → sweep folder → statistics.
 
 :func:`run_sweep` is the library entry point behind ``trapctl sweep``. It never prints; a
 ``progress(done, failed, total)`` callback reports as runs finish.
@@ -12,9 +12,16 @@ from collections.abc import Callable
 from contextlib import closing
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
-from trapctl.sweep.executors import batch_size, batches, execute, run_one, usable_cores
+from trapctl.sweep.executors import (
+    CONNECT_TIMEOUT_S,
+    batch_size,
+    batches,
+    cap_workers,
+    execute,
+    run_one,
+    usable_cores,
+)
 from trapctl.sweep.expand import Expansion
 from trapctl.sweep.store import SweepStore
 
@@ -65,8 +72,13 @@ def run_sweep(
     analyse: bool = True,
     progress: Progress | None = None,
     bound: bool = False,
+    connect_timeout: float = CONNECT_TIMEOUT_S,
 ) -> SweepResult:
     """Run every run of ``expansion`` not yet done in ``out``, writing as results arrive.
+
+    ``workers`` (default: the usable cores) is capped by :func:`~trapctl.sweep.executors.cap_workers`
+    unless the runs go to a Ray cluster at ``address``. ``connect_timeout``: how long the host at
+    ``address`` may take to show it is a Ray head, s.
 
     ``progress`` counts the optima as units of work too (they run first).
 
@@ -92,15 +104,39 @@ def run_sweep(
         from trapctl.optimum import require_casadi
 
         require_casadi()
+    # This machine's workers, capped as `trapctl sweep` reports it (a cluster brings its own).
+    if executor == "ray" and address:
+        n_workers = workers or usable_cores()
+    else:
+        n_workers = cap_workers(workers, len(expansion.runs))[0]
     # Join (or start) Ray first: an unreachable cluster leaves nothing on disk.
-    with ray_session(address, workers or usable_cores()) if executor == "ray" else nullcontext():
-        return _run(expansion, out, executor=executor, workers=workers, address=address, resume=resume,
-                    log=log, analyse=analyse, progress=progress, bound=bound)
+    with ray_session(address, n_workers, connect_timeout) if executor == "ray" else nullcontext():
+        return _run(
+            expansion,
+            out,
+            executor=executor,
+            workers=n_workers,
+            address=address,
+            resume=resume,
+            log=log,
+            analyse=analyse,
+            progress=progress,
+            bound=bound,
+        )
 
 
 def _run(
-    expansion: Expansion, out: str | Path, *, executor: str, workers: int | None, address: str | None,
-    resume: bool, log: bool, analyse: bool, progress: Progress | None, bound: bool = False,
+    expansion: Expansion,
+    out: str | Path,
+    *,
+    executor: str,
+    workers: int,
+    address: str | None,
+    resume: bool,
+    log: bool,
+    analyse: bool,
+    progress: Progress | None,
+    bound: bool = False,
 ) -> SweepResult:
     t0 = time.perf_counter()
     document = expansion.document()
@@ -114,12 +150,41 @@ def _run(
         from trapctl.sweep.bound import plan_optima
 
         opt_tasks, optima = plan_optima(expansion)
-    store = SweepStore.resume(out, document) if resume else SweepStore.create(out, document)
-    done = store.done_ids()
+    store = SweepStore.resume(out, document) if resume else SweepStore.create(out, document, expansion.point_rows())
+    with store:  # the folder's lock, until the tables are written
+        return _fill(
+            store,
+            expansion,
+            t0,
+            executor=executor,
+            workers=workers,
+            address=address,
+            log=log,
+            analyse=analyse,
+            progress=progress,
+            opt_tasks=opt_tasks,
+            optima=optima,
+        )
+
+
+def _fill(
+    store: SweepStore,
+    expansion: Expansion,
+    t0: float,
+    *,
+    executor: str,
+    workers: int,
+    address: str | None,
+    log: bool,
+    analyse: bool,
+    progress: Progress | None,
+    opt_tasks: dict[str, str],
+    optima: dict[str, str] | None,
+) -> SweepResult:
+    done = store.done_ids(expansion)
     todo = {r.run_id: r for r in expansion.runs if r.run_id not in done}
     skipped = len(expansion.runs) - len(todo)
     total = len(expansion.runs)
-    n_workers = workers or usable_cores()
     failed = 0
     finished = 0
     complete = False
@@ -141,10 +206,10 @@ def _run(
         progress(skipped, 0, total)
     tasks = ((rid, expansion.spec_json(run)) for rid, run in todo.items())
     # Each optimum is a batch of its own, first: one solve costs many runs.
-    work = itertools.chain(([task] for task in opt_todo.items()), batches(tasks, batch_size(len(todo), n_workers)))
+    work = itertools.chain(([task] for task in opt_todo.items()), batches(tasks, batch_size(len(todo), workers)))
     try:
         if todo or opt_todo:
-            stream = execute(work, executor=executor, workers=n_workers, address=address, log=log)
+            stream = execute(work, executor=executor, workers=workers, address=address, log=log)
             with closing(stream):
                 for results in stream:
                     solved = [r for r in results if r["run_id"].startswith("optimum-")]
@@ -156,7 +221,7 @@ def _run(
                         results = [r for r in results if not r["run_id"].startswith("optimum-")]
                         if not results:
                             continue
-                    store.write_results(todo, results)
+                    store.write_results(expansion, todo, results)
                     finished += len(results)
                     failed += sum(r["status"] != "ok" for r in results)
                     if progress is not None:
@@ -173,8 +238,15 @@ def _run(
         files = write_analysis(store.path, expansion, rows)
     opt_records = store.optimum_records() if optima is not None else {}
     return SweepResult(
-        path=store.path, total=total, skipped=skipped, ran=finished, failed=failed_total,
-        complete=complete, files=files, wall_s=time.perf_counter() - t0, optima=len(opt_records),
+        path=store.path,
+        total=total,
+        skipped=skipped,
+        ran=finished,
+        failed=failed_total,
+        complete=complete,
+        files=files,
+        wall_s=time.perf_counter() - t0,
+        optima=len(opt_records),
         optima_failed=sum(1 for r in opt_records.values() if r.get("status") != "ok"),
     )
 

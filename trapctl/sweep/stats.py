@@ -1,4 +1,4 @@
-"""Statistics, figures and the report of a finished sweep (issue 11).
+"""Statistics, figures and the report of a finished sweep.
 
 - ``stats.csv``, long format, one row per (kind, point, controller[, baseline], metric):
   ``kind = point``: over the seeds of a point and controller, ``n``, ``mean``, ``std`` (sample,
@@ -30,24 +30,34 @@ from collections import defaultdict
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from trapctl.units import unit
+
 if TYPE_CHECKING:
     from trapctl.sweep.expand import Expansion
 
 __all__ = [
-    "METRICS", "PLOTTED", "STATS_FILE", "REPORT_FILE", "FIGURES_DIR",
-    "mean_ci", "point_stats", "paired_stats", "verdicts", "write_analysis",
+    "METRICS",
+    "PLOTTED",
+    "STATS_FILE",
+    "REPORT_FILE",
+    "FIGURES_DIR",
+    "mean_ci",
+    "point_stats",
+    "paired_stats",
+    "verdicts",
+    "write_analysis",
 ]
 
 METRICS = ("ise", "iae", "rmse", "steady_state_max_error", "clipped_samples", "infeasible_samples")
 PLOTTED = ("ise", "rmse", "steady_state_max_error", "clipped_samples")
-UNITS = {"ise": "m²·s", "iae": "m·s", "rmse": "m", "steady_state_max_error": "m",
-         "clipped_samples": "samples", "infeasible_samples": "samples", "gap_to_optimum": "ISE / optimum − 1"}
 GAP = "gap_to_optimum"  # with --bound (trapctl.sweep.bound): in the point statistics and the report
 
 
 def _metrics(rows: list[dict[str, Any]]) -> tuple[str, ...]:
     """:data:`METRICS`, and the gap to the optimum when the rows carry it (``--bound``)."""
     return METRICS + ((GAP,) if any(GAP in r for r in rows) else ())
+
+
 STATS_FILE = "stats.csv"
 REPORT_FILE = "report.md"
 FIGURES_DIR = "figures"
@@ -90,16 +100,25 @@ def point_stats(rows: list[dict[str, Any]], controllers: list[str]) -> list[dict
     order = {c: i for i, c in enumerate(controllers)}
     out = []
     metrics = _metrics(rows)
-    for (point, ctrl) in sorted(groups, key=lambda k: (k[0], order.get(k[1], 1 << 30), k[1])):
+    for point, ctrl in sorted(groups, key=lambda k: (k[0], order.get(k[1], 1 << 30), k[1])):
         for metric in metrics:
             vals = [v for v in (_num(r.get(metric)) for r in groups[(point, ctrl)]) if v is not None]
-            out.append({"kind": "point", "point": point, "controller": ctrl, "baseline": None,
-                        "metric": metric, **mean_ci(vals), "win_rate": None})
+            out.append(
+                {
+                    "kind": "point",
+                    "point": point,
+                    "controller": ctrl,
+                    "baseline": None,
+                    "metric": metric,
+                    **mean_ci(vals),
+                    "win_rate": None,
+                }
+            )
     return out
 
 
 def _pairs(controllers: list[str]) -> list[tuple[str, str]]:
-    return [(a, b) for i, a in enumerate(controllers) for b in controllers[i + 1:]]
+    return [(a, b) for i, a in enumerate(controllers) for b in controllers[i + 1 :]]
 
 
 def paired_stats(rows: list[dict[str, Any]], controllers: list[str]) -> list[dict[str, Any]]:
@@ -127,8 +146,17 @@ def paired_stats(rows: list[dict[str, Any]], controllers: list[str]) -> list[dic
                     wins += va < vb - _TIE * max(abs(va), abs(vb))
                 if not diffs:
                     continue
-                out.append({"kind": "paired", "point": point, "controller": a, "baseline": b,
-                            "metric": metric, **mean_ci(diffs), "win_rate": wins / len(diffs)})
+                out.append(
+                    {
+                        "kind": "paired",
+                        "point": point,
+                        "controller": a,
+                        "baseline": b,
+                        "metric": metric,
+                        **mean_ci(diffs),
+                        "win_rate": wins / len(diffs),
+                    }
+                )
     return out
 
 
@@ -150,8 +178,19 @@ def verdicts(paired: list[dict[str, Any]], metric: str = "ise") -> dict[tuple[st
 
 # --- files --------------------------------------------------------------------------------
 
-STATS_COLUMNS = ("kind", "point", "controller", "baseline", "metric", "n", "mean", "std",
-                 "ci_low", "ci_high", "win_rate")
+STATS_COLUMNS = (
+    "kind",
+    "point",
+    "controller",
+    "baseline",
+    "metric",
+    "n",
+    "mean",
+    "std",
+    "ci_low",
+    "ci_high",
+    "win_rate",
+)
 
 
 def stats_text(stats: list[dict[str, Any]], expansion: Expansion) -> str:
@@ -172,14 +211,14 @@ def stats_text(stats: list[dict[str, Any]], expansion: Expansion) -> str:
 
 def write_analysis(folder: Path, expansion: Expansion, rows: list[dict[str, Any]]) -> list[Path]:
     """stats.csv, the figures (when matplotlib is installed) and report.md; their paths."""
-    from trapctl.sweep.store import _atomic_write
+    from trapctl.folders import atomic_write
 
     controllers = expansion.controllers
     pstats = point_stats(rows, controllers)
     paired = paired_stats(rows, controllers)
     written = []
     path = folder / STATS_FILE
-    _atomic_write(path, stats_text(pstats + paired, expansion).encode("utf-8"))
+    atomic_write(path, stats_text(pstats + paired, expansion).encode("utf-8"))
     written.append(path)
     try:
         import matplotlib  # noqa: F401
@@ -191,7 +230,7 @@ def write_analysis(folder: Path, expansion: Expansion, rows: list[dict[str, Any]
         note = ""
     written.extend(figures)
     report = folder / REPORT_FILE
-    _atomic_write(report, report_text(folder, expansion, rows, paired, figures, note).encode("utf-8"))
+    atomic_write(report, report_text(folder, expansion, rows, paired, figures, note).encode("utf-8"))
     written.append(report)
     return written
 
@@ -199,11 +238,23 @@ def write_analysis(folder: Path, expansion: Expansion, rows: list[dict[str, Any]
 # --- figures ------------------------------------------------------------------------------
 
 
+def _save_png(fig: Any, path: Path) -> None:
+    """Render in memory, then write as every file of the sweep folder is written (atomically;
+    a full disk is an error naming the file, not a half-written figure)."""
+    from trapctl.folders import atomic_write
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=80)
+    atomic_write(path, buf.getvalue())
+
+
 def _is_number(v: Any) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
-def _axis_groups(axis: str, rows: list[dict[str, Any]]) -> tuple[list[Any], list[str], dict[Any, list[dict[str, Any]]], bool]:
+def _axis_groups(
+    axis: str, rows: list[dict[str, Any]]
+) -> tuple[list[Any], list[str], dict[Any, list[dict[str, Any]]], bool]:
     """(x keys in order, their labels, rows per key, numeric) for one axis; a numeric axis
     with more than 20 distinct values (a random axis) is cut into 10 equal-count bins."""
     from trapctl.sweep.expand import value_text
@@ -220,7 +271,12 @@ def _axis_groups(axis: str, rows: list[dict[str, Any]]) -> tuple[list[Any], list
                 groups[k].append(r)
             keys = sorted(groups)
             centres = {k: sum(r[axis] for r in groups[k]) / len(groups[k]) for k in keys}
-            return [centres[k] for k in keys], [f"{centres[k]:.3g}" for k in keys], {centres[k]: groups[k] for k in keys}, True
+            return (
+                [centres[k] for k in keys],
+                [f"{centres[k]:.3g}" for k in keys],
+                {centres[k]: groups[k] for k in keys},
+                True,
+            )
         for r in rows:
             groups[r[axis]].append(r)
         return distinct, [f"{v:g}" for v in distinct], groups, True
@@ -252,19 +308,25 @@ def short_label(value: Any, width: int = 28) -> str:
     return text if len(text) <= width else text[: width - 1] + "…"
 
 
-def _facets(expansion: Expansion, rows: list[dict[str, Any]], exclude: tuple[str, ...]) -> tuple[list[str], list[tuple[str, ...]]]:
+def _facets(
+    expansion: Expansion, rows: list[dict[str, Any]], exclude: tuple[str, ...]
+) -> tuple[list[str], list[tuple[str, ...]]]:
     """The non-numeric grid axes with 2+ values (e.g. the trajectory block) other than
     ``exclude``, and their value combinations in the rows (at most 6, else no facets)."""
-    axes = [a for a, v in expansion.sweep.grid.items()
-            if a not in exclude and len(v) >= 2 and not all(_is_number(x) for x in v)]
+    axes = [
+        a
+        for a, v in expansion.sweep.grid.items()
+        if a not in exclude and len(v) >= 2 and not all(_is_number(x) for x in v)
+    ]
     keys = sorted({tuple(short_label(r[a]) for a in axes) for r in rows})
     if not axes or len(keys) > 6:
         return [], [()]
     return axes, keys
 
 
-def write_figures(folder: Path, expansion: Expansion, rows: list[dict[str, Any]],
-                  paired: list[dict[str, Any]]) -> list[Path]:
+def write_figures(
+    folder: Path, expansion: Expansion, rows: list[dict[str, Any]], paired: list[dict[str, Any]]
+) -> list[Path]:
     """The figures of merit against each axis, and the pairwise heatmaps."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -296,13 +358,19 @@ def write_figures(folder: Path, expansion: Expansion, rows: list[dict[str, Any]]
                 for ctrl in controllers:
                     mean, lo, hi, xx = [], [], [], []
                     for x, k in zip(xs, keys):
-                        vals = [v for v in (_num(r.get(metric)) for r in groups[k]
-                                            if r["controller"] == ctrl
-                                            and tuple(short_label(r[a]) for a in facet_axes) == fk)
-                                if v is not None]
+                        vals = [
+                            v
+                            for v in (
+                                _num(r.get(metric))
+                                for r in groups[k]
+                                if r["controller"] == ctrl and tuple(short_label(r[a]) for a in facet_axes) == fk
+                            )
+                            if v is not None
+                        ]
                         if not vals:
                             continue
                         st = mean_ci(vals)
+                        assert st["mean"] is not None  # vals is not empty
                         xx.append(x)
                         mean.append(st["mean"])
                         lo.append(st["ci_low"] if st["ci_low"] is not None else st["mean"])
@@ -315,7 +383,7 @@ def write_figures(folder: Path, expansion: Expansion, rows: list[dict[str, Any]]
                 positive = [v for v in lows if v > 0]
                 if positive and len(positive) == len(lows) and max(positive) / min(positive) > 10:
                     ax.set_yscale("log")  # a breakdown spans decades: keep the rest readable
-                title = f"{metric} ({UNITS.get(metric, '')})"
+                title = f"{metric} ({unit(metric)})"
                 if facet_axes:
                     title = ", ".join(fk) + ": " + title
                 ax.set_title(title, fontsize=8)
@@ -325,16 +393,21 @@ def write_figures(folder: Path, expansion: Expansion, rows: list[dict[str, Any]]
                 ax.tick_params(labelsize=7)
                 ax.grid(alpha=0.3)
         axs[0, 0].legend(fontsize=7)
-        fig.suptitle(f"{expansion.sweep.name}: figures of merit vs {axis}\n(mean; band: 95 % CI of the "
-                     f"mean over the seeds and the other numeric axes)", fontsize=10)
+        fig.suptitle(
+            f"{expansion.sweep.name}: figures of merit vs {axis}\n(mean; band: 95 % CI of the "
+            f"mean over the seeds and the other numeric axes)",
+            fontsize=10,
+        )
         path = folder / f"vs_{_safe(axis)}.png"
-        fig.savefig(path, dpi=80)
+        _save_png(fig, path)
         written.append(path)
     written.extend(_heatmaps(folder, expansion, ok, controllers))
     return written
 
 
-def heatmap_layout(expansion: Expansion, ok: list[dict[str, Any]]) -> tuple[str, str, list[str], list[tuple[str, ...]], list[Any], list[Any]] | None:
+def heatmap_layout(
+    expansion: Expansion, ok: list[dict[str, Any]]
+) -> tuple[str, str, list[str], list[tuple[str, ...]], list[Any], list[Any]] | None:
     """(x axis, y axis, facet axes, facet keys, x values, y values) of the pairwise heatmaps:
     the first two numeric grid axes with 2+ values, one panel per value of the other grid
     axes (at most 8 panels, else one panel over everything); None without two such axes."""
@@ -377,8 +450,7 @@ def heatmap_cells(expansion: Expansion, ok: list[dict[str, Any]], a: str, b: str
     return cells
 
 
-def _heatmaps(folder: Path, expansion: Expansion, ok: list[dict[str, Any]],
-              controllers: list[str]) -> list[Path]:
+def _heatmaps(folder: Path, expansion: Expansion, ok: list[dict[str, Any]], controllers: list[str]) -> list[Path]:
     import numpy as np
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.colors import TwoSlopeNorm
@@ -390,7 +462,7 @@ def _heatmaps(folder: Path, expansion: Expansion, ok: list[dict[str, Any]],
     ax_x, ax_y, others, facet_keys, xv, yv = layout
     written = []
     for i, a in enumerate(controllers):
-        for b in controllers[i + 1:]:
+        for b in controllers[i + 1 :]:
             fig = Figure(figsize=(min(4.6 * len(facet_keys), 14) + 1.0, 4.4), layout="constrained")
             FigureCanvasAgg(fig)
             axs = np.atleast_1d(fig.subplots(1, len(facet_keys)))
@@ -413,14 +485,26 @@ def _heatmaps(folder: Path, expansion: Expansion, ok: list[dict[str, Any]],
                         for ix in range(m.shape[1]):
                             if np.isfinite(m[iy, ix]):
                                 dark = abs(m[iy, ix]) > 0.6 * lim
-                                ax.text(ix, iy, f"{m[iy, ix]:+.0f}", ha="center", va="center", fontsize=6,
-                                        color="white" if dark else "black")
-            fig.colorbar(im, ax=list(axs), label=f"ISE({a}) − ISE({b}), % of ISE({b})",
-                         extend="both" if lim >= 100.0 else "neither")
-            fig.suptitle(f"{expansion.sweep.name}: where {a} beats {b} (blue: {a} lower ISE; red: {b} lower)",
-                         fontsize=10)
+                                ax.text(
+                                    ix,
+                                    iy,
+                                    f"{m[iy, ix]:+.0f}",
+                                    ha="center",
+                                    va="center",
+                                    fontsize=6,
+                                    color="white" if dark else "black",
+                                )
+            fig.colorbar(
+                im,
+                ax=list(axs),
+                label=f"ISE({a}) − ISE({b}), % of ISE({b})",
+                extend="both" if lim >= 100.0 else "neither",
+            )
+            fig.suptitle(
+                f"{expansion.sweep.name}: where {a} beats {b} (blue: {a} lower ISE; red: {b} lower)", fontsize=10
+            )
             path = folder / f"heatmap_{_safe(a)}_vs_{_safe(b)}.png"
-            fig.savefig(path, dpi=80)
+            _save_png(fig, path)
             written.append(path)
     return written
 
@@ -457,15 +541,22 @@ def _point_rankings(expansion: Expansion, ok: list[dict[str, Any]]) -> list[str]
     for p in expansion.points:
         ranked = []
         for ctrl in expansion.controllers:
-            vals = [float(r["ise"]) for r in ok if r["point"] == p.index and r["controller"] == ctrl
-                    and r.get("ise") is not None]
+            vals = [
+                float(r["ise"])
+                for r in ok
+                if r["point"] == p.index and r["controller"] == ctrl and r.get("ise") is not None
+            ]
             if vals:
                 ranked.append((mean_ci(vals), ctrl))
         if not ranked:
             continue
-        ranked.sort(key=lambda t: t[0]["mean"])
-        out += [f"{p.where()}:", "", "| rank | controller | seeds | ISE mean (m²·s) | 95 % CI | std |",
-                "|---:|---|---:|---:|---|---:|"]
+        ranked.sort(key=lambda t: t[0]["mean"] if t[0]["mean"] is not None else math.inf)
+        out += [
+            f"{p.where()}:",
+            "",
+            "| rank | controller | seeds | ISE mean (m²·s) | 95 % CI | std |",
+            "|---:|---|---:|---:|---|---:|",
+        ]
         for i, (st, ctrl) in enumerate(ranked, 1):
             ci = "—" if st["ci_low"] is None else f"[{st['ci_low']:.4g}, {st['ci_high']:.4g}]"
             std = "—" if st["std"] is None else f"{st['std']:.3g}"
@@ -480,13 +571,17 @@ def _region_table(expansion: Expansion, per_point: dict[int, str], a: str, b: st
     points = {p.index: p for p in expansion.points}
     rows = [{**points[p].values, "_p": p} for p in per_point]
     facet_axes, facet_keys = _facets(expansion, rows, ())
-    axes = [ax for ax in expansion.sweep.axes if ax not in facet_axes
-            and len({short_label(r[ax]) for r in rows}) <= 12]
+    axes = [ax for ax in expansion.sweep.axes if ax not in facet_axes and len({short_label(r[ax]) for r in rows}) <= 12]
     if not axes and not facet_axes:
         return []
     head = (["where"] if facet_axes else []) + ["axis", "value", f"{a} wins", f"{b} wins", "undecided"]
-    out = ["", "Where each wins (count of points at each axis value):", "",
-           "| " + " | ".join(head) + " |", "|" + "---|" * (len(head) - 3) + "---:|---:|---:|"]
+    out = [
+        "",
+        "Where each wins (count of points at each axis value):",
+        "",
+        "| " + " | ".join(head) + " |",
+        "|" + "---|" * (len(head) - 3) + "---:|---:|---:|",
+    ]
     for fk in facet_keys:
         sub = [r for r in rows if tuple(short_label(r[f]) for f in facet_axes) == fk]
         for ax in axes or facet_axes:
@@ -506,19 +601,27 @@ def _region_table(expansion: Expansion, per_point: dict[int, str], a: str, b: st
     return out + [""]
 
 
-def report_text(folder: Path, expansion: Expansion, rows: list[dict[str, Any]],
-                paired: list[dict[str, Any]], figures: list[Path], note: str = "") -> str:
+def report_text(
+    folder: Path,
+    expansion: Expansion,
+    rows: list[dict[str, Any]],
+    paired: list[dict[str, Any]],
+    figures: list[Path],
+    note: str = "",
+) -> str:
     """report.md: the sweep, ranking, each pair's winning region, the figures."""
     sw = expansion.sweep
     ok = _ok(rows)
     failed = len(rows) - len(ok)
     lines = [f"# Sweep `{sw.name}`", ""]
-    lines.append(f"{len(rows)} runs: {len(expansion.points)} points × {len(expansion.controllers)} "
-                 f"controllers ({', '.join(expansion.controllers)}) × {sw.seeds} seed(s); "
-                 f"{len(ok)} ok, {failed} failed. Base scenario `{expansion.base['name']}` "
-                 f"({expansion.base['trajectory']['type']}, {expansion.base['robot']['model']}, "
-                 f"T0 = {expansion.base['sample_time']:g} s, {expansion.base['duration']:g} s). "
-                 f"Every run: `results.csv`; statistics: `stats.csv`; the resolved sweep: `sweep.yaml`.")
+    lines.append(
+        f"{len(rows)} runs: {len(expansion.points)} points × {len(expansion.controllers)} "
+        f"controllers ({', '.join(expansion.controllers)}) × {sw.seeds} seed(s); "
+        f"{len(ok)} ok, {failed} failed. Base scenario `{expansion.base['name']}` "
+        f"({expansion.base['trajectory']['type']}, {expansion.base['robot']['model']}, "
+        f"T0 = {expansion.base['sample_time']:g} s, {expansion.base['duration']:g} s). "
+        f"Every run: `results.csv`; statistics: `stats.csv`; the resolved sweep: `sweep.yaml`."
+    )
     lines.append("")
     lines += ["## Axes", "", "| axis | kind | values |", "|---|---|---|"]
     for axis, values in sw.grid.items():
@@ -526,8 +629,10 @@ def report_text(folder: Path, expansion: Expansion, rows: list[dict[str, Any]],
     if sw.random:
         for axis, dist in sw.random.axes.items():
             desc = ", ".join(f"{k}: {_cell(v)}" for k, v in dist.model_dump().items())
-            lines.append(f"| `{axis}` | random ({sw.random.samples} samples"
-                         f"{', Latin hypercube' if sw.random.latin_hypercube else ''}) | {desc} |")
+            lines.append(
+                f"| `{axis}` | random ({sw.random.samples} samples"
+                f"{', Latin hypercube' if sw.random.latin_hypercube else ''}) | {desc} |"
+            )
     if not sw.axes:
         lines.append("| — | — | the base scenario only |")
     lines.append("")
@@ -541,11 +646,15 @@ def report_text(folder: Path, expansion: Expansion, rows: list[dict[str, Any]],
         lines += [f"| {n} | {_cell(m)} |" for m, n in sorted(msgs.items(), key=lambda kv: -kv[1])]
         lines.append("")
     # ranking
-    lines += ["## Ranking over the whole sweep", "",
-              "Mean over every point and seed (ok runs), with the 95 % t interval of that mean "
-              "(the spread of the points dominates it: read the paired comparisons for verdicts).", ""]
+    lines += [
+        "## Ranking over the whole sweep",
+        "",
+        "Mean over every point and seed (ok runs), with the 95 % t interval of that mean "
+        "(the spread of the points dominates it: read the paired comparisons for verdicts).",
+        "",
+    ]
     metrics = _metrics(rows)
-    head = ["controller", "runs"] + [f"{m} ({UNITS[m]})" for m in metrics]
+    head = ["controller", "runs"] + [f"{m} ({unit(m)})" for m in metrics]
     lines += ["| " + " | ".join(head) + " |", "|---|" + "---:|" * (len(head) - 1)]
     ranking = []
     for ctrl in expansion.controllers:
@@ -578,11 +687,15 @@ def report_text(folder: Path, expansion: Expansion, rows: list[dict[str, Any]],
     if verdict:
         lines += ["## Who wins where (ISE, paired on the same point and seed)", ""]
         if sw.seeds >= 2:
-            lines.append(f"A controller wins at a point when the {CONFIDENCE:.0%} CI of the paired ISE "
-                         f"difference over the {sw.seeds} seeds lies entirely on its side of 0.")
+            lines.append(
+                f"A controller wins at a point when the {CONFIDENCE:.0%} CI of the paired ISE "
+                f"difference over the {sw.seeds} seeds lies entirely on its side of 0."
+            )
         else:
-            lines.append("One seed per point: the sign of the ISE difference decides (no CI; the "
-                         "scenarios are deterministic unless the base has noise).")
+            lines.append(
+                "One seed per point: the sign of the ISE difference decides (no CI; the "
+                "scenarios are deterministic unless the base has noise)."
+            )
         lines.append("")
     for (a, b), per_point in verdict.items():
         wins_a = [p for p, v in per_point.items() if v == a]
@@ -591,19 +704,26 @@ def report_text(folder: Path, expansion: Expansion, rows: list[dict[str, Any]],
         lines.append(f"### {a} vs {b}")
         lines.append("")
         diffs = [ise_paired[(a, b, p)]["mean"] for p in per_point]
-        lines.append(f"- **{a}** lower ISE at **{len(wins_a)}** of {len(per_point)} points; "
-                     f"**{b}** at **{len(wins_b)}**; undecided at {len(und)}. "
-                     f"Mean paired difference ISE({a}) − ISE({b}) over the points: "
-                     f"{sum(diffs) / len(diffs):+.4g} m²·s.")
+        lines.append(
+            f"- **{a}** lower ISE at **{len(wins_a)}** of {len(per_point)} points; "
+            f"**{b}** at **{len(wins_b)}**; undecided at {len(und)}. "
+            f"Mean paired difference ISE({a}) − ISE({b}) over the points: "
+            f"{sum(diffs) / len(diffs):+.4g} m²·s."
+        )
         lines += _region_table(expansion, per_point, a, b)
         shown = sorted(per_point)[:40]
-        head = ["point"] + [f"`{ax}`" for ax in sw.axes] + [f"ISE({a}) − ISE({b})", "95 % CI", f"{a} win rate", "verdict"]
+        head = (
+            ["point"] + [f"`{ax}`" for ax in sw.axes] + [f"ISE({a}) − ISE({b})", "95 % CI", f"{a} win rate", "verdict"]
+        )
         lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         for p in shown:
             s = ise_paired[(a, b, p)]
             ci = "—" if s["ci_low"] is None else f"[{s['ci_low']:+.4g}, {s['ci_high']:+.4g}]"
-            cells = [str(p)] + [_cell(short_label(points[p].values[ax], 40)) for ax in sw.axes] + [
-                f"{s['mean']:+.4g}", ci, f"{s['win_rate']:.0%}", per_point[p]]
+            cells = (
+                [str(p)]
+                + [_cell(short_label(points[p].values[ax], 40)) for ax in sw.axes]
+                + [f"{s['mean']:+.4g}", ci, f"{s['win_rate']:.0%}", per_point[p]]
+            )
             lines.append("| " + " | ".join(cells) + " |")
         if len(per_point) > len(shown):
             lines.append("")
@@ -629,17 +749,28 @@ def _optimum_section(expansion: Expansion, rows: list[dict[str, Any]]) -> list[s
     not_conv = sum(1 for r in scen.values() if r.get("optimum_converged") is False)
     missing = sum(1 for r in rows if r.get("optimum_ise") is None)
     models = sorted({str(r.get("optimum_model")) for r in scen.values()})
-    lines = ["## Gap to the whole-run optimum", "",
-             "`gap_to_optimum` = ISE / optimum − 1, where the optimum is the least ISE that any command "
-             "sequence within |V| ≤ V_max, |W| ≤ W_max reaches on the run's scenario (plant model, start pose, "
-             f"limits, reference, duration): one NLP per scenario, solved once (`optima/`; model "
-             f"{', '.join(f'`{m}`' for m in models) or '—'}). It is of the true pose, so the same optimum "
-             "serves every seed of a scenario and bounds every seed's ISE, odometry noise included (noise "
-             "changes only what a controller sees; the command delay is deterministic).", ""]
-    lines.append(f"{len(scen)} distinct optima; IPOPT status: "
-                 + ", ".join(f"{s} ×{statuses.count(s)}" for s in sorted(set(map(str, statuses))))
-                 + (f"; **{not_conv} did not converge** (best of NLP and warm start, not a bound)." if not_conv else ".")
-                 + (f" {missing} rows have no optimum (a failed solve)." if missing else ""))
+    from_runs = sum(1 for r in scen.values() if str(r.get("optimum_source") or "").startswith("run "))
+    lines = [
+        "## Gap to the whole-run optimum",
+        "",
+        "The optimum of a scenario (plant model, start pose, limits, reference, duration) is the least ISE "
+        "any command sequence within |V| ≤ V_max, |W| ≤ W_max reaches: one non-convex NLP per scenario "
+        f"(`optima/`; model {', '.join(f'`{m}`' for m in models) or '—'}), solved from several starts. "
+        "The *best known optimum* (`optimum_ise`) is the least ISE of its solutions and of every run of "
+        "the scenario here (each run is a feasible point), so it is an upper bound on the true optimum "
+        "and no run is below it; `optimum_lower_bound` is a certified lower bound (a relaxation that "
+        "keeps only the speed limit, through its dual). `gap_to_optimum` = ISE / best known − 1 is the "
+        "least the true gap can be, `gap_bound` = ISE / lower bound − 1 the most. The optimum is of the "
+        "true pose, so it serves every seed of a scenario, odometry noise included.",
+        "",
+    ]
+    lines.append(
+        f"{len(scen)} distinct optima; IPOPT status: "
+        + ", ".join(f"{s} ×{statuses.count(s)}" for s in sorted(set(map(str, statuses))))
+        + (f"; **{not_conv} did not converge** (the best of their starts)." if not_conv else ".")
+        + (f" {from_runs} are a run of the sweep that beat every NLP start." if from_runs else "")
+        + (f" {missing} rows have no optimum (a failed solve)." if missing else "")
+    )
     lines.append("")
     ok = [r for r in _ok(rows) if r.get(GAP) is not None]
     pts = sorted({r["point"] for r in ok})[:40]

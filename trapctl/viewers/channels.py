@@ -1,10 +1,10 @@
-"""One set of channel definitions for the MCAP log and the live view (DESIGN §1, viewers/).
+"""One set of channel definitions for the MCAP log and the live view (docs/architecture.md#mcap-log).
 
 The live view does not encode anything itself: it serves the channels and messages of the run's
 own ``run.mcap``, read back with the MCAP reader. So the WebSocket carries exactly the topics,
 schemas (name, encoding, bytes), message encodings and message bytes the log holds, whatever
 writer produced the log (the Foxglove SDK's protobuf and JSON channels since log format 2,
-issue 16; trapctl's JSON templates before), and there is no second copy of the encoding to
+trapctl's JSON templates before), and there is no second copy of the encoding to
 drift from the first.
 """
 
@@ -41,40 +41,29 @@ class ChannelDef:
     message_count: int
 
 
-def _errors() -> tuple[type[BaseException], ...]:
-    import struct
-
-    from mcap.exceptions import McapError
-
-    return (McapError, struct.error, EOFError, ValueError, KeyError, TypeError)
-
-
 def log_channels(path: str | Path) -> list[ChannelDef]:
     """The channels of a finished log, in channel-id order, from its summary section."""
-    from mcap.reader import make_reader
+    from trapctl.mcaplog import log_reader, open_log
 
     path = Path(path)
-    try:
-        with open(path, "rb") as f:
-            summary = make_reader(f).get_summary()
-    except OSError as exc:
-        raise LogError(f"{path}: cannot read ({exc.strerror or exc})") from None
-    except _errors() as exc:
-        raise LogError(f"{path}: not a readable MCAP log ({type(exc).__name__}: {exc})") from None
-    if summary is None or summary.statistics is None:
-        raise LogError(f"{path}: the log has no summary section (unfinished); it cannot be served")
-    counts = summary.statistics.channel_message_counts
-    out = []
-    for cid, channel in sorted(summary.channels.items()):
-        schema = summary.schemas[channel.schema_id]
-        out.append(ChannelDef(
-            topic=channel.topic,
-            message_encoding=channel.message_encoding,
-            schema_name=schema.name,
-            schema_encoding=schema.encoding,
-            schema_data=bytes(schema.data),
-            message_count=int(counts.get(cid, 0)),
-        ))
+    with open_log(path) as f:  # inside: a summary that names what it lacks is a damaged log too
+        summary = log_reader(f).get_summary()
+        if summary is None or summary.statistics is None:
+            raise LogError(f"{path}: the log has no summary section (unfinished); it cannot be served")
+        counts = summary.statistics.channel_message_counts
+        out = []
+        for cid, channel in sorted(summary.channels.items()):
+            schema = summary.schemas[channel.schema_id]
+            out.append(
+                ChannelDef(
+                    topic=channel.topic,
+                    message_encoding=channel.message_encoding,
+                    schema_name=schema.name,
+                    schema_encoding=schema.encoding,
+                    schema_data=bytes(schema.data),
+                    message_count=int(counts.get(cid, 0)),
+                )
+            )
     return out
 
 
@@ -84,16 +73,12 @@ def log_messages(path: str | Path) -> Iterator[tuple[str, int, bytes]]:
     from mcap.records import Channel, Message
     from mcap.stream_reader import StreamReader
 
-    path = Path(path)
+    from trapctl.mcaplog import open_log
+
     topics: dict[int, str] = {}
-    try:
-        with open(path, "rb") as f:
-            for record in StreamReader(f, skip_magic=False).records:
-                if isinstance(record, Channel):
-                    topics[record.id] = record.topic
-                elif isinstance(record, Message):
-                    yield topics[record.channel_id], record.log_time, bytes(record.data)
-    except OSError as exc:
-        raise LogError(f"{path}: cannot read ({exc.strerror or exc})") from None
-    except _errors() as exc:
-        raise LogError(f"{path}: not a readable MCAP log ({type(exc).__name__}: {exc})") from None
+    with open_log(path) as f:
+        for record in StreamReader(f, skip_magic=False, validate_crcs=True).records:
+            if isinstance(record, Channel):
+                topics[record.id] = record.topic
+            elif isinstance(record, Message):
+                yield topics[record.channel_id], record.log_time, bytes(record.data)

@@ -1,4 +1,4 @@
-"""The Foxglove layout that opens a trapctl log in the paper's view (issue 13, part 1).
+"""The Foxglove layout that opens a trapctl log in the paper's view.
 
 The layout is the JSON document that Foxglove's **Layouts → Import from file…** reads (the
 format the app exports): ``configById`` maps each panel id, ``"<panel type>!<suffix>"``, to
@@ -33,8 +33,18 @@ from typing import Any
 
 from trapctl.errors import LogError, SpecError
 from trapctl.topics import (  # noqa: F401 - topic names before the prefix (trapctl.topics imports nothing)
-    CONTROL, LOG, REFERENCE_PATH, REFERENCE_POSE, REFERENCE_STATE, ROBOT_BODY, ROBOT_PATH,
-    ROBOT_POSE, ROBOT_STATE, TF, TRACKING_ERROR, WORLD_FRAME,
+    CONTROL,
+    LOG,
+    REFERENCE_PATH,
+    REFERENCE_POSE,
+    REFERENCE_STATE,
+    ROBOT_BODY,
+    ROBOT_PATH,
+    ROBOT_POSE,
+    ROBOT_STATE,
+    TF,
+    TRACKING_ERROR,
+    WORLD_FRAME,
 )
 
 __all__ = [
@@ -80,8 +90,9 @@ def _reference_line(value: float, label: str) -> dict[str, Any]:
     return {"value": repr(float(value)), "label": label, "enabled": True}
 
 
-def _plot(paths: list[dict[str, Any]], y_label: str, *, min_y: float | None = None,
-          max_y: float | None = None) -> dict[str, Any]:
+def _plot(
+    paths: list[dict[str, Any]], y_label: str, *, min_y: float | None = None, max_y: float | None = None
+) -> dict[str, Any]:
     config: dict[str, Any] = {
         "paths": paths,
         "showLegend": True,
@@ -125,8 +136,12 @@ def _three_d(prefixes: Sequence[str]) -> dict[str, Any]:
         color = _COLORS[i % len(_COLORS)]
         topics[prefix + REFERENCE_PATH] = {"visible": True}
         topics[prefix + ROBOT_BODY] = {"visible": True, **({"color": color + "cc"} if multi else {})}
-        topics[prefix + ROBOT_PATH] = {"visible": True, "type": "line", "lineWidth": 0.03,
-                                       **({"gradient": [color + "ff", color + "ff"]} if multi else {})}
+        topics[prefix + ROBOT_PATH] = {
+            "visible": True,
+            "type": "line",
+            "lineWidth": 0.03,
+            **({"gradient": [color + "ff", color + "ff"]} if multi else {}),
+        }
         topics[prefix + ROBOT_POSE] = {"visible": True, "type": "arrow"}
         topics[prefix + REFERENCE_POSE] = {"visible": True, "type": "axis", "axisScale": 0.3}
     return {
@@ -249,12 +264,14 @@ def build_layout(
     else:
         config[_LOG] = {"topicToRender": prefixes[0] + LOG, "minLogLevel": 1, "searchTerms": []}
         log_node = _LOG
-    plots = _column([
-        _PLOT_V,
-        _PLOT_W,
-        {"first": _PLOT_GAINS, "second": _PLOT_THETA, "direction": "row", "splitPercentage": 50},
-        {"first": _PLOT_ERROR, "second": log_node, "direction": "row", "splitPercentage": 50},
-    ])
+    plots = _column(
+        [
+            _PLOT_V,
+            _PLOT_W,
+            {"first": _PLOT_GAINS, "second": _PLOT_THETA, "direction": "row", "splitPercentage": 50},
+            {"first": _PLOT_ERROR, "second": log_node, "direction": "row", "splitPercentage": 50},
+        ]
+    )
     return {
         "configById": config,
         "globalVariables": {},
@@ -294,27 +311,22 @@ def parse_prefixes(text: str | None) -> list[str]:
 
 def log_layout_inputs(path: str | Path) -> tuple[list[str], list[float], list[float]]:
     """(prefixes, v_max values, w_max values) of a log, from its ``trapctl.spec`` metadata."""
-    import struct
-
-    from mcap.exceptions import McapError
-    from mcap.reader import make_reader
-
-    from trapctl.mcaplog import PREFIX_KEY, SPEC_METADATA
+    from trapctl.mcaplog import PREFIX_KEY, SPEC_METADATA, log_reader, open_log
 
     path = Path(path)
     found: list[tuple[str, float, float]] = []
-    try:
-        with open(path, "rb") as f:
-            for record in make_reader(f).iter_metadata():
-                if record.name != SPEC_METADATA:
-                    continue
-                data = dict(record.metadata)
-                found.append((data.get(PREFIX_KEY, ""), float(json.loads(data["limits.v_max"])),
-                              float(json.loads(data["limits.w_max"]))))
-    except OSError as exc:
-        raise LogError(f"{path}: cannot read ({exc.strerror or exc}); give a run folder or an .mcap log") from None
-    except (McapError, struct.error, EOFError, ValueError, KeyError, TypeError) as exc:
-        raise LogError(f"{path}: not a readable trapctl log ({type(exc).__name__}: {exc})") from None
+    with open_log(path) as f:
+        for record in log_reader(f).iter_metadata():
+            if record.name != SPEC_METADATA:
+                continue
+            data = dict(record.metadata)
+            found.append(
+                (
+                    data.get(PREFIX_KEY, ""),
+                    float(json.loads(data["limits.v_max"])),
+                    float(json.loads(data["limits.w_max"])),
+                )
+            )
     if not found:
         raise LogError(f"{path}: no {SPEC_METADATA} metadata; not a trapctl log")
     for prefix, _v, _w in found:

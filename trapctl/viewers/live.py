@@ -1,4 +1,4 @@
-"""The live view (issue 13, part 2): a run served over the Foxglove WebSocket protocol.
+"""The live view: a run served over the Foxglove WebSocket protocol.
 
 ``trapctl run SPEC --live`` serves the run with a Foxglove WebSocket server (the maintained
 implementation, the ``foxglove-sdk`` package: ``pip install 'trapctl[live]'``); Foxglove
@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import ipaddress
 import math
+import socket
 import threading
 import time
 from collections.abc import Callable
@@ -79,7 +80,17 @@ def check_live_options(host: str, port: int, rate: float) -> None:
     if not 0 <= port <= 65535:
         raise SpecError(f"--port {port}: expected 0..65535 (0 picks a free port)")
     if not (math.isfinite(rate) and rate >= 0):
-        raise SpecError(f"--rate {rate!r}: expected a factor of real time >= 0 (1 = real time, 0 = as fast as possible)")
+        raise SpecError(
+            f"--rate {rate!r}: expected a factor of real time >= 0 (1 = real time, 0 = as fast as possible)"
+        )
+    try:  # an address or a name that resolves (999.1.1.1 is neither): before any warning or run
+        socket.getaddrinfo(host, None, type=socket.SOCK_STREAM, flags=socket.AI_PASSIVE)
+    except (OSError, UnicodeError) as exc:
+        reason = getattr(exc, "strerror", None) or str(exc) or type(exc).__name__
+        raise SpecError(
+            f"--host {host}: not an address or host name this machine knows ({reason}); "
+            f"give e.g. 127.0.0.1 (this machine only) or 0.0.0.0 (every network)"
+        ) from None
 
 
 class _Listener:
@@ -152,11 +163,7 @@ class LiveView:
     def check_port(self) -> None:
         """Refuse, before anything runs, a ``--host``/``--port`` that cannot be bound (the
         server itself binds only once the log exists, see :meth:`serve_log`)."""
-        import socket
-
-        if self._requested_port == 0:
-            return
-        try:
+        try:  # port 0 too: binding it proves the address is one of this machine's
             infos = socket.getaddrinfo(self.host, self._requested_port, type=socket.SOCK_STREAM)
             family, kind, proto, _name, address = infos[0]
             with socket.socket(family, kind, proto) as probe:
@@ -166,8 +173,11 @@ class LiveView:
             raise self._bind_error(str(exc.strerror or exc)) from None
 
     def _bind_error(self, text: str) -> SpecError:
-        hint = ("choose another --port, or --port 0 for a free one" if "in use" in text.lower()
-                else "check --host and --port")
+        hint = (
+            "choose another --port, or --port 0 for a free one"
+            if "in use" in text.lower()
+            else "check --host and --port"
+        )
         return SpecError(f"--host {self.host} --port {self._requested_port}: cannot serve ({text}); {hint}")
 
     def _start(self) -> None:

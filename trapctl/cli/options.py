@@ -1,0 +1,53 @@
+"""What several commands parse alike: ``--allow-large``, ``--format``/``--dpi`` of figures,
+``--controller``/``--seed``/``--set`` as overrides, the controller variants."""
+
+from __future__ import annotations
+
+import json
+import math
+from typing import Annotated, Any
+
+import typer
+
+__all__ = ["AllowLarge", "FORMAT_OPTION", "DPI_OPTION", "figure_options", "as_overrides", "known_variants"]
+
+#: ``--allow-large`` of run, validate, compare, sweep and bound: one option, one help text.
+AllowLarge = Annotated[
+    bool, typer.Option("--allow-large", help="Allow runs above the size limits of one run (README, Limits).")
+]
+
+FORMAT_OPTION = typer.Option("--format", metavar="png|svg|pdf", help="Figure file format.", show_default=True)
+DPI_OPTION = typer.Option(
+    "--dpi", metavar="N", help="Resolution of the figures, dots per inch \\[default: 120].", show_default=False
+)
+
+
+def figure_options(fig_format: str, dpi: float | None) -> tuple[str, float | None]:
+    """--format and --dpi, checked before any work starts."""
+    from trapctl.errors import SpecError
+
+    fmt = fig_format.strip().lower().lstrip(".")
+    if fmt not in ("png", "svg", "pdf"):
+        raise SpecError(f"--format {fig_format}: expected png, svg or pdf")
+    if dpi is not None and not (math.isfinite(dpi) and 10 <= dpi <= 2400):
+        raise SpecError(f"--dpi {dpi:g}: expected a resolution between 10 and 2400 dots per inch")
+    return fmt, dpi
+
+
+def as_overrides(controller: str | None, seed: int | None, sets: list[str] | None) -> list[Any]:
+    """--controller and --seed as --set overrides, so they are validated exactly like the file,
+    each labelled with its option so that an error names it. --controller comes first:
+    ``--controller c2 --set controller.k_v=0.9`` works."""
+    out: list[Any] = []
+    if controller is not None:  # JSON is YAML, safely quoted
+        out.append((f"--controller {controller}", "controller.variant=" + json.dumps(controller)))
+    if seed is not None:
+        out.append((f"--seed {seed}", f"seed={seed}"))
+    return out + [(f"--set {s}", s) for s in sets or []]
+
+
+def known_variants() -> list[str]:
+    """The controller variants the spec accepts (for --controllers and --warm)."""
+    from trapctl.spec import union_tags
+
+    return list(union_tags()["controller"][1])

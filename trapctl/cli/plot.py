@@ -1,0 +1,37 @@
+"""``trapctl plot``: draw a run's figures from its log."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from trapctl.cli.app import completed
+from trapctl.cli.options import DPI_OPTION, FORMAT_OPTION, figure_options
+
+__all__ = ["plot"]
+
+
+def plot(
+    run_dir: Annotated[Path, typer.Argument(metavar="RUN_DIR", help="A finished run folder.", show_default=False)],
+    out: Annotated[
+        Path | None,
+        typer.Option("--out", "-o", metavar="DIR", help="Folder for the figures \\[default: the run folder]."),
+    ] = None,
+    fig_format: Annotated[str, FORMAT_OPTION] = "png",
+    dpi: Annotated[float | None, DPI_OPTION] = None,
+) -> None:
+    """Draw a run's figures (paths, errors, V and W, gains) from its log.
+
+    Example: trapctl plot runs/20250101-120000-circle-r1.5-c1 --format pdf
+    """
+    from trapctl.compare import load_runs
+    from trapctl.plots import plot_run
+
+    fig_format, dpi = figure_options(fig_format, dpi)
+    trace = next(iter(load_runs([run_dir]).values()))
+    files = plot_run(trace, out or run_dir, fmt=fig_format, dpi=dpi)
+    completed(f"figures in {out or run_dir}")
+    for path in files:
+        typer.echo(str(path))
