@@ -50,7 +50,7 @@ def timed_run(exp: Any) -> tuple[float, np.ndarray, int, int, bool]:
     N, T0 = exp.n_samples, exp.sample_time
     ref = sample_reference(exp.trajectory, T0, N + 1)
     plant = make_plant(exp.robot, T0, np.random.default_rng(exp.seed))
-    ctrl = make_controller(exp, ref)
+    ctrl, _sent = make_controller(exp, ref)
     vm, wm = exp.limits.v_max, exp.limits.w_max
     times = np.empty(N + 1)
     e2 = 0.0

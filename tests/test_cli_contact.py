@@ -24,7 +24,7 @@ from typer.testing import CliRunner
 from trapctl.cli import app
 from trapctl.compare import run_comparison
 from trapctl.errors import SpecError
-from trapctl.spec import load_spec, parse_spec, union_tags
+from trapctl.spec import controller_variants, load_spec, parse_spec, union_tags
 
 from conftest import paper_experiment
 
@@ -191,8 +191,8 @@ def test_md_cell_escapes_what_would_break_a_cell() -> None:
 
 @pytest.mark.parametrize("args, line", [
     (["--set", "duration=abc"], "trapctl: error: --set duration=abc: duration: expected a number"),
-    (["--controller", "c9"], "trapctl: error: --controller c9: controller: unknown variant 'c9'; "
-                             "expected one of " + ", ".join(union_tags()["controller"][1])),
+    (["--controller", "c9"], "trapctl: error: --controller c9: controller.variant: unknown variant 'c9'; "
+                             "expected one of " + ", ".join(controller_variants())),
     (["--seed", "-1"], "trapctl: error: --seed -1: seed: must be greater than or equal to 0"),
     (["--set", "controller.k_bounds=[0.99, 0.95]"],
      "trapctl: error: --set controller.k_bounds=[0.99, 0.95]: controller: k_bounds must be [k_min, k_max] "

@@ -36,12 +36,12 @@ import pytest
 import yaml
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
-from pydantic import BaseModel
+from pydantic import BaseModel, Discriminator
 
 from conftest import Result
 from conftest import in_process as invoke
 from trapctl.errors import SpecError
-from trapctl.spec import Controller, Experiment, parse_spec
+from trapctl.spec import Experiment, PluginController, parse_spec, typing_members
 
 ROOT = Path(__file__).resolve().parents[1]
 SPEC = "spec.yaml"
@@ -124,10 +124,18 @@ def _walk(model: type[BaseModel], path: tuple[str, ...], tags: tuple[Any, ...], 
         ann = info.annotation
         if name == tag_key:
             continue  # the discriminator itself is attacked by the bad-tag strategy
-        if info.discriminator:
+        # A union by its tag field (discriminator="type"), or by a callable (the controller's,
+        # whose plugin member validates through the plugin: tests/test_plugins.py).
+        by_callable = any(isinstance(m, Discriminator) for m in info.metadata)
+        if info.discriminator or by_callable:
+            key = info.discriminator or "variant"
             for member in typing.get_args(ann):
-                tag = member.model_fields[info.discriminator].default
-                member_tags = tags + ((here, info.discriminator, tag),)
+                if typing.get_origin(member) is typing.Annotated:  # Annotated[Model, Tag(...)]
+                    member = typing.get_args(member)[0]
+                if member is PluginController:
+                    continue
+                tag = member.model_fields[key].default
+                member_tags = tags + ((here, key, tag),)
                 blocks.append((here, member, member_tags))
                 _walk(member, here, member_tags, out, blocks)
             continue
@@ -685,9 +693,11 @@ def test_an_internal_error_is_one_line_not_a_traceback(tmp_path: Path, monkeypat
 
 
 def controller_models() -> dict[str, type[BaseModel]]:
-    union = typing.get_args(Controller)[0]
+    """The built-in variants' models (a plugin's parameters are its own: tests/test_plugins.py)."""
     out: dict[str, type[BaseModel]] = {}
-    for cls in typing.get_args(union):
+    for cls in typing_members("controller"):
+        if cls is PluginController:
+            continue
         (tag,) = typing.get_args(cls.model_fields["variant"].annotation)
         out[tag] = cls
     return out

@@ -163,6 +163,9 @@ def test_the_variant_table_is_the_specs() -> None:
     from trapctl.spec import union_tags
 
     assert set(VARIANTS) == set(union_tags()["controller"][1])
+    from trapctl.plugins import BUILTIN_VARIANTS
+
+    assert BUILTIN_VARIANTS == union_tags()["controller"][1]
 
 
 @pytest.mark.slow

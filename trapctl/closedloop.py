@@ -51,7 +51,7 @@ def simulate(experiment: Experiment, *, progress: Progress | None = None, every:
     ref = sample_reference(experiment.trajectory, T0, N + 1)
     rng = np.random.default_rng(experiment.seed)
     plant = make_plant(experiment.robot, T0, rng)
-    ctrl = make_controller(experiment, ref)
+    ctrl, sent = make_controller(experiment, ref)
     v_max, w_max = experiment.limits.v_max, experiment.limits.w_max
 
     cols: dict[str, list] = {
@@ -114,6 +114,8 @@ def simulate(experiment: Experiment, *, progress: Progress | None = None, every:
         ap["solve_time"](cmd.solve_time)
         ap["solver_failure"](cmd.solver_failure)
         if n < N:
+            sent.v[n] = v
+            sent.w[n] = w
             plant.step(v, w)
         if progress is not None and (n % every == 0 or n == N):
             progress(n + 1, N + 1)

@@ -245,9 +245,9 @@ class RunSpec:
 
 
 def _variants() -> tuple[str, ...]:
-    from trapctl.spec import union_tags
+    from trapctl.spec import controller_variants
 
-    return tuple(union_tags()["controller"][1])
+    return controller_variants()
 
 
 def split_overrides(overrides: Sequence[str]) -> tuple[list[str], dict[str, list[str]]]:
@@ -687,12 +687,14 @@ def measure_gains(runs: Runs) -> dict[str, Any]:
     feasible samples whose command leaves the limits, and the infeasible samples."""
     import numpy as np
 
+    from trapctl.spec import C1Controller
+
     out: dict[str, Any] = {"paper_k_bounds": list(PAPER_K_BOUNDS)}
     per: dict[str, Any] = {}
     for key in GAIN_RUNS:
         tr = runs[key]
         spec = tr.experiment.controller
-        assert spec.variant == "c1"  # GAIN_RUNS are C1 runs
+        assert isinstance(spec, C1Controller)  # GAIN_RUNS are C1 runs
         lo, hi = spec.k_bounds
         lim = tr.experiment.limits
         raised = (tr.k_v > lo + GAIN_EPS) | (tr.k_w > lo + GAIN_EPS)

@@ -14,7 +14,17 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Annotated, Any, Final, Literal, NamedTuple
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Discriminator,
+    Field,
+    Tag,
+    ValidationError,
+    ValidationInfo,
+    model_validator,
+)
 
 from trapctl.errors import SpecError
 
@@ -36,6 +46,10 @@ __all__ = [
     "NMPCController",
     "LTVMPCController",
     "PreviewGNController",
+    "PluginController",
+    "CUSTOM",
+    "controller_variants",
+    "json_schema",
     "Controller",
     "KinematicRobot",
     "Pioneer3ATRobot",
@@ -371,17 +385,140 @@ class PreviewGNController(_Model):
     )
 
 
+# --- controllers from outside trapctl (plugins.py) ---------------------------------
+
+#: The variant of a controller given by a ``target`` (``module:Class`` or ``file.py:Class``).
+CUSTOM = "custom"
+
+
+class PluginController(_Model):
+    """A controller from outside trapctl: an installed plugin (entry-point group
+    ``trapctl.controllers``; its name is the variant) or ``variant: custom`` with a ``target``.
+
+    ``params`` are validated by the plugin's own pydantic model (its ``Params`` attribute) and
+    stored with every default filled in. A file target is resolved against the spec's folder
+    and recorded as an absolute path with the SHA-256 of its content; a spec whose recorded
+    hash no longer matches the file is refused. See docs/architecture.md#plugins.
+    """
+
+    variant: Annotated[str, Field(min_length=1, max_length=64)] = Field(
+        ..., description="the plugin's entry-point name, or custom (with target)"
+    )
+    target: str | None = Field(
+        None, description="custom only: module:Class, or path/to/file.py:Class relative to the spec's folder"
+    )
+    sha256: str | None = Field(
+        None, description="custom file targets: the file's SHA-256 (trapctl records it; a changed file is refused)"
+    )
+    params: dict[str, Any] = Field(default_factory=dict, description="the plugin's parameters (its Params model)")
+
+    @model_validator(mode="after")
+    def _load(self, info: ValidationInfo) -> PluginController:
+        from trapctl import plugins
+
+        context = info.context if isinstance(info.context, dict) else {}
+        if self.variant == CUSTOM:
+            if not self.target:
+                raise _field_error("controller.target", "custom needs a target: module:Class or path/to/file.py:Class")
+            try:
+                loaded = plugins.load_target(self.target, context.get("base"))
+            except plugins.TargetNotFound as exc:
+                raise _field_error("controller.target", str(exc)) from None
+            if self.sha256 is not None and loaded.sha256 is not None and self.sha256 != loaded.sha256:
+                raise _field_error(
+                    "controller.target",
+                    f"{loaded.origin.rpartition(':')[0]} changed since this spec recorded its sha256 "
+                    f"({self.sha256[:12]}… now {loaded.sha256[:12]}…); remove sha256 to run the file as it is",
+                )
+            object.__setattr__(self, "target", loaded.origin)
+            object.__setattr__(self, "sha256", loaded.sha256)
+        else:
+            if self.variant not in plugins.installed():
+                raise _field_error("controller.variant", _unknown_variant(self.variant))
+            if self.target is not None or self.sha256 is not None:
+                raise _field_error(
+                    "controller.target", f"target is for variant custom; {self.variant} is an installed plugin"
+                )
+            loaded = plugins.load_entry_point(self.variant)
+        object.__setattr__(self, "params", _plugin_params(self.variant, loaded.obj, self.params))
+        return self
+
+    @property
+    def label(self) -> str:
+        """The name results are labelled with: the variant."""
+        return self.variant
+
+
+def _unknown_variant(tag: str) -> str:
+    import difflib
+
+    known = controller_variants()
+    close = difflib.get_close_matches(tag, known, n=1)
+    hint = f"did you mean {close[0]!r}? " if close else ""
+    return f"unknown variant {tag!r}; {hint}expected one of {', '.join(known)}"
+
+
+def _plugin_params(variant: str, obj: Any, params: dict[str, Any]) -> dict[str, Any]:
+    """``params`` validated by the plugin's ``Params`` model, with its defaults filled in."""
+    model = getattr(obj, "Params", None)
+    if model is None:
+        if params:
+            raise _field_error(f"controller.params.{next(iter(params))}", f"{variant} takes no parameters")
+        return {}
+    if not (isinstance(model, type) and issubclass(model, BaseModel)):
+        from trapctl.plugins import PluginError
+
+        raise PluginError(f"controller {variant}: its Params is not a pydantic model (got {model!r})")
+    try:
+        return model.model_validate(params).model_dump(mode="json")
+    except ValidationError as err:
+        first = err.errors()[0]
+        where = ".".join(str(k) for k in first["loc"])
+        msg = _message(first, tuple(first["loc"]), tuple(first["loc"]), model)
+        raise _field_error(f"controller.params.{where}" if where else "controller.params", msg) from None
+
+
+_BUILTIN_CONTROLLERS: Final = (
+    C1Controller,
+    C2Controller,
+    C3Controller,
+    C4Controller,
+    EulerController,
+    TanhController,
+    NMPCController,
+    LTVMPCController,
+    PreviewGNController,
+)
+_BUILTIN_VARIANTS: Final = frozenset(m.model_fields["variant"].default for m in _BUILTIN_CONTROLLERS)
+_PLUGIN_TAG: Final = "plugin"
+
+
+def _controller_tag(value: Any) -> str | None:
+    """The union member of a controller block: a built-in variant's own model, else the
+    plugin model (which says whether the name is installed); None when there is no variant."""
+    if isinstance(value, dict):
+        tag = value.get("variant")
+        if tag is None:
+            return None
+    elif isinstance(value, BaseModel):
+        tag = getattr(value, "variant", None)
+    else:  # not a mapping: the plugin model says "expected a mapping"
+        return _PLUGIN_TAG
+    return tag if isinstance(tag, str) and tag in _BUILTIN_VARIANTS else _PLUGIN_TAG
+
+
 Controller = Annotated[
-    C1Controller
-    | C2Controller
-    | C3Controller
-    | C4Controller
-    | EulerController
-    | TanhController
-    | NMPCController
-    | LTVMPCController
-    | PreviewGNController,
-    Field(discriminator="variant"),
+    Annotated[C1Controller, Tag("c1")]
+    | Annotated[C2Controller, Tag("c2")]
+    | Annotated[C3Controller, Tag("c3")]
+    | Annotated[C4Controller, Tag("c4")]
+    | Annotated[EulerController, Tag("euler")]
+    | Annotated[TanhController, Tag("tanh")]
+    | Annotated[NMPCController, Tag("nmpc")]
+    | Annotated[LTVMPCController, Tag("ltv-mpc")]
+    | Annotated[PreviewGNController, Tag("preview-gn")]
+    | Annotated[PluginController, Tag(_PLUGIN_TAG)],
+    Discriminator(_controller_tag),
 ]
 
 # --- robots --------------------------------------------------------------------------------
@@ -628,7 +765,11 @@ def _model_at(raw_loc: tuple[Any, ...], root: type[BaseModel] | None = None) -> 
         field = model.model_fields.get(key) if isinstance(key, str) else None
         if field is None:
             return None
-        members = [m for m in typing.get_args(field.annotation) if isinstance(m, type) and issubclass(m, BaseModel)]
+        members = [
+            m
+            for m in map(_unwrap, typing.get_args(field.annotation))
+            if isinstance(m, type) and issubclass(m, BaseModel)
+        ]
         if isinstance(field.annotation, type) and issubclass(field.annotation, BaseModel):
             model = field.annotation
         elif len(members) == 1:  # an optional block (`X | None`): no tag in the location
@@ -639,6 +780,8 @@ def _model_at(raw_loc: tuple[Any, ...], root: type[BaseModel] | None = None) -> 
             # tag with that field alone (other defaults may be lists, and may equal the tag).
             tag_key = union_tags().get(key, ("",))[0]
             found = [m for m in members if tag_key in m.model_fields and m.model_fields[tag_key].default == tag]
+            if tag == _PLUGIN_TAG and key == "controller":
+                found = [PluginController]
             if not found:
                 return None
             model = found[0]
@@ -678,7 +821,7 @@ def typing_members(block: str) -> tuple[type[BaseModel], ...]:
     """The models of the discriminated union of ``block`` (trajectory, controller, robot)."""
     import typing
 
-    return tuple(typing.get_args(Experiment.model_fields[block].annotation))
+    return tuple(_unwrap(m) for m in typing.get_args(Experiment.model_fields[block].annotation))
 
 
 _WHAT = {"Limits": "{v_max: …, w_max: …}", "OdometryNoise": "{position_std: …, heading_std: …}"}
@@ -805,21 +948,86 @@ def union_tags() -> dict[str, tuple[str, tuple[str, ...]]]:
     for block, key in (("trajectory", "type"), ("controller", "variant"), ("robot", "model")):
         union = Experiment.model_fields[block].annotation
         members = typing.get_args(union)
-        out[block] = (key, tuple(m.model_fields[key].default for m in members))
+        models = [_unwrap(m) for m in members]
+        out[block] = (key, tuple(m.model_fields[key].default for m in models if m is not PluginController))
     return out
 
 
+def json_schema() -> dict[str, Any]:
+    """The JSON Schema of the spec, with one entry per installed controller plugin (its
+    ``params`` from its own ``Params`` model) and the ``custom`` entry, in place of the
+    generic plugin model. A plugin that fails to load is listed with the reason."""
+    import copy
+
+    from trapctl import plugins
+
+    doc = Experiment.model_json_schema()
+    defs = doc.setdefault("$defs", {})
+    generic = defs.pop(PluginController.__name__)
+    choices = doc["properties"]["controller"]["oneOf"]
+    choices[:] = [c for c in choices if c.get("$ref") != f"#/$defs/{PluginController.__name__}"]
+    custom = copy.deepcopy(generic)
+    custom["title"] = "CustomController"
+    custom["properties"]["variant"] = {"const": CUSTOM, "type": "string"}
+    custom["required"] = ["variant", "target"]
+    entries = {"CustomController": custom}
+    for name, value in plugins.installed().items():
+        entry: dict[str, Any] = {
+            "title": f"plugin {name}",
+            "description": f"controller plugin {name} ({value})",
+            "type": "object",
+            "additionalProperties": False,
+            "required": ["variant"],
+            "properties": {"variant": {"const": name, "type": "string"}},
+        }
+        try:
+            model = getattr(plugins.load_entry_point(name).obj, "Params", None)
+        except plugins.PluginError as exc:
+            entry["description"] += f"; it failed to load: {exc}"
+            model = None
+        if isinstance(model, type) and issubclass(model, BaseModel):
+            params = model.model_json_schema(ref_template="#/$defs/{model}")
+            defs.update(params.pop("$defs", {}))
+            entry["properties"]["params"] = params
+        entries[f"Plugin_{name}"] = entry
+    for key, entry in entries.items():
+        defs[key] = entry
+        choices.append({"$ref": f"#/$defs/{key}"})
+    return doc
+
+
+def controller_variants() -> tuple[str, ...]:
+    """Every variant a spec may name: the built-ins, the installed plugins, and custom."""
+    from trapctl.plugins import installed
+
+    return (*union_tags()["controller"][1], *installed(), CUSTOM)
+
+
+def _unwrap(member: Any) -> Any:
+    """A union member's model (``Annotated[Model, Tag(...)]`` -> ``Model``)."""
+    import typing
+
+    return typing.get_args(member)[0] if typing.get_origin(member) is Annotated else member
+
+
 def parse_spec(
-    data: Any, source: str = "<spec>", lines: dict[tuple[Any, ...], int] | None = None, blame: Any = None
+    data: Any,
+    source: str = "<spec>",
+    lines: dict[tuple[Any, ...], int] | None = None,
+    blame: Any = None,
+    *,
+    base: Path | None = None,
 ) -> Experiment:
     """Validate a mapping into an Experiment; problems raise one SpecError (its message: the
     first few problems, each with its own line). ``blame``: see :func:`format_validation_error`.
+    ``base``: the folder that relative paths in the spec (a controller's file target) are
+    relative to; the current directory when None.
     """
     if not isinstance(data, dict):
         kind = "empty" if data is None else type(data).__name__
         raise SpecError(f"{source}: the spec must be a YAML mapping of fields, got {kind}")
     try:
-        return Experiment.model_validate(data)
+        return Experiment.model_validate(data, context={"base": base})
     except ValidationError as err:
         raise SpecError(format_validation_error(err, source, lines, blame)) from None
 
@@ -1012,8 +1220,9 @@ def _switch_variant(block: str, node: dict[str, Any], tag: Any) -> None:
     if node.get(key, _DEFAULT_TAGS[block][key]) == tag:
         node[key] = tag
         return
-    members = [m for m in typing_members(block) if m.model_fields[key].default == tag]
-    if not members:  # an unknown tag: validation says so, with the choices
+    members = [m for m in typing_members(block) if m.model_fields.get(key) and m.model_fields[key].default == tag]
+    if not members:  # a plugin's variant (or an unknown tag, which validation names): start empty
+        node.clear()
         node[key] = tag
         return
     kept = {k: v for k, v in node.items() if k in members[0].model_fields and k != key}
@@ -1178,7 +1387,7 @@ def load_spec(
         if not isinstance(data, dict):
             parse_spec(data, str(path))  # raises the "not a mapping" error
         data = apply_overrides(data, overrides)
-    experiment = parse_spec(data, str(path), lines, _blamer(overrides) if overrides else None)
+    experiment = parse_spec(data, str(path), lines, _blamer(overrides) if overrides else None, base=path.parent)
     if not allow_large:
         check_cost(experiment, str(path))
     return experiment

@@ -114,6 +114,23 @@ class _Group(TyperGroup):
             _tidy(param, ctx)
         return params
 
+    def get_help(self, ctx: Any) -> str:
+        self.epilog = _controllers_epilog()
+        return super().get_help(ctx)
+
+
+def _controllers_epilog() -> str:
+    """The help's last paragraph: the controllers a spec may name, installed plugins included."""
+    from trapctl.plugins import BUILTIN_VARIANTS, installed
+
+    plugins = installed()
+    extra = (
+        "installed plugins: " + ", ".join(f"{name} ({value})" for name, value in plugins.items())
+        if plugins
+        else "no controller plugins installed"
+    )
+    return f"Controllers: {', '.join(BUILTIN_VARIANTS)}; {extra}; custom (a module:Class target)."
+
 
 app = typer.Typer(
     name="trapctl",

@@ -47,7 +47,8 @@ def as_overrides(controller: str | None, seed: int | None, sets: list[str] | Non
 
 
 def known_variants() -> list[str]:
-    """The controller variants the spec accepts (for --controllers and --warm)."""
-    from trapctl.spec import union_tags
+    """The controller variants the spec accepts (for --controllers and --warm): the built-ins,
+    the installed plugins, and custom."""
+    from trapctl.spec import controller_variants
 
-    return list(union_tags()["controller"][1])
+    return list(controller_variants())

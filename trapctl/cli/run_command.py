@@ -27,7 +27,7 @@ def run(
             "--controller",
             "-c",
             metavar="VARIANT",
-            help="Switch the controller to variant c1, c2, c3, c4, euler or tanh (= --set controller.variant=V: its defaults, plus the spec's fields it shares).",
+            help="Switch the controller to another variant: c1, c2, c3, c4, euler, tanh, nmpc, ltv-mpc, preview-gn, or an installed plugin (= --set controller.variant=V: its defaults, plus the spec's fields it shares).",
         ),
     ] = None,
     out: Annotated[

@@ -1,20 +1,26 @@
-"""What every controller is: built from the experiment and the sampled reference, called once
-per sample with the measured pose, returning a :class:`Command` before clipping
-(docs/architecture.md, "Control law"). The variants that implement it are listed in
-:data:`trapctl.controllers.VARIANTS`.
+"""What every controller is, built-in or plugin (docs/architecture.md#controllers).
+
+A controller is built once per run from a :class:`Setup` (its parameters, the limits, the
+sample time, the sampled reference with its preview, and the commands already sent) and called
+once per sample: ``step(n, x, y, theta)`` with the measured pose returns a :class:`Command`
+(or a ``(V, W)`` pair) before clipping. The closed loop clips every controller's command with
+the same saturator. The built-in variants are listed in :data:`trapctl.controllers.VARIANTS`;
+plugins come in through :mod:`trapctl.plugins` and are built through the same door.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
 
 if TYPE_CHECKING:
     from trapctl.reference import ReferenceSamples
-    from trapctl.spec import Experiment
 
-__all__ = ["Command", "Controller", "Factory"]
+__all__ = ["Command", "Controller", "Factory", "Sent", "Setup"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -39,10 +45,56 @@ class Command:
     solver_failure: bool = False
 
 
+@dataclass(frozen=True, eq=False)
+class Sent:
+    """The commands the closed loop applied (after clipping), by sample.
+
+    ``v[k]``, ``w[k]`` (m/s, rad/s) hold sample k's applied command for every k < n when
+    ``step(n, ...)`` is called; later entries are 0 and must not be read. What reaches the
+    robot may lag these (a robot's command delay): a controller that compensates a delay
+    reads them here."""
+
+    v: NDArray[np.float64]
+    w: NDArray[np.float64]
+
+
+@dataclass(frozen=True, eq=False)
+class Setup:
+    """What a controller is built from, the same for the built-ins and for plugins.
+
+    Attributes
+    ----------
+    params : the controller's parameters: a built-in's block of the spec, or the validated
+        ``Params`` model of a plugin (None when it declares none)
+    variant : the variant name results are labelled with
+    sample_time : T0, s
+    n_samples : N; ``step`` is called for n = 0 .. N
+    v_max, w_max : the limits |V| <= v_max (m/s), |W| <= w_max (rad/s); the closed loop clips
+        whatever ``step`` returns to them (and counts the clipped samples)
+    reference : the reference at t_n = n·T0 for n = 0 .. N + 1 (t, x, y, theta, v, w): the
+        sample now and the whole preview; ``reference.t[n]`` is the time of sample n
+    sent : the commands already applied (:class:`Sent`)
+    seed : the run's seed, for a controller that draws random numbers of its own
+
+    A controller that wants a robot model takes it from its own parameters: the plant's true
+    parameters are not part of the setup.
+    """
+
+    params: Any
+    variant: str
+    sample_time: float
+    n_samples: int
+    v_max: float
+    w_max: float
+    reference: ReferenceSamples
+    sent: Sent
+    seed: int = 0
+
+
 class Controller(Protocol):
     def step(self, n: int, x: float, y: float, theta: float) -> Command:
         """Command for sample n from the measured pose (m, m, rad; θ continuous)."""
         ...
 
 
-Factory = Callable[["Experiment", "ReferenceSamples"], Controller]
+Factory = Callable[[Setup], Controller]

@@ -68,11 +68,10 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING
 
-from trapctl.controllers.base import Command
+from trapctl.controllers.base import Command, Setup
 
 if TYPE_CHECKING:
-    from trapctl.reference import ReferenceSamples
-    from trapctl.spec import Experiment
+    pass
 
 __all__ = ["EulerController"]
 
@@ -89,11 +88,12 @@ def _unwrap_near(angle: float, near: float) -> float:
 class EulerController:
     """Scaglia et al.'s Euler-model law with fixed gains (spec: ``variant: euler``)."""
 
-    def __init__(self, experiment: Experiment, reference: ReferenceSamples) -> None:
-        spec = experiment.controller
+    def __init__(self, setup: Setup) -> None:
+        reference = setup.reference
+        spec = setup.params
         assert spec.variant == "euler"  # the registry builds this law for its variant only
         self._ref = reference
-        self._T0 = float(experiment.sample_time)
+        self._T0 = float(setup.sample_time)
         self._k_x = float(spec.k_x)
         self._k_y = float(spec.k_y)
         self._k_th = float(spec.k_theta)

@@ -97,12 +97,11 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING
 
-from trapctl.controllers.base import Command
+from trapctl.controllers.base import Command, Setup
 from trapctl.controllers.kanayama import body_errors
 
 if TYPE_CHECKING:
-    from trapctl.reference import ReferenceSamples
-    from trapctl.spec import Experiment
+    pass
 
 __all__ = ["FuzzyController", "memberships", "SPEED_SINGLETONS", "TURN_TABLE", "infer"]
 
@@ -183,12 +182,13 @@ def infer(
 class FuzzyController:
     """The fuzzy tracking controller with velocity limitation (spec: ``variant: c4``)."""
 
-    def __init__(self, experiment: Experiment, reference: ReferenceSamples) -> None:
-        spec = experiment.controller
+    def __init__(self, setup: Setup) -> None:
+        reference = setup.reference
+        spec = setup.params
         assert spec.variant == "c4"  # the registry builds this law for its variant only
         self._ref = reference
-        self._v_max = float(experiment.limits.v_max)
-        self._w_max = float(experiment.limits.w_max)
+        self._v_max = float(setup.v_max)
+        self._w_max = float(setup.w_max)
         self._ex = float(spec.e_x_scale)
         self._ey = float(spec.e_y_scale)
         self._et = float(spec.e_theta_scale)

@@ -61,11 +61,10 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING
 
-from trapctl.controllers.base import Command
+from trapctl.controllers.base import Command, Setup
 
 if TYPE_CHECKING:
-    from trapctl.reference import ReferenceSamples
-    from trapctl.spec import Experiment
+    pass
 
 __all__ = ["KanayamaController", "body_errors", "wrap"]
 
@@ -85,8 +84,9 @@ def body_errors(x: float, y: float, theta: float, x_r: float, y_r: float, theta_
 class KanayamaController:
     """Kanayama et al.'s law with fixed gains K_x, K_y, K_θ (spec: ``variant: c3``)."""
 
-    def __init__(self, experiment: Experiment, reference: ReferenceSamples) -> None:
-        spec = experiment.controller
+    def __init__(self, setup: Setup) -> None:
+        reference = setup.reference
+        spec = setup.params
         assert spec.variant == "c3"  # the registry builds this law for its variant only
         self._ref = reference
         self._k_x = float(spec.k_x)

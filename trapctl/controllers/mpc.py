@@ -38,12 +38,11 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from trapctl.controllers.base import Command
+from trapctl.controllers.base import Command, Setup
 from trapctl.discrete import foh_step, require_casadi, zoh_step
 
 if TYPE_CHECKING:
     from trapctl.reference import ReferenceSamples
-    from trapctl.spec import Experiment
 
 __all__ = ["NMPC", "LTVMPC", "zoh_rollout", "zoh_jacobians"]
 
@@ -111,15 +110,16 @@ def zoh_jacobians(S: np.ndarray, U: np.ndarray, T0: float) -> tuple[np.ndarray, 
 
 
 class _MPCBase:
-    def __init__(self, experiment: Experiment, reference: ReferenceSamples) -> None:
-        spec = experiment.controller
+    def __init__(self, setup: Setup) -> None:
+        reference = setup.reference
+        spec = setup.params
         assert spec.variant in ("nmpc", "ltv-mpc")  # the registry builds each for its variant
         self._spec = spec
-        self._T0 = experiment.sample_time
-        self._N = experiment.n_samples
+        self._T0 = setup.sample_time
+        self._N = setup.n_samples
         self._H = int(spec.horizon)
-        self._v_max = experiment.limits.v_max
-        self._w_max = experiment.limits.w_max
+        self._v_max = setup.v_max
+        self._w_max = setup.w_max
         self._P, self._wts = _padded(reference, self._N, self._H)
         self._U = _initial_plan(reference, self._H, self._v_max, self._w_max)
         self._lb = np.array([-self._v_max, -self._w_max])
@@ -134,15 +134,15 @@ class _MPCBase:
 class NMPC(_MPCBase):
     """``nmpc``: receding-horizon NMPC with IPOPT (see the module docstring)."""
 
-    def __init__(self, experiment: Experiment, reference: ReferenceSamples) -> None:
-        super().__init__(experiment, reference)
+    def __init__(self, setup: Setup) -> None:
+        super().__init__(setup)
         ca = require_casadi()
         spec = self._spec
         assert spec.variant == "nmpc"
         H, T0 = self._H, self._T0
-        model = spec.model
-        if model == "auto":
-            model = experiment.robot.hold if experiment.robot.model == "kinematic" else "zoh"
+        # "auto" is resolved by make_controller from the spec (the experiment's stated hold);
+        # built directly, the controller predicts with the zero-order hold.
+        model = "zoh" if spec.model == "auto" else spec.model
         self._foh = model == "foh"
         s = ca.SX.sym("s", 3)
         u = ca.SX.sym("u", 2)
@@ -219,8 +219,8 @@ class NMPC(_MPCBase):
 class LTVMPC(_MPCBase):
     """``ltv-mpc``: one condensed QP per sample (OSQP), linearised along the previous plan."""
 
-    def __init__(self, experiment: Experiment, reference: ReferenceSamples) -> None:
-        super().__init__(experiment, reference)
+    def __init__(self, setup: Setup) -> None:
+        super().__init__(setup)
         try:
             import osqp
             import scipy.sparse as sp

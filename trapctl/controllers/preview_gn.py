@@ -77,11 +77,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from trapctl.controllers.base import Command
+from trapctl.controllers.base import Command, Setup
 
 if TYPE_CHECKING:
-    from trapctl.reference import ReferenceSamples
-    from trapctl.spec import Experiment
+    pass
 
 __all__ = ["PreviewGN", "box_qp", "block_sensitivities"]
 
@@ -150,19 +149,20 @@ class PreviewGN:
     LAPACK Cholesky solves.
     """
 
-    def __init__(self, experiment: Experiment, reference: ReferenceSamples) -> None:
-        spec = experiment.controller
+    def __init__(self, setup: Setup) -> None:
+        reference = setup.reference
+        spec = setup.params
         assert spec.variant == "preview-gn"  # the registry builds this law for its variant only
-        self._T0 = T0 = experiment.sample_time
-        N = experiment.n_samples
+        self._T0 = T0 = setup.sample_time
+        N = setup.n_samples
         sizes = np.asarray(spec.blocks, dtype=np.int64)
         self._H = H = int(sizes.sum())
         self._ends = np.cumsum(sizes)
         self._starts = self._ends - sizes
         self._M = M = sizes.size
         self._block_of = np.repeat(np.arange(M), sizes)
-        self._vmax = experiment.limits.v_max
-        self._wmax = experiment.limits.w_max
+        self._vmax = setup.v_max
+        self._wmax = setup.w_max
         self._series = self._wmax * T0 / 2.0 <= _SERIES_MAX
         pref = reference.x[: N + 1] + 1j * reference.y[: N + 1]
         self._Pref = np.concatenate([pref, np.repeat(pref[-1:], H)])

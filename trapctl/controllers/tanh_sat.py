@@ -73,11 +73,10 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING
 
-from trapctl.controllers.base import Command
+from trapctl.controllers.base import Command, Setup
 
 if TYPE_CHECKING:
-    from trapctl.reference import ReferenceSamples
-    from trapctl.spec import Experiment
+    pass
 
 __all__ = ["TanhController", "command_bound"]
 
@@ -91,8 +90,9 @@ def command_bound(v_ref: float, w_ref: float, a: float, k1: float) -> tuple[floa
 class TanhController:
     """The tanh-saturated control-point law (spec: ``variant: tanh``)."""
 
-    def __init__(self, experiment: Experiment, reference: ReferenceSamples) -> None:
-        spec = experiment.controller
+    def __init__(self, setup: Setup) -> None:
+        reference = setup.reference
+        spec = setup.params
         assert spec.variant == "tanh"  # the registry builds this law for its variant only
         self._ref = reference
         self._a = float(spec.a)

@@ -16,12 +16,11 @@ import math
 import time
 from typing import TYPE_CHECKING
 
-from trapctl.controllers.base import Command
+from trapctl.controllers.base import Command, Setup
 from trapctl.gains import GainProblem, evaluate, solve_exact, solve_fallback, solve_slsqp
 
 if TYPE_CHECKING:
     from trapctl.reference import ReferenceSamples
-    from trapctl.spec import Experiment
 
 __all__ = ["TrapezoidalController", "gain_problem"]
 
@@ -53,12 +52,13 @@ def gain_problem(
 class TrapezoidalController:
     """C1 (NLP-tuned gains) or C2 (fixed gains) on the same law; holds θez,n between samples."""
 
-    def __init__(self, experiment: Experiment, reference: ReferenceSamples) -> None:
-        spec = experiment.controller
+    def __init__(self, setup: Setup) -> None:
+        reference = setup.reference
+        spec = setup.params
         self._ref = reference
-        self._T0 = experiment.sample_time
-        self._v_max = experiment.limits.v_max
-        self._w_max = experiment.limits.w_max
+        self._T0 = setup.sample_time
+        self._v_max = setup.v_max
+        self._w_max = setup.w_max
         self._variant = spec.variant
         if spec.variant == "c1":
             self._k_min, self._k_max = spec.k_bounds
