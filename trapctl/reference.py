@@ -1,7 +1,8 @@
-"""Reference trajectories: circle, square, figure eight, line, waypoints (docs/architecture.md#data-flow, #control-law).
+"""Reference trajectories: circle, square, figure eight, line, waypoints, a CSV file (docs/architecture.md#data-flow, #control-law).
 
-Every trajectory is evaluated in closed form at any times by :func:`reference_at`; the
-controller consumes it sampled at t_n = n·T0 through :func:`sample_reference`.
+Every trajectory is evaluated at any times by :func:`reference_at`, in closed form (a CSV
+file: its cubic spline, built once when the spec was validated); the controller consumes it
+sampled at t_n = n·T0 through :func:`sample_reference`.
 
 Conventions (docs/architecture.md#control-law):
 
@@ -29,6 +30,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from trapctl.spec import (
     CircleTrajectory,
+    CsvTrajectory,
     EightTrajectory,
     LineTrajectory,
     SquareTrajectory,
@@ -48,7 +50,9 @@ __all__ = [
 ]
 
 FloatArray = NDArray[np.float64]
-AnyTrajectory = CircleTrajectory | SquareTrajectory | EightTrajectory | LineTrajectory | WaypointsTrajectory
+AnyTrajectory = (
+    CircleTrajectory | SquareTrajectory | EightTrajectory | LineTrajectory | WaypointsTrajectory | CsvTrajectory
+)
 RefTuple = tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
 
 #: Time tolerance of the right-continuous corner rule, s (docs/architecture.md#control-law).
@@ -270,12 +274,53 @@ def _waypoints(traj: WaypointsTrajectory, t: FloatArray) -> RefTuple:
     return x, y, theta, v, np.zeros(t.shape)
 
 
+def _csv(traj: CsvTrajectory, t: FloatArray) -> RefTuple:
+    """The spline through the file's rows (C2: v and ω are continuous).
+
+    v = |p'|, ω = (x'y'' − y'x'')/|p'|² (or θ' with a theta column), θ unwrapped. With
+    ``loop`` the spline is periodic and θ gains ``lap_turn`` per lap; without it the reference
+    waits at the last row after the file's end (v = ω = 0), as an open waypoint path does.
+    """
+    csv = traj.path
+    sp, t_end = csv.spline, csv.t_end
+    flat = t.reshape(-1)
+    if csv.loop:
+        lap = np.floor(flat / t_end)
+        local = flat - lap * t_end
+    else:
+        lap = np.zeros(flat.shape)
+        local = np.clip(flat, 0.0, t_end)
+    p, d1, d2 = sp(local), sp(local, 1), sp(local, 2)
+    x, y = p[:, 0], p[:, 1]
+    v = np.hypot(d1[:, 0], d1[:, 1])
+    if csv.heading_column:
+        theta = p[:, 2] + csv.lap_turn * flat / t_end
+        w = d1[:, 2] + csv.lap_turn / t_end
+    else:
+        speed2 = d1[:, 0] ** 2 + d1[:, 1] ** 2
+        with np.errstate(divide="ignore", invalid="ignore"):
+            w = np.where(speed2 > 0.0, (d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]) / speed2, 0.0)
+        # Unwrapped: the direction of p' within half a turn of its (unwrapped) value at the
+        # knot that starts the interval, plus whole laps.
+        assert csv.knot_heading is not None
+        k = np.clip(np.searchsorted(sp.x, local, side="right") - 1, 0, sp.x.shape[0] - 1)
+        h = csv.knot_heading[k]
+        theta = h + _wrap(np.arctan2(d1[:, 1], d1[:, 0]) - h) + lap * csv.lap_turn
+    if not csv.loop:
+        outside = (flat < 0.0) | (flat > t_end)
+        v = np.where(outside, 0.0, v)
+        w = np.where(outside, 0.0, w)
+    shape = t.shape
+    return x.reshape(shape), y.reshape(shape), np.asarray(theta).reshape(shape), v.reshape(shape), w.reshape(shape)
+
+
 _EVALUATORS: dict[type, Callable[[Any, FloatArray], RefTuple]] = {
     CircleTrajectory: _circle,
     SquareTrajectory: _square,
     EightTrajectory: _eight,
     LineTrajectory: _line,
     WaypointsTrajectory: _waypoints,
+    CsvTrajectory: _csv,
 }
 
 
@@ -392,7 +437,8 @@ def admissibility(ref: ReferenceSamples, v_max: float, w_max: float) -> Admissib
 
 
 def period(traj: AnyTrajectory) -> float | None:
-    """Time after which the path repeats, s; ``None`` for a line or an open waypoint path."""
+    """Time after which the path repeats, s; ``None`` for a line, an open waypoint path or an
+    open CSV path."""
     if isinstance(traj, CircleTrajectory):
         return 2.0 * math.pi * traj.radius / traj.speed
     if isinstance(traj, SquareTrajectory):
@@ -401,6 +447,8 @@ def period(traj: AnyTrajectory) -> float | None:
         return float(traj.period)
     if isinstance(traj, WaypointsTrajectory) and traj.loop:
         return float(_polyline(traj).t_start[-1])
+    if isinstance(traj, CsvTrajectory) and traj.loop:
+        return traj.path.t_end
     return None
 
 
@@ -424,8 +472,9 @@ def path_points(traj: AnyTrajectory, duration: float, max_points: int = 2000) ->
     -------
     ndarray, shape (k, 2)
         Points (x, y) in m. Polylines (line, square, waypoints) give their vertices exactly,
-        including every corner reached, and the point reached at ``duration``. A path that
-        repeats (circle, square, eight, looped waypoints) is drawn over at most one period,
+        including every corner reached, and the point reached at ``duration``. Smooth paths
+        (circle, eight, a CSV file's spline) are sampled at ``max_points`` even times. A path that
+        repeats (circle, square, eight, looped waypoints or CSV path) is drawn over at most one period,
         since later laps retrace it.
     """
     if max_points < 2:
@@ -433,7 +482,7 @@ def path_points(traj: AnyTrajectory, duration: float, max_points: int = 2000) ->
     duration = max(float(duration), 0.0)
     rep = period(traj)
     span = min(duration, rep) if rep is not None else duration
-    if isinstance(traj, (CircleTrajectory, EightTrajectory)):
+    if isinstance(traj, (CircleTrajectory, EightTrajectory, CsvTrajectory)):
         x, y, *_ = reference_at(traj, np.linspace(0.0, span, max_points))
         return np.column_stack([x, y])
     if isinstance(traj, LineTrajectory):

@@ -789,7 +789,7 @@ def measure_square(runs: Runs) -> dict[str, Any]:
     out["w_max"] = float(w_max)
     out["corner_turn_time_s"] = float(math.pi / 2 / w_max)
     traj = tr.experiment.trajectory
-    assert traj.type != "eight"  # the lemniscate is given by its period, not a speed
+    assert traj.type == "square"  # the corners claim is measured on the square
     out["reference_travel_during_turn_m"] = float(traj.speed * math.pi / 2 / w_max)
     out["ise_c1"] = ise(tr)
     out["ise_c2"] = ise(runs["square/c2"])

@@ -10,13 +10,29 @@ from __future__ import annotations
 
 import functools
 import math
+import os
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Any, Final, Literal, NamedTuple
+from typing import TYPE_CHECKING, Annotated, Any, Final, Literal, NamedTuple
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    PrivateAttr,
+    ValidationError,
+    ValidationInfo,
+    ValidatorFunctionWrapHandler,
+    model_validator,
+)
 
 from trapctl.errors import SpecError
+
+if TYPE_CHECKING:
+    import numpy as np
+    from numpy.typing import NDArray
 
 __all__ = [
     "Limits",
@@ -25,6 +41,9 @@ __all__ = [
     "EightTrajectory",
     "LineTrajectory",
     "WaypointsTrajectory",
+    "CsvTrajectory",
+    "CsvPath",
+    "MAX_TRAJECTORY_FILE_BYTES",
     "spec_yaml",
     "Trajectory",
     "C1Controller",
@@ -48,6 +67,7 @@ __all__ = [
     "parse_spec",
     "apply_overrides",
     "set_fields",
+    "with_absolute_files",
     "format_validation_error",
     "validation_problems",
 ]
@@ -172,8 +192,299 @@ class WaypointsTrajectory(_Model):
         return self
 
 
+MAX_TRAJECTORY_FILE_BYTES = 64 * 2**20  # a trajectory file's size without --allow-large (~1.5 M rows)
+MIN_SPLINE_POINTS = 4  # distinct points a cubic spline through the rows needs
+_LOOP_TOL = 1e-9  # m (and rad): a loop's last row repeats the first up to this
+
+
+@dataclass(frozen=True, eq=False)
+class CsvPath:
+    """A trajectory file read once: the C2 cubic spline through its rows and what evaluating it needs.
+
+    Attributes
+    ----------
+    spline : ``scipy.interpolate.CubicSpline`` of time, s, to (x, y) m, or to (x, y, θ − lap_turn·t/t_end)
+        with a theta column (not-a-knot; periodic with ``loop``)
+    t_end : time of the last row (of the closing point for a looped x,y file), s; the first is 0
+    loop : the path repeats with period ``t_end``
+    heading_column : θ_ref comes from the file's theta column (else from the direction of p')
+    knot_heading : without a theta column, the unwrapped direction of p' at the spline's knots, rad
+    lap_turn : heading gained over one lap (a whole number of turns; 0 without loop), rad
+    rows : data rows read
+    sha256 : hex SHA-256 of the file's bytes
+    source : the file as named in messages
+    last_line : line number of the last data row (for messages)
+    """
+
+    spline: Any
+    t_end: float
+    loop: bool
+    heading_column: bool
+    knot_heading: NDArray[np.float64] | None
+    lap_turn: float
+    rows: int
+    sha256: str
+    source: str
+    last_line: int
+
+    def __eq__(self, other: object) -> bool:
+        # The spline is a function of the bytes (sha256) and the model's fields, which the
+        # model compares itself: two validations of one file are equal.
+        return isinstance(other, CsvPath) and other.sha256 == self.sha256
+
+    def __hash__(self) -> int:
+        return hash(self.sha256)
+
+
+class CsvTrajectory(_Model):
+    """A reference read from a CSV file: a C2 interpolating cubic spline through its rows.
+
+    Header ``t,x,y`` (s, m, m; optionally ``theta``, rad) at strictly increasing, possibly
+    irregular times, or ``x,y`` alone, followed at ``speed``. ``#`` starts a comment line;
+    blank lines are ignored. See docs/architecture.md#experiment-spec.
+    """
+
+    type: Literal["csv"] = "csv"
+    file: str = Field(
+        ...,
+        min_length=1,
+        description="the CSV file, relative to the spec file's folder; columns t,x,y[,theta] (s, m, m, rad; times "
+        "are shifted so that the first row is t = 0) or x,y (with speed). The resolved spec names it by its "
+        "absolute path",
+    )
+    speed: Speed | None = Field(
+        None,
+        description="for an x,y file: the reference speed, m/s; the path is timed by its chord lengths / speed, "
+        "so on curves the spline's speed is close to, not exactly, this. Refused for a file with a t column",
+    )
+    loop: bool = Field(
+        False,
+        description="repeat the closed path (periodic spline): an x,y file is closed back to its first point; "
+        "a t,x,y file's last row must repeat the first position (its t is the lap time)",
+    )
+    sha256: Annotated[str, Field(pattern=r"^[0-9a-f]{64}$")] | None = Field(
+        None, description="SHA-256 of the file, written by trapctl; when given, the file must still match it"
+    )
+    _csv: CsvPath | None = PrivateAttr(None)
+
+    @model_validator(mode="wrap")
+    @classmethod
+    def _read_file(cls, data: Any, handler: ValidatorFunctionWrapHandler, info: ValidationInfo) -> CsvTrajectory:
+        model = handler(data)
+        if model._csv is not None:  # an instance already validated
+            return model
+        context = info.context if isinstance(info.context, dict) else {}
+        base = context.get("base_dir")
+        shown = Path(model.file) if base is None else Path(base) / model.file
+        csv = _read_trajectory_file(model, shown, allow_large=bool(context.get("allow_large", False)))
+        if model.sha256 is not None and model.sha256 != csv.sha256:
+            raise _field_error(
+                "trajectory.sha256",
+                f"{shown}: the file changed: its SHA-256 is {csv.sha256}, the spec records {model.sha256}; "
+                f"restore the file, or remove sha256 from the spec to use the new content",
+            )
+        out = model.model_copy(update={"file": os.path.abspath(shown), "sha256": csv.sha256})
+        out._csv = csv
+        return out
+
+    @property
+    def path(self) -> CsvPath:
+        """The file read and its spline (built once, when the model was validated)."""
+        assert self._csv is not None, "a CsvTrajectory is built by validation"
+        return self._csv
+
+
+def _csv_error(where: str, text: str) -> Exception:
+    return _field_error("trajectory.file", f"{where}: {text}")
+
+
+_CSV_COLUMNS = (("t", "x", "y"), ("t", "x", "y", "theta"), ("x", "y"))
+
+
+def _read_trajectory_file(model: CsvTrajectory, shown: Path, *, allow_large: bool) -> CsvPath:
+    """Read, check and spline a trajectory file in one pass (its bytes are never held whole)."""
+    import hashlib
+    from array import array
+
+    from trapctl.folders import SpecialFileError, open_regular
+
+    src = str(shown)
+    try:
+        f = open_regular(shown)
+    except FileNotFoundError:
+        raise _csv_error(src, "file not found (a relative path is taken from the spec file's folder)") from None
+    except IsADirectoryError:
+        raise _csv_error(src, "is a directory; give a CSV file") from None
+    except SpecialFileError as exc:
+        raise _csv_error(src, f"{exc.kind}, not a regular file; give a CSV file") from None
+    except OSError as exc:
+        raise _csv_error(src, f"cannot read ({exc.strerror or exc})") from None
+    digest = hashlib.sha256()
+    header: list[str] | None = None
+    columns: list[array[float]] = []
+    order: list[int] = []  # column of t, x, y[, theta] in the file
+    prev: tuple[float, ...] | None = None
+    prev_line = 0
+    lineno = 0
+    last_line = 0
+    with f:
+        size = os.fstat(f.fileno()).st_size
+        if size > MAX_TRAJECTORY_FILE_BYTES and not allow_large:
+            raise _csv_error(
+                src,
+                f"{size} bytes is more than the {MAX_TRAJECTORY_FILE_BYTES // 2**20} MiB a trajectory file may have "
+                f"without --allow-large",
+            )
+        try:
+            for raw in f:
+                digest.update(raw)
+                lineno += 1
+                try:
+                    text = raw.decode("utf-8")
+                except UnicodeDecodeError:
+                    raise _csv_error(f"{src}:{lineno}", "not UTF-8 text; give a CSV file") from None
+                text = text.strip().lstrip("\ufeff") if lineno == 1 else text.strip()
+                if not text or text.startswith("#"):
+                    continue
+                fields = [v.strip() for v in text.split(",")]
+                if header is None:
+                    header = fields
+                    order = _csv_header(header, f"{src}:{lineno}")
+                    columns = [array("d") for _ in order]
+                    continue
+                if len(fields) != len(header):
+                    raise _csv_error(
+                        f"{src}:{lineno}",
+                        f"{len(fields)} fields, the header names {len(header)} ({','.join(header)})",
+                    )
+                row = tuple(_csv_number(fields[i], header[i], f"{src}:{lineno}") for i in order)
+                if prev is not None:
+                    _csv_after(row, prev, prev_line, f"{src}:{lineno}")
+                for col, value in zip(columns, row):
+                    col.append(value)
+                prev, prev_line, last_line = row, lineno, lineno
+        except OSError as exc:
+            raise _csv_error(src, f"cannot read ({exc.strerror or exc})") from None
+    if header is None:
+        raise _csv_error(src, "empty file: no header row (t,x,y[,theta] or x,y)")
+    return _csv_spline(model, columns, last_line or lineno, src, digest.hexdigest())
+
+
+def _csv_header(header: list[str], where: str) -> list[int]:
+    names = [h.lower() for h in header]
+    expected = "expected the header t,x,y or t,x,y,theta or x,y"
+    for name in names:
+        if name not in ("t", "x", "y", "theta"):
+            raise _csv_error(where, f"unknown column {name!r}; {expected}")
+        if names.count(name) > 1:
+            raise _csv_error(where, f"column {name!r} given twice; {expected}")
+    for wanted in _CSV_COLUMNS:
+        if set(names) == set(wanted):
+            return [names.index(c) for c in wanted]
+    missing = [c for c in ("x", "y") if c not in names] or ["t"]
+    raise _csv_error(where, f"missing column {', '.join(missing)}; {expected}")
+
+
+def _csv_number(text: str, column: str, where: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise _csv_error(where, f"{column}: {text!r} is not a number") from None
+    if not math.isfinite(value):
+        raise _csv_error(where, f"{column}: {text} (NaN and inf are not allowed)")
+    limit = MAX_COORD if column.lower() in ("x", "y") else MAX_DURATION if column.lower() == "t" else 1e6
+    if abs(value) > limit:
+        raise _csv_error(where, f"{column}: {text} is beyond ±{limit:g}")
+    return value
+
+
+def _csv_after(row: tuple[float, ...], prev: tuple[float, ...], prev_line: int, where: str) -> None:
+    if len(row) >= 3:  # t first
+        if row[0] <= prev[0]:
+            same = "the same time as" if row[0] == prev[0] else "before"
+            raise _csv_error(
+                where, f"t = {row[0]:g} s is {same} line {prev_line} (t = {prev[0]:g} s); times must strictly increase"
+            )
+    elif row == prev:
+        raise _csv_error(where, f"repeats the point of line {prev_line}; consecutive points must differ")
+
+
+def _csv_spline(model: CsvTrajectory, columns: list[Any], last_line: int, src: str, sha256: str) -> CsvPath:
+    import numpy as np
+    from scipy.interpolate import CubicSpline
+
+    where = f"{src}:{last_line}"
+    timed = len(columns) >= 3
+    if timed and model.speed is not None:
+        raise _field_error("trajectory.speed", f"{src} has a t column, which times the path; remove speed")
+    if not timed and model.speed is None:
+        raise _field_error("trajectory.speed", f"{src} has no t column: give speed, m/s, to follow the x,y path at")
+    cols = [np.frombuffer(c, dtype=np.float64) for c in columns]
+    rows = int(cols[0].shape[0])
+    if timed:
+        t, x, y = cols[0] - cols[0][0] if rows else cols[0], cols[1], cols[2]
+        theta = cols[3] if len(cols) == 4 else None
+    else:
+        t, (x, y), theta = None, cols, None
+    distinct = rows
+    if model.loop and rows:
+        closed = math.hypot(x[-1] - x[0], y[-1] - y[0]) <= _LOOP_TOL
+        if timed:
+            if not closed:
+                raise _csv_error(
+                    where,
+                    f"loop: true needs the last row to repeat the first position ({x[0]:g}, {y[0]:g}) m, got "
+                    f"({x[-1]:g}, {y[-1]:g}) m: its t is the lap time",
+                )
+            distinct -= 1
+        elif closed:
+            distinct -= 1
+        else:  # close an x,y path back to its first point
+            x, y = np.append(x, x[0]), np.append(y, y[0])
+    if distinct < MIN_SPLINE_POINTS:
+        raise _csv_error(
+            where,
+            f"{distinct} distinct point{'s' if distinct != 1 else ''} (rows); the cubic spline needs at least "
+            f"{MIN_SPLINE_POINTS}",
+        )
+    if t is None:
+        chords = np.hypot(np.diff(x), np.diff(y))
+        t = np.concatenate([[0.0], np.cumsum(chords)]) / float(model.speed or 1.0)
+        if model.loop:
+            x[-1], y[-1] = x[0], y[0]  # exactly closed: the periodic spline asks for it
+    elif model.loop:
+        x = x.copy()
+        y = y.copy()
+        x[-1], y[-1] = x[0], y[0]
+    t_end = float(t[-1])
+    if not t_end <= MAX_DURATION:
+        raise _csv_error(where, f"the path lasts {t_end:g} s, beyond {MAX_DURATION:g} s")
+    values = [x, y]
+    lap_turn = 0.0
+    if theta is not None:
+        theta = np.unwrap(theta)
+        if model.loop:
+            turns = (theta[-1] - theta[0]) / (2.0 * math.pi)
+            if abs(turns - round(turns)) * 2.0 * math.pi > 1e-6:
+                raise _csv_error(where, "loop: true needs the last row's theta to equal the first's up to whole turns")
+            lap_turn = 2.0 * math.pi * round(turns)
+            theta = theta - lap_turn * t / t_end
+            theta[-1] = theta[0]
+        values.append(theta)
+    spline = CubicSpline(t, np.column_stack(values), axis=0, bc_type="periodic" if model.loop else "not-a-knot")
+    del values, x, y, theta, cols
+    knot_heading = None
+    if len(columns) != 4:
+        d = spline(spline.x, 1)
+        knot_heading = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
+        del d
+        if model.loop:
+            lap_turn = 2.0 * math.pi * round((knot_heading[-1] - knot_heading[0]) / (2.0 * math.pi))
+    return CsvPath(spline, t_end, model.loop, len(columns) == 4, knot_heading, lap_turn, rows, sha256, src, last_line)
+
+
 Trajectory = Annotated[
-    CircleTrajectory | SquareTrajectory | EightTrajectory | LineTrajectory | WaypointsTrajectory,
+    CircleTrajectory | SquareTrajectory | EightTrajectory | LineTrajectory | WaypointsTrajectory | CsvTrajectory,
     Field(discriminator="type"),
 ]
 
@@ -587,6 +898,15 @@ class Experiment(_Model):
             )
         if isinstance(self.robot, Pioneer3ATRobot):
             _check_rk4(self.robot, self.sample_time)
+        if isinstance(self.trajectory, CsvTrajectory) and not self.trajectory.loop:
+            csv = self.trajectory.path
+            if self.duration > csv.t_end * (1.0 + 1e-12) + 1e-9:
+                raise _field_error(
+                    "trajectory.file",
+                    f"{csv.source}:{csv.last_line}: the path ends at t = {csv.t_end:g} s (this row), before the "
+                    f"run does (duration {self.duration:g} s); shorten duration, or set trajectory.loop: true "
+                    f"for a closed path",
+                )
         return self
 
     @property
@@ -701,6 +1021,8 @@ def _message(e: Any, raw_loc: tuple[Any, ...], loc: tuple[Any, ...], root: type[
         return f"missing {key!r}; expected one of {', '.join(map(repr, choices))}"
     if kind == "missing":
         return "required field is missing"
+    if kind == "string_pattern_mismatch" and loc == ("trajectory", "sha256"):
+        return "expected 64 lower-case hexadecimal digits (trapctl writes it; remove it to accept the file as it is)"
     if kind == "string_pattern_mismatch" and loc == ("name",):
         return (
             "expected 1 to 64 letters, digits, '.', '_' or '-', starting with a letter or a "
@@ -810,16 +1132,26 @@ def union_tags() -> dict[str, tuple[str, tuple[str, ...]]]:
 
 
 def parse_spec(
-    data: Any, source: str = "<spec>", lines: dict[tuple[Any, ...], int] | None = None, blame: Any = None
+    data: Any,
+    source: str = "<spec>",
+    lines: dict[tuple[Any, ...], int] | None = None,
+    blame: Any = None,
+    *,
+    base_dir: str | Path | None = None,
+    allow_large: bool = False,
 ) -> Experiment:
     """Validate a mapping into an Experiment; problems raise one SpecError (its message: the
     first few problems, each with its own line). ``blame``: see :func:`format_validation_error`.
+
+    ``base_dir``: the folder a relative ``trajectory.file`` is taken from (the spec file's; by
+    default the current directory). ``allow_large``: accept a trajectory file above
+    :data:`MAX_TRAJECTORY_FILE_BYTES` (``--allow-large``).
     """
     if not isinstance(data, dict):
         kind = "empty" if data is None else type(data).__name__
         raise SpecError(f"{source}: the spec must be a YAML mapping of fields, got {kind}")
     try:
-        return Experiment.model_validate(data)
+        return Experiment.model_validate(data, context={"base_dir": base_dir, "allow_large": allow_large})
     except ValidationError as err:
         raise SpecError(format_validation_error(err, source, lines, blame)) from None
 
@@ -1170,18 +1502,34 @@ def load_spec(
 ) -> Experiment:
     """Read, parse and validate a YAML spec file; ``--set`` style overrides validated the same
     way (see :func:`apply_overrides`). A problem in a field an override set names the override,
-    not the file. A run above the cost limits (:func:`check_cost`) is refused unless
-    ``allow_large``."""
+    not the file. A run above the cost limits (:func:`check_cost`), or a trajectory file above
+    :data:`MAX_TRAJECTORY_FILE_BYTES`, is refused unless ``allow_large``. A relative
+    ``trajectory.file`` is taken from the spec file's folder."""
     path = Path(path)
     data, lines = read_yaml(path)
     if overrides:
         if not isinstance(data, dict):
             parse_spec(data, str(path))  # raises the "not a mapping" error
         data = apply_overrides(data, overrides)
-    experiment = parse_spec(data, str(path), lines, _blamer(overrides) if overrides else None)
+    experiment = parse_spec(
+        data, str(path), lines, _blamer(overrides) if overrides else None, base_dir=path.parent, allow_large=allow_large
+    )
     if not allow_large:
         check_cost(experiment, str(path))
     return experiment
+
+
+def with_absolute_files(data: Any, base_dir: str | Path) -> Any:
+    """A spec mapping whose relative ``trajectory.file`` is made absolute from ``base_dir``
+    (the folder of the file the mapping came from), so that it validates from anywhere (a sweep
+    validates its base once per point, and again in each worker). Anything else is returned as
+    it is; ``data`` is never modified."""
+    traj = data.get("trajectory") if isinstance(data, dict) else None
+    if not isinstance(traj, dict) or traj.get("type") != "csv" or not isinstance(traj.get("file"), str):
+        return data
+    if not traj["file"] or os.path.isabs(traj["file"]):
+        return data
+    return {**data, "trajectory": {**traj, "file": os.path.abspath(Path(base_dir) / traj["file"])}}
 
 
 def spec_yaml(experiment: Experiment) -> str:
