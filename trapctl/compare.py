@@ -172,6 +172,8 @@ def scenario_key(experiment: Experiment) -> dict[str, Any]:
     data = experiment.model_dump(mode="json")
     data.pop("controller")
     data.pop("name")
+    if data["trajectory"].get("type") == "csv":
+        data["trajectory"].pop("file")  # where the file is (each run folder's copy) does not matter: its sha256 does
     return data
 
 
@@ -295,10 +297,20 @@ def _figures(folder: Path, traces: dict[str, Trace], fmt: str = "png", dpi: floa
 
 
 def _write_log(folder: Path, traces: dict[str, Trace]) -> Path:
+    import dataclasses
+
     from trapctl.mcaplog import TraceLogWriter
-    from trapctl.runs import build_summary
+    from trapctl.runs import TRAJECTORY_FILE, build_summary, naming_trajectory
 
     path = folder / COMPARE_LOG
+    # A csv trajectory is named by the copy in the controller's run folder, when there is one
+    # (a comparison run from a spec), relative to compare.mcap as read_trace resolves it.
+    traces = {
+        label: dataclasses.replace(tr, experiment=naming_trajectory(tr.experiment, f"{label}/{TRAJECTORY_FILE}"))
+        if (folder / label / TRAJECTORY_FILE).is_file()
+        else tr
+        for label, tr in traces.items()
+    }
     with TraceLogWriter(path) as w:
         # Each prefix with its summary, so `inspect compare.mcap --prefix c1` has a stored column.
         w.add_many(

@@ -28,8 +28,9 @@ What counts as trapctl's is judged by the contents, never by a name alone:
 - a run folder holds ``run.mcap`` (an MCAP file with trapctl's spec metadata) and
   ``summary.json`` (a JSON object written by trapctl: it names the trapctl version, the
   scenario and the controller); besides them only ``spec.yaml`` (a mapping naming the same
-  scenario), ``timing.json`` (a JSON object with ``started_utc``) and the figures trapctl
-  draws (:data:`trapctl.plots.RUN_FIGURES`, as PNG, SVG or PDF, written by matplotlib);
+  scenario), ``timing.json`` (a JSON object with ``started_utc``), the figures trapctl
+  draws (:data:`trapctl.plots.RUN_FIGURES`, as PNG, SVG or PDF, written by matplotlib) and,
+  when the summary's trajectory is ``csv``, ``trajectory.csv`` (a regular file);
 - a compare folder holds ``comparison.json`` (a JSON object with ``scenario`` and ``rows``) and
   ``compare.mcap`` (MCAP with trapctl's spec metadata); besides them only ``comparison.csv``,
   ``comparison.md``, the comparison figures (``optimum_path`` too), and one run folder per

@@ -1385,7 +1385,9 @@ def read_trace(path: str | Path, prefix: str = "") -> Trace:
             where = f" for topic prefix {prefix!r}" if prefix else ""
             raise LogError(f"{path}: no {SPEC_METADATA} metadata{where}; not a trapctl log")
         try:
-            experiment = parse_spec(spec, f"{path} ({SPEC_METADATA})")
+            # A csv trajectory's file is named relative to the log's folder (a run folder's
+            # trajectory.csv); its recorded SHA-256 is checked, so its size was accepted once.
+            experiment = parse_spec(spec, f"{path} ({SPEC_METADATA})", base_dir=path.parent, allow_large=True)
         except SpecError as exc:
             raise LogError(f"{path}: the logged spec does not validate: {exc}") from None
         n_total = experiment.n_samples + 1

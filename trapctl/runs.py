@@ -8,7 +8,10 @@ overrides of the command line, :func:`override_tag`) holds
   controller and scenario name: the same spec gives the same bytes;
 - ``run.mcap``: the Foxglove-ready log (docs/architecture.md#mcap-log);
 - ``timing.json``: the wall-clock figures (solve times, run time, start time), the only file
-  that differs between two runs of the same spec.
+  that differs between two runs of the same spec;
+- ``trajectory.csv``, for a ``csv`` trajectory only: a copy of the trajectory file (its SHA-256
+  checked while copying), which spec.yaml and the log's spec name, so the folder alone redoes
+  and inspects the run.
 
 Everything is written into a temporary sibling folder ``.partial-<name>-XXXXXXXX`` and renamed
 into place when complete, so an interrupted or failed run never leaves a folder that looks
@@ -34,20 +37,23 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from trapctl.errors import OutputError, RunError
+from trapctl.errors import OutputError, RunError, SpecError
 from trapctl.folders import (
     PARTIAL_PREFIX,
     FolderKind,
+    SpecialFileError,
     in_use,
     json_object,
+    open_regular,
     placed_folder,
     read_small,
+    regular_stat,
     try_flock,
     unlock,
 )
 from trapctl.mcaplog import is_trapctl_log
 from trapctl.plots import RUN_FIGURE_FILES, drawn_by_trapctl
-from trapctl.spec import spec_yaml
+from trapctl.spec import CsvTrajectory, spec_yaml
 from trapctl.version import __version__
 
 if TYPE_CHECKING:
@@ -61,6 +67,7 @@ __all__ = [
     "SUMMARY_FILE",
     "LOG_FILE",
     "TIMING_FILE",
+    "TRAJECTORY_FILE",
     "RUN_FILES",
     "PARTIAL_PREFIX",
     "DEFAULT_ROOT",
@@ -74,13 +81,16 @@ __all__ = [
     "clean",
     "list_runs",
     "lock_partial",
+    "copy_trajectory",
+    "naming_trajectory",
 ]
 
 SPEC_FILE = "spec.yaml"
 SUMMARY_FILE = "summary.json"
 LOG_FILE = "run.mcap"
 TIMING_FILE = "timing.json"
-RUN_FILES = (SPEC_FILE, SUMMARY_FILE, LOG_FILE, TIMING_FILE)
+TRAJECTORY_FILE = "trajectory.csv"  # a csv trajectory's copy, beside spec.yaml
+RUN_FILES = (SPEC_FILE, SUMMARY_FILE, LOG_FILE, TIMING_FILE)  # every run folder's (and TRAJECTORY_FILE)
 DEFAULT_ROOT = Path("runs")
 
 Progress = Callable[[int, int], None]
@@ -107,8 +117,9 @@ class RunResult:
 def run_folder_problem(folder: Path, entries: list[Path]) -> str | None:
     """Why ``folder`` (its ``entries``) is not a run folder as trapctl writes it, or None: it
     holds run.mcap (a trapctl log) and summary.json (naming the trapctl version, the scenario
-    and the controller); besides them only spec.yaml (naming the same scenario), timing.json
-    and the run figures, each as trapctl writes it."""
+    and the controller); besides them only spec.yaml (naming the same scenario), timing.json,
+    the run figures and, when the summary's trajectory is csv, trajectory.csv (a regular file),
+    each as trapctl writes it."""
     names = {e.name for e in entries}
     for required in (LOG_FILE, SUMMARY_FILE):
         if required not in names:
@@ -131,6 +142,9 @@ def run_folder_problem(folder: Path, entries: list[Path]) -> str | None:
         elif e.name in RUN_FIGURE_FILES:
             if not drawn_by_trapctl(e):
                 return f"{e.name} was not drawn by trapctl"
+        elif e.name == TRAJECTORY_FILE and summary.get("trajectory") == "csv":
+            if regular_stat(e) is None:
+                return f"{e.name} is not a regular file"
         else:
             return f"{e.name} is not a file trapctl writes"
     return None
@@ -232,12 +246,63 @@ def _write_text(path: Path, text: str) -> None:
         raise OutputError(f"{path}: cannot write ({exc.strerror or exc})") from None
 
 
+def copy_trajectory(experiment: Experiment, target: Path) -> None:
+    """Copy the trajectory file of ``experiment`` (a csv trajectory) to ``target``, checking on
+    the way that its bytes still have the SHA-256 that validation recorded.
+
+    Raises
+    ------
+    SpecError
+        The file is gone or changed since the spec was validated (exit 2, like a spec whose
+        recorded hash no longer matches).
+    OutputError
+        ``target`` cannot be written.
+    """
+    import hashlib
+
+    traj = experiment.trajectory
+    assert isinstance(traj, CsvTrajectory)
+    try:
+        src = open_regular(traj.file)
+    except (OSError, SpecialFileError) as exc:
+        raise SpecError(f"{traj.file}: cannot read the trajectory file any more ({exc})") from None
+    digest = hashlib.sha256()
+    try:
+        with src, open(target, "wb") as dst:
+            while chunk := src.read(1 << 20):
+                digest.update(chunk)
+                dst.write(chunk)
+    except OSError as exc:
+        raise OutputError(f"{target}: cannot copy the trajectory file ({exc.strerror or exc})") from None
+    if digest.hexdigest() != traj.sha256:
+        raise SpecError(
+            f"{traj.file}: the file changed since the spec was validated (SHA-256 {digest.hexdigest()}, "
+            f"validated {traj.sha256}); run again"
+        )
+
+
+def naming_trajectory(experiment: Experiment, name: str) -> Experiment:
+    """``experiment`` with its csv trajectory's ``file`` replaced by ``name`` (a copy's path,
+    relative to the folder that holds it): the same spline, for writing spec.yaml and the log's
+    spec. Any other experiment is returned as it is."""
+    traj = experiment.trajectory
+    if not isinstance(traj, CsvTrajectory):
+        return experiment
+    return experiment.model_copy(update={"trajectory": traj.model_copy(update={"file": name})})
+
+
 def write_run(folder: Path, trace: Trace) -> dict[str, Any]:
-    """Write the reproducible files of ``trace`` (spec.yaml, summary.json, run.mcap) into
+    """Write the reproducible files of ``trace`` (spec.yaml, summary.json, run.mcap, and the
+    copy trajectory.csv of a csv trajectory's file, which spec.yaml and the log name) into
     ``folder``, which must exist; return the summary."""
+    import dataclasses
+
     from trapctl.mcaplog import write_trace
 
     summary = build_summary(trace)
+    if isinstance(trace.experiment.trajectory, CsvTrajectory):
+        copy_trajectory(trace.experiment, folder / TRAJECTORY_FILE)
+        trace = dataclasses.replace(trace, experiment=naming_trajectory(trace.experiment, TRAJECTORY_FILE))
     _write_text(folder / SPEC_FILE, spec_yaml(trace.experiment))
     _write_text(folder / SUMMARY_FILE, _json_text(summary, SUMMARY_FILE))
     write_trace(trace, folder / LOG_FILE, summary=summary)
