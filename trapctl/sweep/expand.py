@@ -29,7 +29,14 @@ from typing import Any
 from pydantic import ValidationError
 
 from trapctl.errors import SpecError
-from trapctl.spec import check_cost, format_validation_error, parse_spec, read_yaml, set_fields
+from trapctl.spec import (
+    check_cost,
+    format_validation_error,
+    parse_spec,
+    read_yaml,
+    set_fields,
+    with_absolute_files,
+)
 from trapctl.sweep.model import SweepFile
 
 __all__ = [
@@ -237,10 +244,11 @@ def load_sweep(path: str | Path) -> tuple[SweepFile, dict[str, Any]]:
     if isinstance(sweep.base, str):
         base_path = (path.parent / sweep.base) if not Path(sweep.base).is_absolute() else Path(sweep.base)
         base_data, base_lines = read_yaml(base_path)
-        parse_spec(base_data, str(base_path), base_lines)  # the base alone must be valid
-        return sweep, base_data
-    parse_spec(sweep.base, f"{path}: base")
-    return sweep, dict(sweep.base)
+        parse_spec(base_data, str(base_path), base_lines, base_dir=base_path.parent)  # the base alone must be valid
+        return sweep, with_absolute_files(base_data, base_path.parent)
+    base = with_absolute_files(dict(sweep.base), path.parent)
+    parse_spec(base, f"{path}: base")
+    return sweep, base
 
 
 _SEED_MARK = -(2**62) - 12345  # no spec seed (they are >= 0): marks where the seed's digits go
