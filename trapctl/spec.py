@@ -302,9 +302,13 @@ _CSV_COLUMNS = (("t", "x", "y"), ("t", "x", "y", "theta"), ("x", "y"))
 
 
 def _read_trajectory_file(model: CsvTrajectory, shown: Path, *, allow_large: bool) -> CsvPath:
-    """Read, check and spline a trajectory file in one pass (its bytes are never held whole)."""
+    """Read, check and spline a trajectory file in one pass: its bytes are hashed and parsed
+    line by line (never held whole) into one flat array of numbers and one of line numbers,
+    checked afterwards as arrays; a problem names the line it is on."""
     import hashlib
     from array import array
+
+    import numpy as np
 
     from trapctl.folders import SpecialFileError, open_regular
 
@@ -321,12 +325,10 @@ def _read_trajectory_file(model: CsvTrajectory, shown: Path, *, allow_large: boo
         raise _csv_error(src, f"cannot read ({exc.strerror or exc})") from None
     digest = hashlib.sha256()
     header: list[str] | None = None
-    columns: list[array[float]] = []
-    order: list[int] = []  # column of t, x, y[, theta] in the file
-    prev: tuple[float, ...] | None = None
-    prev_line = 0
+    order: list[int] = []  # the file's column of t, x, y[, theta] (or x, y)
+    values: array[float] = array("d")
+    line_of: array[int] = array("q")  # the line of each data row
     lineno = 0
-    last_line = 0
     with f:
         size = os.fstat(f.fileno()).st_size
         if size > MAX_TRAJECTORY_FILE_BYTES and not allow_large:
@@ -340,34 +342,88 @@ def _read_trajectory_file(model: CsvTrajectory, shown: Path, *, allow_large: boo
                 digest.update(raw)
                 lineno += 1
                 try:
-                    text = raw.decode("utf-8")
+                    text = raw.decode("utf-8").strip()
                 except UnicodeDecodeError:
                     raise _csv_error(f"{src}:{lineno}", "not UTF-8 text; give a CSV file") from None
-                text = text.strip().lstrip("\ufeff") if lineno == 1 else text.strip()
-                if not text or text.startswith("#"):
+                if lineno == 1:
+                    text = text.lstrip("\ufeff")
+                if not text or text[0] == "#":
                     continue
-                fields = [v.strip() for v in text.split(",")]
+                fields = text.split(",")
                 if header is None:
-                    header = fields
+                    header = [h.strip() for h in fields]
                     order = _csv_header(header, f"{src}:{lineno}")
-                    columns = [array("d") for _ in order]
                     continue
                 if len(fields) != len(header):
                     raise _csv_error(
                         f"{src}:{lineno}",
                         f"{len(fields)} fields, the header names {len(header)} ({','.join(header)})",
                     )
-                row = tuple(_csv_number(fields[i], header[i], f"{src}:{lineno}") for i in order)
-                if prev is not None:
-                    _csv_after(row, prev, prev_line, f"{src}:{lineno}")
-                for col, value in zip(columns, row):
-                    col.append(value)
-                prev, prev_line, last_line = row, lineno, lineno
+                try:
+                    values.extend(map(float, fields))
+                except ValueError:
+                    bad = next(i for i, v in enumerate(fields) if not _is_float(v))
+                    raise _csv_error(
+                        f"{src}:{lineno}", f"{header[bad]}: {fields[bad].strip()!r} is not a number"
+                    ) from None
+                line_of.append(lineno)
         except OSError as exc:
             raise _csv_error(src, f"cannot read ({exc.strerror or exc})") from None
     if header is None:
         raise _csv_error(src, "empty file: no header row (t,x,y[,theta] or x,y)")
-    return _csv_spline(model, columns, last_line or lineno, src, digest.hexdigest())
+    table = np.frombuffer(values, dtype=np.float64).reshape(-1, len(header))
+    lines = np.frombuffer(line_of, dtype=np.int64)
+    _csv_check(table, header, order, lines, src)
+    columns = [table[:, i] for i in order]
+    return _csv_spline(model, columns, int(lines[-1]) if lines.size else lineno, src, digest.hexdigest())
+
+
+def _is_float(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _csv_check(table: Any, header: list[str], order: list[int], lines: Any, src: str) -> None:
+    """Every number finite and in range, times strictly increasing, consecutive x,y points
+    apart; a problem names its line (of NaN and range problems, the first in the file)."""
+    import numpy as np
+
+    names = [header[i].lower() for i in order]
+    problems: list[tuple[int, str]] = []  # (row, message)
+    finite = np.isfinite(table)
+    if not finite.all():
+        row, col = (int(v) for v in np.argwhere(~finite)[0])
+        problems.append((row, f"{header[col]}: {table[row, col]:g} (NaN and inf are not allowed)"))
+    limits = {"x": MAX_COORD, "y": MAX_COORD, "t": MAX_DURATION, "theta": 1e6}
+    for i, name in zip(order, names):
+        beyond = np.flatnonzero(np.abs(table[:, i]) > limits[name])
+        if beyond.size:
+            r = int(beyond[0])
+            problems.append((r, f"{header[i]}: {table[r, i]:g} is beyond ±{limits[name]:g}"))
+    if problems:
+        row, text = min(problems)
+        raise _csv_error(f"{src}:{lines[row]}", text)
+    if names[0] == "t":
+        t = table[:, order[0]]
+        bad = np.flatnonzero(np.diff(t) <= 0)
+        if bad.size:
+            r = int(bad[0])
+            same = "the same time as" if t[r + 1] == t[r] else "before"
+            raise _csv_error(
+                f"{src}:{lines[r + 1]}",
+                f"t = {t[r + 1]:g} s is {same} line {lines[r]} (t = {t[r]:g} s); times must strictly increase",
+            )
+    else:
+        xy = table[:, order]
+        bad = np.flatnonzero(np.all(xy[1:] == xy[:-1], axis=1))
+        if bad.size:
+            r = int(bad[0])
+            raise _csv_error(
+                f"{src}:{lines[r + 1]}", f"repeats the point of line {lines[r]}; consecutive points must differ"
+            )
 
 
 def _csv_header(header: list[str], where: str) -> list[int]:
@@ -385,30 +441,6 @@ def _csv_header(header: list[str], where: str) -> list[int]:
     raise _csv_error(where, f"missing column {', '.join(missing)}; {expected}")
 
 
-def _csv_number(text: str, column: str, where: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise _csv_error(where, f"{column}: {text!r} is not a number") from None
-    if not math.isfinite(value):
-        raise _csv_error(where, f"{column}: {text} (NaN and inf are not allowed)")
-    limit = MAX_COORD if column.lower() in ("x", "y") else MAX_DURATION if column.lower() == "t" else 1e6
-    if abs(value) > limit:
-        raise _csv_error(where, f"{column}: {text} is beyond ±{limit:g}")
-    return value
-
-
-def _csv_after(row: tuple[float, ...], prev: tuple[float, ...], prev_line: int, where: str) -> None:
-    if len(row) >= 3:  # t first
-        if row[0] <= prev[0]:
-            same = "the same time as" if row[0] == prev[0] else "before"
-            raise _csv_error(
-                where, f"t = {row[0]:g} s is {same} line {prev_line} (t = {prev[0]:g} s); times must strictly increase"
-            )
-    elif row == prev:
-        raise _csv_error(where, f"repeats the point of line {prev_line}; consecutive points must differ")
-
-
 def _csv_spline(model: CsvTrajectory, columns: list[Any], last_line: int, src: str, sha256: str) -> CsvPath:
     import numpy as np
     from scipy.interpolate import CubicSpline
@@ -419,7 +451,7 @@ def _csv_spline(model: CsvTrajectory, columns: list[Any], last_line: int, src: s
         raise _field_error("trajectory.speed", f"{src} has a t column, which times the path; remove speed")
     if not timed and model.speed is None:
         raise _field_error("trajectory.speed", f"{src} has no t column: give speed, m/s, to follow the x,y path at")
-    cols = [np.frombuffer(c, dtype=np.float64) for c in columns]
+    cols = columns
     rows = int(cols[0].shape[0])
     if timed:
         t, x, y = cols[0] - cols[0][0] if rows else cols[0], cols[1], cols[2]
