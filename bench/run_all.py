@@ -35,9 +35,9 @@ FULL = {
     "startup": ["bench_startup.py", "--repeat", "15"],
     "growth": ["bench_growth.py", "--repeat", "3", "--repeat-long", "2"],
 }
-# Marked sections of RESULTS.md that this script keeps: bench_controllers.py (issue 14) and
-# bench_sweep.py (issue 11) results, in this order.
-KEPT_SECTIONS = ("bench_controllers", "bench_sweep")
+# Marked sections of RESULTS.md that this script keeps: bench_controllers.py (issue 14),
+# bench_sweep.py (issue 11) and bench_csv.py (trajectory files) results, in this order.
+KEPT_SECTIONS = ("bench_controllers", "bench_sweep", "bench_csv")
 QUICK = {
     "gains": ["bench_gains.py", "--duration", "25", "--repeat", "3"],
     "run": ["bench_run.py", "--repeat", "3"],
