@@ -31,20 +31,35 @@ NEEDS_A_VIEWER = ("trapctl run configs/square.yaml --live",)
 # Ray instance instead, and the `--address` handling was tried by hand against `ray start --head`.
 NEEDS_A_CLUSTER = ("trapctl sweep configs/sweeps/noise.yaml --executor ray --address",)
 FAST = ("trapctl run configs/circle.yaml --out results/circle", "trapctl inspect results/circle")
+# Installing an example plugin (`.venv/bin/pip install ./examples/…`) is run too, into a folder
+# of the temporary copy that the later lines see on PYTHONPATH: the same pip, the same package,
+# without touching the test environment or the network.
+INSTALL = ".venv/bin/pip install ./examples/"
 
 
 def readme_commands() -> list[str]:
     text = README.read_text(encoding="utf-8")
     lines = []
     for block in re.findall(r"^[ \t]*```sh\n(.*?)^[ \t]*```", text, re.S | re.M):
-        lines += [ln.strip() for ln in block.splitlines() if ln.strip().startswith("trapctl ")]
+        lines += [ln.strip() for ln in block.splitlines() if ln.strip().startswith(("trapctl ", INSTALL))]
     return [ln for ln in lines if not ln.startswith(NEEDS_A_VIEWER + NEEDS_A_CLUSTER)]
 
 
 def run_as_written(lines: list[str], cwd: Path) -> None:
     shutil.copytree(ROOT / "configs", cwd / "configs")
-    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}"}
+    shutil.copytree(ROOT / "examples", cwd / "examples")
+    site = cwd / ".site"
+    env = {
+        **os.environ,
+        "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}",
+        "PYTHONPATH": str(site),
+    }
     for line in lines:
+        if line.startswith(INSTALL):
+            line = line.replace(
+                ".venv/bin/pip install",
+                f"{sys.executable} -m pip install -q --no-deps --no-build-isolation --no-index --target {site}",
+            )
         p = subprocess.run(["bash", "-c", line], cwd=cwd, capture_output=True, text=True, env=env,
                            stdin=subprocess.DEVNULL, timeout=600)
         assert p.returncode == 0, f"README example failed: {line}\n{p.stdout[-2000:]}\n{p.stderr[-2000:]}"
@@ -54,6 +69,7 @@ def run_as_written(lines: list[str], cwd: Path) -> None:
 def test_the_readme_has_shell_examples_and_no_placeholders() -> None:
     lines = readme_commands()
     assert len(lines) >= 8
+    assert any(ln.startswith(INSTALL) for ln in lines) and any("pure-pursuit" in ln for ln in lines)
     assert any(ln.startswith("trapctl compare ") for ln in lines)
     assert any(ln.startswith("trapctl plot ") for ln in lines)
     for ln in lines:  # runnable as written: no RUN_DIR, <folder>, runs/2025… stand-ins
