@@ -249,7 +249,7 @@ BAD_SPECS = {
     "unknown key": ("name: x\ndurration: 5\n", [], ["spec.yaml:2", "durration", "unknown key"]),
     "python tag": ("name: !!python/object/apply:os.system ['echo hacked > pwned']\n", [],
                    ["spec.yaml:1", "python tags are refused"]),
-    "unknown variant in file": ("name: x\ncontroller:\n  variant: c9\n", [], ["spec.yaml:3", "controller.variant", "c9"]),
+    "unknown variant in file": ("name: x\ncontroller:\n  variant: c9\n", [], ["spec.yaml:2", "controller", "c9"]),
     # An error caused by an option names the option, not the file (issue 9).
     "unknown variant option": ("name: x\n", ["--controller", "c9"], ["--controller c9: controller", "c9"]),
     "bad --set value": ("trajectory: {type: circle}\n", ["--set", "trajectory.radius=-2"],

@@ -191,7 +191,7 @@ def test_md_cell_escapes_what_would_break_a_cell() -> None:
 
 @pytest.mark.parametrize("args, line", [
     (["--set", "duration=abc"], "trapctl: error: --set duration=abc: duration: expected a number"),
-    (["--controller", "c9"], "trapctl: error: --controller c9: controller.variant: unknown variant 'c9'; "
+    (["--controller", "c9"], "trapctl: error: --controller c9: controller: unknown variant 'c9'; "
                              "expected one of " + ", ".join(controller_variants())),
     (["--seed", "-1"], "trapctl: error: --seed -1: seed: must be greater than or equal to 0"),
     (["--set", "controller.k_bounds=[0.99, 0.95]"],

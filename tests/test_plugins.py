@@ -197,7 +197,7 @@ def test_a_failing_plugin_is_one_line_exit_1_and_leaves_no_folder(tmp_path: Path
         ({"variant": "custom", "target": "nowhere.py:X"}, "controller.target", "no such file"),
         ({"variant": "custom", "target": "no-colon"}, "controller.target", "module:Class"),
         ({"variant": "custom"}, "controller.target", "custom needs a target"),
-        ({"variant": "mine"}, "controller.variant", "unknown variant 'mine'"),
+        ({"variant": "mine"}, "controller", "unknown variant 'mine'"),
     ],
 )
 def test_a_plugin_spec_that_does_not_validate_is_exit_2_naming_the_field(
@@ -353,5 +353,5 @@ def test_the_installed_plugin_runs_on_ray(installed: tuple[dict[str, str], Path]
 
 
 def test_spec_error_for_a_plugin_is_a_spec_error() -> None:
-    with pytest.raises(SpecError, match="controller.variant: unknown variant 'nope'"):
+    with pytest.raises(SpecError, match="controller: unknown variant 'nope'; expected one of c1, .*, custom"):
         parse_spec({"controller": {"variant": "nope"}})

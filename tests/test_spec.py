@@ -57,7 +57,7 @@ def test_line_number_of_the_offending_key(tmp_path: Path) -> None:
 
 
 def test_unknown_variant_lists_the_known_ones(tmp_path: Path) -> None:
-    with pytest.raises(SpecError, match=r"controller.variant: unknown variant 'c9'; expected one of c1, c2, c3"):
+    with pytest.raises(SpecError, match=r"controller: unknown variant 'c9'; expected one of c1, c2, c3"):
         load_spec(write(tmp_path, "controller: {variant: c9}\n"))
 
 

@@ -160,12 +160,12 @@ def test_version_is_the_projects() -> None:
 def test_the_variant_table_is_the_specs() -> None:
     """One table of controllers (trapctl.controllers.VARIANTS) for the variants the spec accepts."""
     from trapctl.controllers import VARIANTS
-    from trapctl.spec import union_tags
-
-    assert set(VARIANTS) == set(union_tags()["controller"][1])
     from trapctl.plugins import BUILTIN_VARIANTS
+    from trapctl.spec import builtin_variants, union_tags
 
-    assert BUILTIN_VARIANTS == union_tags()["controller"][1]
+    assert set(VARIANTS) == set(builtin_variants())
+    assert BUILTIN_VARIANTS == builtin_variants()
+    assert union_tags()["controller"][1][: len(VARIANTS)] == builtin_variants()
 
 
 @pytest.mark.slow

@@ -14,7 +14,7 @@ Imports nothing of trapctl: every layer may use it.
 
 from __future__ import annotations
 
-import os
+import _thread
 import sys
 import threading
 import time
@@ -75,8 +75,14 @@ def keep_signals_raised_in_finalisers() -> None:
 
     def resend(sig: int) -> None:
         time.sleep(0.01)  # let the hook and the finaliser return first
-        if _take_pending(sig) is not None:  # not delivered by deliver_pending meanwhile
-            os.kill(os.getpid(), sig)
+        # Taken and tripped under the lock that deliver_pending takes: the signal is either
+        # still pending there or already tripped in the main thread when it looks (taking it
+        # first and sending it after let a loaded machine run the main thread past
+        # deliver_pending in between, and the run ended 0 with the signal lost).
+        with _pending_lock:
+            if sig in _pending:  # not delivered by deliver_pending meanwhile
+                _pending.remove(sig)
+                _thread.interrupt_main(signal.Signals(sig))  # the handler runs in the main thread
 
     def hook(args: Any) -> None:
         exc_type = args.exc_type
@@ -101,10 +107,16 @@ def deliver_pending() -> None:
     if threading.current_thread() is not threading.main_thread():
         return
     sig = _take_pending()
-    if sig is not None:
-        handler = signal.getsignal(sig)
-        if callable(handler):
-            handler(sig, None)
+    if sig is None:
+        _checkpoint()  # one the resending thread tripped while this waited for the lock runs here
+        return
+    handler = signal.getsignal(sig)
+    if callable(handler):
+        handler(sig, None)
+
+
+def _checkpoint() -> None:
+    """A Python call: the interpreter runs tripped signal handlers on entering it."""
 
 
 def catch_sigterm() -> Any:

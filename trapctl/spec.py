@@ -20,10 +20,8 @@ from pydantic import (
     BaseModel,
     BeforeValidator,
     ConfigDict,
-    Discriminator,
     Field,
     PrivateAttr,
-    Tag,
     ValidationError,
     ValidationInfo,
     ValidatorFunctionWrapHandler,
@@ -726,6 +724,21 @@ class PreviewGNController(_Model):
 CUSTOM = "custom"
 
 
+def _plugin_variants() -> tuple[str, ...]:
+    from trapctl.plugins import installed
+
+    return (*installed(), CUSTOM)
+
+
+# The plugins installed when trapctl starts are tags of the controller union like the
+# built-ins' (a string discriminator: no Python runs to pick the member, so nothing there can
+# swallow a Ctrl-C); reading the entry points costs a few ms and imports no plugin.
+if TYPE_CHECKING:
+    PluginVariant = str
+else:
+    PluginVariant = Literal[_plugin_variants()]
+
+
 class PluginController(_Model):
     """A controller from outside trapctl: an installed plugin (entry-point group
     ``trapctl.controllers``; its name is the variant) or ``variant: custom`` with a ``target``.
@@ -736,9 +749,7 @@ class PluginController(_Model):
     hash no longer matches the file is refused. See docs/architecture.md#plugins.
     """
 
-    variant: Annotated[str, Field(min_length=1, max_length=64)] = Field(
-        ..., description="the plugin's entry-point name, or custom (with target)"
-    )
+    variant: PluginVariant = Field(..., description="an installed plugin's entry-point name, or custom (with target)")
     target: str | None = Field(
         None, description="custom only: module:Class, or path/to/file.py:Class relative to the spec's folder"
     )
@@ -768,8 +779,6 @@ class PluginController(_Model):
             object.__setattr__(self, "target", loaded.origin)
             object.__setattr__(self, "sha256", loaded.sha256)
         else:
-            if self.variant not in plugins.installed():
-                raise _field_error("controller.variant", _unknown_variant(self.variant))
             if self.target is not None or self.sha256 is not None:
                 raise _field_error(
                     "controller.target", f"target is for variant custom; {self.variant} is an installed plugin"
@@ -786,15 +795,6 @@ class PluginController(_Model):
 
 def _as_path(value: Any) -> Path | None:
     return None if value is None else Path(value)
-
-
-def _unknown_variant(tag: str) -> str:
-    import difflib
-
-    known = controller_variants()
-    close = difflib.get_close_matches(tag, known, n=1)
-    hint = f"did you mean {close[0]!r}? " if close else ""
-    return f"unknown variant {tag!r}; {hint}expected one of {', '.join(known)}"
 
 
 def _plugin_params(variant: str, obj: Any, params: dict[str, Any]) -> dict[str, Any]:
@@ -817,47 +817,18 @@ def _plugin_params(variant: str, obj: Any, params: dict[str, Any]) -> dict[str, 
         raise _field_error(f"controller.params.{where}" if where else "controller.params", msg) from None
 
 
-_BUILTIN_CONTROLLERS: Final = (
-    C1Controller,
-    C2Controller,
-    C3Controller,
-    C4Controller,
-    EulerController,
-    TanhController,
-    NMPCController,
-    LTVMPCController,
-    PreviewGNController,
-)
-_BUILTIN_VARIANTS: Final = frozenset(m.model_fields["variant"].default for m in _BUILTIN_CONTROLLERS)
-_PLUGIN_TAG: Final = "plugin"
-
-
-def _controller_tag(value: Any) -> str | None:
-    """The union member of a controller block: a built-in variant's own model, else the
-    plugin model (which says whether the name is installed); None when there is no variant."""
-    if isinstance(value, dict):
-        tag = value.get("variant")
-        if tag is None:
-            return None
-    elif isinstance(value, BaseModel):
-        tag = getattr(value, "variant", None)
-    else:  # not a mapping: the plugin model says "expected a mapping"
-        return _PLUGIN_TAG
-    return tag if isinstance(tag, str) and tag in _BUILTIN_VARIANTS else _PLUGIN_TAG
-
-
 Controller = Annotated[
-    Annotated[C1Controller, Tag("c1")]
-    | Annotated[C2Controller, Tag("c2")]
-    | Annotated[C3Controller, Tag("c3")]
-    | Annotated[C4Controller, Tag("c4")]
-    | Annotated[EulerController, Tag("euler")]
-    | Annotated[TanhController, Tag("tanh")]
-    | Annotated[NMPCController, Tag("nmpc")]
-    | Annotated[LTVMPCController, Tag("ltv-mpc")]
-    | Annotated[PreviewGNController, Tag("preview-gn")]
-    | Annotated[PluginController, Tag(_PLUGIN_TAG)],
-    Discriminator(_controller_tag),
+    C1Controller
+    | C2Controller
+    | C3Controller
+    | C4Controller
+    | EulerController
+    | TanhController
+    | NMPCController
+    | LTVMPCController
+    | PreviewGNController
+    | PluginController,
+    Field(discriminator="variant"),
 ]
 
 # --- robots --------------------------------------------------------------------------------
@@ -1113,11 +1084,7 @@ def _model_at(raw_loc: tuple[Any, ...], root: type[BaseModel] | None = None) -> 
         field = model.model_fields.get(key) if isinstance(key, str) else None
         if field is None:
             return None
-        members = [
-            m
-            for m in map(_unwrap, typing.get_args(field.annotation))
-            if isinstance(m, type) and issubclass(m, BaseModel)
-        ]
+        members = [m for m in typing.get_args(field.annotation) if isinstance(m, type) and issubclass(m, BaseModel)]
         if isinstance(field.annotation, type) and issubclass(field.annotation, BaseModel):
             model = field.annotation
         elif len(members) == 1:  # an optional block (`X | None`): no tag in the location
@@ -1127,9 +1094,7 @@ def _model_at(raw_loc: tuple[Any, ...], root: type[BaseModel] | None = None) -> 
             # The union's discriminator (type / variant / model) names the member; compare the
             # tag with that field alone (other defaults may be lists, and may equal the tag).
             tag_key = union_tags().get(key, ("",))[0]
-            found = [m for m in members if tag_key in m.model_fields and m.model_fields[tag_key].default == tag]
-            if tag == _PLUGIN_TAG and key == "controller":
-                found = [PluginController]
+            found = [m for m in members if tag_key in m.model_fields and tag in _tags_of(m, tag_key)]
             if not found:
                 return None
             model = found[0]
@@ -1148,7 +1113,7 @@ def _unknown_key(raw_loc: tuple[Any, ...], loc: tuple[Any, ...], root: type[Base
     if root is None and len(loc) == 2 and block in union_tags() and len(raw_loc) == 3:
         tag_key, tags = union_tags()[block]
         union = typing_members(block)
-        owners = [m.model_fields[tag_key].default for m in union if key in m.model_fields]
+        owners = [_tags_of(m, tag_key)[-1] for m in union if key in m.model_fields]  # a plugin's: custom
         if owners:
             current = raw_loc[1]
             them = " or ".join(f"{block} {o}" for o in owners)
@@ -1169,7 +1134,7 @@ def typing_members(block: str) -> tuple[type[BaseModel], ...]:
     """The models of the discriminated union of ``block`` (trajectory, controller, robot)."""
     import typing
 
-    return tuple(_unwrap(m) for m in typing.get_args(Experiment.model_fields[block].annotation))
+    return tuple(typing.get_args(Experiment.model_fields[block].annotation))
 
 
 _WHAT = {"Limits": "{v_max: …, w_max: …}", "OdometryNoise": "{position_std: …, heading_std: …}"}
@@ -1298,9 +1263,20 @@ def union_tags() -> dict[str, tuple[str, tuple[str, ...]]]:
     for block, key in (("trajectory", "type"), ("controller", "variant"), ("robot", "model")):
         union = Experiment.model_fields[block].annotation
         members = typing.get_args(union)
-        models = [_unwrap(m) for m in members]
-        out[block] = (key, tuple(m.model_fields[key].default for m in models if m is not PluginController))
+        out[block] = (key, tuple(tag for m in members for tag in _tags_of(m, key)))
     return out
+
+
+def _tags_of(model: type[BaseModel], key: str) -> tuple[str, ...]:
+    """The tags that select ``model`` in its union: the values of its ``key`` Literal."""
+    import typing
+
+    return tuple(typing.get_args(model.model_fields[key].annotation))
+
+
+def builtin_variants() -> tuple[str, ...]:
+    """The built-in controller variants (no plugins, no custom)."""
+    return tuple(t for m in typing_members("controller") if m is not PluginController for t in _tags_of(m, "variant"))
 
 
 def json_schema() -> dict[str, Any]:
@@ -1347,17 +1323,9 @@ def json_schema() -> dict[str, Any]:
 
 
 def controller_variants() -> tuple[str, ...]:
-    """Every variant a spec may name: the built-ins, the installed plugins, and custom."""
-    from trapctl.plugins import installed
-
-    return (*union_tags()["controller"][1], *installed(), CUSTOM)
-
-
-def _unwrap(member: Any) -> Any:
-    """A union member's model (``Annotated[Model, Tag(...)]`` -> ``Model``)."""
-    import typing
-
-    return typing.get_args(member)[0] if typing.get_origin(member) is Annotated else member
+    """Every variant a spec may name: the built-ins, the plugins installed when trapctl
+    started, and custom."""
+    return union_tags()["controller"][1]
 
 
 def parse_spec(
