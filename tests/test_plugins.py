@@ -355,3 +355,74 @@ def test_the_installed_plugin_runs_on_ray(installed: tuple[dict[str, str], Path]
 def test_spec_error_for_a_plugin_is_a_spec_error() -> None:
     with pytest.raises(SpecError, match="controller: unknown variant 'nope'; expected one of c1, .*, custom"):
         parse_spec({"controller": {"variant": "nope"}})
+
+
+# --- trajectory plugins ----------------------------------------------------------------------
+
+CIRCLE_PLUGIN = """
+    import numpy as np
+    from pydantic import BaseModel, Field
+
+    class Params(BaseModel, extra="forbid"):
+        radius: float = Field(1.5, gt=0)
+        speed: float = 0.3
+        start: tuple[float, float] = (1.0, 0.5)
+
+    class Circle:
+        '''A ccw circle from `start` heading +x, written from its closed form.'''
+        Params = Params
+
+        def __init__(self, p):
+            self.p = p
+            self.period = 2 * np.pi * p.radius / p.speed
+
+        def at(self, t):
+            p = self.p
+            w = p.speed / p.radius
+            x = p.start[0] + p.radius * np.sin(w * t)
+            y = p.start[1] + p.radius * (1 - np.cos(w * t))
+            return x, y, w * t, np.full_like(t, p.speed), np.full_like(t, w)
+
+    class Broken(Circle):
+        def at(self, t):
+            x, y, th, v, w = super().at(t)
+            return x, np.where(t > 1.0, np.nan, y), th, v, w
+"""
+
+
+def test_a_trajectory_plugin_matches_the_built_in_it_restates(tmp_path: Path) -> None:
+    """A circle written by hand as a plugin gives the built-in circle's reference and, for
+    c1 and c2 on both plants, the same ISE (to rounding: the two closed forms differ in form)."""
+    write_plugin(tmp_path, CIRCLE_PLUGIN)
+    (tmp_path / "spec.yaml").write_text(
+        yaml.safe_dump(
+            {
+                "duration": 40.0,
+                "trajectory": {"type": "custom", "target": "my_ctrl.py:Circle", "params": {"radius": 2.0}},
+            }
+        )
+    )
+    for variant in ("c1", "c2"):
+        for model in ("kinematic", "pioneer3at"):
+            mine = load_spec(tmp_path / "spec.yaml", [f"controller.variant={variant}", f"robot.model={model}"])
+            built = parse_spec({**mine.model_dump(mode="json"), "trajectory": {"type": "circle", "radius": 2.0}})
+            a, b = simulate(mine), simulate(built)
+            assert np.allclose(a.x_ref, b.x_ref, atol=1e-12) and np.allclose(a.w_ref, b.w_ref, atol=1e-15)
+            assert ise(a) == pytest.approx(ise(b), rel=1e-9), (variant, model)
+    from trapctl.reference import path_points, period
+
+    assert period(mine.trajectory) == pytest.approx(2 * math.pi * 2.0 / 0.3)
+    assert path_points(mine.trajectory, 1e4).shape[0] == 2000
+
+
+def test_a_trajectory_plugin_that_fails_names_itself(tmp_path: Path) -> None:
+    write_plugin(tmp_path, CIRCLE_PLUGIN)
+    spec = {"duration": 3.0, "trajectory": {"type": "custom", "target": "my_ctrl.py:Broken"}}
+    (tmp_path / "spec.yaml").write_text(yaml.safe_dump(spec))
+    r = in_process(["run", "spec.yaml", "--out", "o"], tmp_path)
+    assert r.exit_code == 1 and "trajectory custom" in r.stderr and "y is not finite at t = 1.1 s" in r.stderr, r.stderr
+    assert not (tmp_path / "o").exists()
+    spec["trajectory"] = {"type": "custom", "target": "my_ctrl.py:Circle", "params": {"radius": -1}}
+    (tmp_path / "spec.yaml").write_text(yaml.safe_dump(spec))
+    r = in_process(["validate", "spec.yaml"], tmp_path)
+    assert r.exit_code == 2 and "trajectory.params.radius: must be greater than 0" in r.stderr, r.stderr

@@ -41,7 +41,7 @@ from pydantic import BaseModel, Discriminator
 from conftest import Result
 from conftest import in_process as invoke
 from trapctl.errors import SpecError
-from trapctl.spec import Experiment, PluginController, parse_spec, typing_members
+from trapctl.spec import Experiment, PluginController, PluginTrajectory, parse_spec, typing_members
 
 ROOT = Path(__file__).resolve().parents[1]
 SPEC = "spec.yaml"
@@ -132,7 +132,7 @@ def _walk(model: type[BaseModel], path: tuple[str, ...], tags: tuple[Any, ...], 
             for member in typing.get_args(ann):
                 if typing.get_origin(member) is typing.Annotated:  # Annotated[Model, Tag(...)]
                     member = typing.get_args(member)[0]
-                if member is PluginController:
+                if member in (PluginController, PluginTrajectory):
                     continue
                 tag = member.model_fields[key].default
                 member_tags = tags + ((here, key, tag),)

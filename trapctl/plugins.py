@@ -3,7 +3,8 @@
 Two doors, the ecosystem's conventions:
 
 - an installed distribution declares an entry point in the group ``trapctl.controllers``
-  (``mine = "mypkg.control:MyController"``); ``mine`` is then a controller variant like ``c1``;
+  (``mine = "mypkg.control:MyController"``); ``mine`` is then a controller variant like ``c1``
+  (``trapctl.trajectories`` likewise for reference trajectories);
 - a target string, ``package.module:Class`` (imported from ``sys.path``) or
   ``path/to/file.py:Class`` (a path relative to the spec that names it), for quick work
   without packaging. A file target is recorded with the SHA-256 of its content.
@@ -28,6 +29,7 @@ from trapctl.errors import RunError
 
 __all__ = [
     "CONTROLLER_GROUP",
+    "TRAJECTORY_GROUP",
     "BUILTIN_VARIANTS",
     "PluginError",
     "TargetNotFound",
@@ -41,12 +43,16 @@ __all__ = [
 
 #: The entry-point group of controller plugins.
 CONTROLLER_GROUP = "trapctl.controllers"
+#: The entry-point group of trajectory plugins.
+TRAJECTORY_GROUP = "trapctl.trajectories"
 
 #: The built-in controller variants, which no plugin can take (a plugin of one of these names
 #: is ignored: the spec routes the name to the built-in). The spec's models are the source;
 #: this copy lets ``trapctl --help`` name them without importing the spec (tests/test_structure.py
 #: checks that the two agree).
 BUILTIN_VARIANTS = ("c1", "c2", "c3", "c4", "euler", "tanh", "nmpc", "ltv-mpc", "preview-gn")
+#: The built-in trajectory types, likewise.
+BUILTIN_TRAJECTORIES = ("circle", "square", "eight", "line", "waypoints", "csv")
 
 
 class PluginError(RunError):
@@ -79,7 +85,7 @@ def installed(group: str = CONTROLLER_GROUP) -> dict[str, str]:
 
     found: dict[str, str] = {}
     for ep in entry_points(group=group):
-        if group != CONTROLLER_GROUP or ep.name not in BUILTIN_VARIANTS:
+        if ep.name not in (BUILTIN_VARIANTS if group == CONTROLLER_GROUP else BUILTIN_TRAJECTORIES):
             found.setdefault(ep.name, ep.value)
     return dict(sorted(found.items()))
 

@@ -28,11 +28,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from trapctl.plugins import PluginError
 from trapctl.spec import (
     CircleTrajectory,
     CsvTrajectory,
     EightTrajectory,
     LineTrajectory,
+    PluginTrajectory,
     SquareTrajectory,
     WaypointsTrajectory,
 )
@@ -51,7 +53,13 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 AnyTrajectory = (
-    CircleTrajectory | SquareTrajectory | EightTrajectory | LineTrajectory | WaypointsTrajectory | CsvTrajectory
+    CircleTrajectory
+    | SquareTrajectory
+    | EightTrajectory
+    | LineTrajectory
+    | WaypointsTrajectory
+    | CsvTrajectory
+    | PluginTrajectory
 )
 RefTuple = tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
 
@@ -314,7 +322,68 @@ def _csv(traj: CsvTrajectory, t: FloatArray) -> RefTuple:
     return x.reshape(shape), y.reshape(shape), np.asarray(theta).reshape(shape), v.reshape(shape), w.reshape(shape)
 
 
+_PLUGIN_IMPLS: dict[str, Any] = {}  # a trajectory plugin's built object, by its block as JSON
+
+
+def _plugin_impl(traj: PluginTrajectory) -> Any:
+    """The plugin object a trajectory block names, built once from its parameters."""
+    key = traj.model_dump_json()
+    impl = _PLUGIN_IMPLS.get(key)
+    if impl is None:
+        from trapctl import plugins
+
+        loaded = (
+            plugins.load_target(traj.target)
+            if traj.target
+            else plugins.load_entry_point(traj.type, plugins.TRAJECTORY_GROUP)
+        )
+        model = getattr(loaded.obj, "Params", None)
+        try:
+            impl = loaded.obj(model.model_validate(traj.params)) if model is not None else loaded.obj()
+        except Exception as exc:
+            raise PluginError(
+                f"trajectory {_plugin_label(traj)}: building it failed: {type(exc).__name__}: {exc}"
+            ) from None
+        if not callable(getattr(impl, "at", None)):
+            raise PluginError(f"trajectory {_plugin_label(traj)}: {type(impl).__name__} has no at(t) method")
+        if len(_PLUGIN_IMPLS) >= 16:
+            _PLUGIN_IMPLS.clear()
+        _PLUGIN_IMPLS[key] = impl
+    return impl
+
+
+def _plugin_label(traj: PluginTrajectory) -> str:
+    return f"{traj.type} ({traj.target})" if traj.target else traj.type
+
+
+def _plugin(traj: PluginTrajectory, t: FloatArray) -> RefTuple:
+    impl = _plugin_impl(traj)
+    try:
+        out = impl.at(t)
+    except Exception as exc:
+        raise PluginError(f"trajectory {_plugin_label(traj)}: at(t) raised {type(exc).__name__}: {exc}") from None
+    if not (isinstance(out, (tuple, list)) and len(out) == 5):
+        raise PluginError(
+            f"trajectory {_plugin_label(traj)}: at(t) returned {type(out).__name__}; expected (x, y, theta, v, w)"
+        )
+    arrays = []
+    for name, value in zip(("x", "y", "theta", "v", "w"), out):
+        try:
+            a = np.broadcast_to(np.asarray(value, dtype=np.float64), t.shape).copy()
+        except (TypeError, ValueError):
+            raise PluginError(
+                f"trajectory {_plugin_label(traj)}: at(t)'s {name} is not a number array of t's shape {t.shape}"
+            ) from None
+        bad = ~np.isfinite(a)
+        if bad.any():
+            at = float(t.reshape(-1)[int(np.argmax(bad.reshape(-1)))])
+            raise PluginError(f"trajectory {_plugin_label(traj)}: at(t)'s {name} is not finite at t = {at:g} s")
+        arrays.append(a)
+    return arrays[0], arrays[1], arrays[2], arrays[3], arrays[4]
+
+
 _EVALUATORS: dict[type, Callable[[Any, FloatArray], RefTuple]] = {
+    PluginTrajectory: _plugin,
     CircleTrajectory: _circle,
     SquareTrajectory: _square,
     EightTrajectory: _eight,
@@ -449,6 +518,14 @@ def period(traj: AnyTrajectory) -> float | None:
         return float(_polyline(traj).t_start[-1])
     if isinstance(traj, CsvTrajectory) and traj.loop:
         return traj.path.t_end
+    if isinstance(traj, PluginTrajectory):
+        rep = getattr(_plugin_impl(traj), "period", None)
+        rep = rep() if callable(rep) else rep
+        if rep is not None and not (isinstance(rep, (int, float)) and math.isfinite(rep) and rep > 0):
+            raise PluginError(
+                f"trajectory {_plugin_label(traj)}: period must be a number of seconds > 0 or None, got {rep!r}"
+            )
+        return None if rep is None else float(rep)
     return None
 
 
@@ -482,7 +559,7 @@ def path_points(traj: AnyTrajectory, duration: float, max_points: int = 2000) ->
     duration = max(float(duration), 0.0)
     rep = period(traj)
     span = min(duration, rep) if rep is not None else duration
-    if isinstance(traj, (CircleTrajectory, EightTrajectory, CsvTrajectory)):
+    if isinstance(traj, (CircleTrajectory, EightTrajectory, CsvTrajectory, PluginTrajectory)):
         x, y, *_ = reference_at(traj, np.linspace(0.0, span, max_points))
         return np.column_stack([x, y])
     if isinstance(traj, LineTrajectory):

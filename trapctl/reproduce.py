@@ -321,11 +321,13 @@ def _off_paper(exp: Experiment, scenario: str, variant: str, plant: str) -> tupl
     the duration) and the parameters (limits, sample time, gains, k box, fallback, the plant's
     dynamics, delay, noise and hold) may change: the claims are still about these runs.
     """
+    from trapctl.spec import CircleTrajectory
+
     paper = PAPER_SPECS[scenario]["trajectory"]
     traj = exp.trajectory
     if traj.type != paper["type"]:
         return ("trajectory", "type"), f"make {scenario} {_a(traj.type)}, not the paper's {paper['type']}"
-    if traj.type == "circle" and traj.radius != paper["radius"]:
+    if isinstance(traj, CircleTrajectory) and traj.radius != paper["radius"]:
         return ("trajectory", "radius"), (
             f"make {scenario} a circle of radius {traj.radius:g} m, not the paper's {paper['radius']:g} m"
         )
@@ -499,12 +501,14 @@ def _first_time(t: Any, mask: Any) -> float | None:
 def lap_s(experiment: Experiment) -> float:
     """The time of one lap of the reference, s: 2πr/V_ref (circle), 4·side/V_ref (square), the
     period (eight)."""
+    from trapctl.spec import CircleTrajectory, EightTrajectory, SquareTrajectory
+
     traj = experiment.trajectory
-    if traj.type == "circle":
+    if isinstance(traj, CircleTrajectory):
         return 2 * math.pi * traj.radius / traj.speed
-    if traj.type == "square":
+    if isinstance(traj, SquareTrajectory):
         return 4 * traj.side / traj.speed
-    if traj.type == "eight":
+    if isinstance(traj, EightTrajectory):
         return float(traj.period)
     raise ValueError(f"not a trajectory of the paper's experiments: {traj.type}")
 
@@ -770,6 +774,7 @@ def measure_square(runs: Runs) -> dict[str, Any]:
     import numpy as np
 
     from trapctl.metrics import compute_metrics, ise
+    from trapctl.spec import SquareTrajectory
 
     tr = runs["square/c1"]
     e = tr.e_norm
@@ -791,7 +796,7 @@ def measure_square(runs: Runs) -> dict[str, Any]:
     out["w_max"] = float(w_max)
     out["corner_turn_time_s"] = float(math.pi / 2 / w_max)
     traj = tr.experiment.trajectory
-    assert traj.type == "square"  # the corners claim is measured on the square
+    assert isinstance(traj, SquareTrajectory)  # the corners claim is measured on the square
     out["reference_travel_during_turn_m"] = float(traj.speed * math.pi / 2 / w_max)
     out["ise_c1"] = ise(tr)
     out["ise_c2"] = ise(runs["square/c2"])

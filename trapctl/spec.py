@@ -56,6 +56,7 @@ __all__ = [
     "LTVMPCController",
     "PreviewGNController",
     "PluginController",
+    "PluginTrajectory",
     "CUSTOM",
     "controller_variants",
     "json_schema",
@@ -126,6 +127,10 @@ class Limits(_Model):
 
 
 # --- trajectories --------------------------------------------------------------------------
+
+#: The variant (controller) or type (trajectory) of a plugin given by a ``target``
+#: (``module:Class`` or ``path/to/file.py:Class``).
+CUSTOM = "custom"
 
 Direction = Literal["ccw", "cw"]
 
@@ -519,8 +524,53 @@ def _csv_spline(model: CsvTrajectory, columns: list[Any], last_line: int, src: s
     return CsvPath(spline, t_end, model.loop, len(columns) == 4, knot_heading, lap_turn, rows, sha256, src, last_line)
 
 
+def _trajectory_plugin_types() -> tuple[str, ...]:
+    from trapctl.plugins import TRAJECTORY_GROUP, installed
+
+    return (*installed(TRAJECTORY_GROUP), CUSTOM)
+
+
+if TYPE_CHECKING:
+    PluginTrajectoryType = str
+else:  # the trajectory plugins installed when trapctl starts, as tags (see PluginVariant)
+    PluginTrajectoryType = Literal[_trajectory_plugin_types()]
+
+
+class PluginTrajectory(_Model):
+    """A reference from outside trapctl: an installed plugin (entry-point group
+    ``trapctl.trajectories``; its name is the type) or ``type: custom`` with a ``target``.
+
+    The object named is built from its validated ``Params`` (or with no argument when it
+    declares none) and evaluates the reference at any times, vectorised: ``at(t) -> (x, y,
+    theta, v, w)`` (m, m, rad unwrapped, m/s, rad/s); an optional ``period`` attribute (s) says
+    when the path repeats. See docs/architecture.md#plugins.
+    """
+
+    type: PluginTrajectoryType = Field(
+        ..., description="an installed trajectory plugin's name, or custom (with target)"
+    )
+    target: str | None = Field(
+        None, description="custom only: module:Class, or path/to/file.py:Class relative to the spec's folder"
+    )
+    sha256: str | None = Field(
+        None, description="custom file targets: the file's SHA-256 (trapctl records it; a changed file is refused)"
+    )
+    params: dict[str, Any] = Field(default_factory=dict, description="the plugin's parameters (its Params model)")
+
+    @model_validator(mode="after")
+    def _load(self, info: ValidationInfo) -> PluginTrajectory:
+        _resolve_plugin(self, "trajectory", self.type, info)
+        return self
+
+
 Trajectory = Annotated[
-    CircleTrajectory | SquareTrajectory | EightTrajectory | LineTrajectory | WaypointsTrajectory | CsvTrajectory,
+    CircleTrajectory
+    | SquareTrajectory
+    | EightTrajectory
+    | LineTrajectory
+    | WaypointsTrajectory
+    | CsvTrajectory
+    | PluginTrajectory,
     Field(discriminator="type"),
 ]
 
@@ -720,9 +770,6 @@ class PreviewGNController(_Model):
 
 # --- controllers from outside trapctl (plugins.py) ---------------------------------
 
-#: The variant of a controller given by a ``target`` (``module:Class`` or ``file.py:Class``).
-CUSTOM = "custom"
-
 
 def _plugin_variants() -> tuple[str, ...]:
     from trapctl.plugins import installed
@@ -760,31 +807,7 @@ class PluginController(_Model):
 
     @model_validator(mode="after")
     def _load(self, info: ValidationInfo) -> PluginController:
-        from trapctl import plugins
-
-        context = info.context if isinstance(info.context, dict) else {}
-        if self.variant == CUSTOM:
-            if not self.target:
-                raise _field_error("controller.target", "custom needs a target: module:Class or path/to/file.py:Class")
-            try:
-                loaded = plugins.load_target(self.target, _as_path(context.get("base_dir")))
-            except plugins.TargetNotFound as exc:
-                raise _field_error("controller.target", str(exc)) from None
-            if self.sha256 is not None and loaded.sha256 is not None and self.sha256 != loaded.sha256:
-                raise _field_error(
-                    "controller.target",
-                    f"{loaded.origin.rpartition(':')[0]} changed since this spec recorded its sha256 "
-                    f"({self.sha256[:12]}… now {loaded.sha256[:12]}…); remove sha256 to run the file as it is",
-                )
-            object.__setattr__(self, "target", loaded.origin)
-            object.__setattr__(self, "sha256", loaded.sha256)
-        else:
-            if self.target is not None or self.sha256 is not None:
-                raise _field_error(
-                    "controller.target", f"target is for variant custom; {self.variant} is an installed plugin"
-                )
-            loaded = plugins.load_entry_point(self.variant)
-        object.__setattr__(self, "params", _plugin_params(self.variant, loaded.obj, self.params))
+        _resolve_plugin(self, "controller", self.variant, info)
         return self
 
     @property
@@ -797,24 +820,54 @@ def _as_path(value: Any) -> Path | None:
     return None if value is None else Path(value)
 
 
-def _plugin_params(variant: str, obj: Any, params: dict[str, Any]) -> dict[str, Any]:
+def _resolve_plugin(model: Any, block: str, name: str, info: ValidationInfo) -> None:
+    """Load the plugin a ``controller`` or ``trajectory`` block names (``name``: its variant or
+    type), record a custom file target's absolute path and SHA-256, and store the parameters
+    validated by the plugin's ``Params`` (the block is frozen: set through ``object``)."""
+    from trapctl import plugins
+
+    context = info.context if isinstance(info.context, dict) else {}
+    if name == CUSTOM:
+        if not model.target:
+            raise _field_error(f"{block}.target", "custom needs a target: module:Class or path/to/file.py:Class")
+        try:
+            loaded = plugins.load_target(model.target, _as_path(context.get("base_dir")))
+        except plugins.TargetNotFound as exc:
+            raise _field_error(f"{block}.target", str(exc)) from None
+        if model.sha256 is not None and loaded.sha256 is not None and model.sha256 != loaded.sha256:
+            raise _field_error(
+                f"{block}.target",
+                f"{loaded.origin.rpartition(':')[0]} changed since this spec recorded its sha256 "
+                f"({model.sha256[:12]}… now {loaded.sha256[:12]}…); remove sha256 to run the file as it is",
+            )
+        object.__setattr__(model, "target", loaded.origin)
+        object.__setattr__(model, "sha256", loaded.sha256)
+    else:
+        if model.target is not None or model.sha256 is not None:
+            raise _field_error(f"{block}.target", f"target is for {CUSTOM}; {name} is an installed plugin")
+        group = plugins.CONTROLLER_GROUP if block == "controller" else plugins.TRAJECTORY_GROUP
+        loaded = plugins.load_entry_point(name, group)
+    object.__setattr__(model, "params", _plugin_params(f"{block} {name}", block, loaded.obj, model.params))
+
+
+def _plugin_params(label: str, block: str, obj: Any, params: dict[str, Any]) -> dict[str, Any]:
     """``params`` validated by the plugin's ``Params`` model, with its defaults filled in."""
     model = getattr(obj, "Params", None)
     if model is None:
         if params:
-            raise _field_error(f"controller.params.{next(iter(params))}", f"{variant} takes no parameters")
+            raise _field_error(f"{block}.params.{next(iter(params))}", f"{label} takes no parameters")
         return {}
     if not (isinstance(model, type) and issubclass(model, BaseModel)):
         from trapctl.plugins import PluginError
 
-        raise PluginError(f"controller {variant}: its Params is not a pydantic model (got {model!r})")
+        raise PluginError(f"{label}: its Params is not a pydantic model (got {model!r})")
     try:
         return model.model_validate(params).model_dump(mode="json")
     except ValidationError as err:
         first = err.errors()[0]
         where = ".".join(str(k) for k in first["loc"])
         msg = _message(first, tuple(first["loc"]), tuple(first["loc"]), model)
-        raise _field_error(f"controller.params.{where}" if where else "controller.params", msg) from None
+        raise _field_error(f"{block}.params.{where}" if where else f"{block}.params", msg) from None
 
 
 Controller = Annotated[
