@@ -426,3 +426,14 @@ def test_a_trajectory_plugin_that_fails_names_itself(tmp_path: Path) -> None:
     (tmp_path / "spec.yaml").write_text(yaml.safe_dump(spec))
     r = in_process(["validate", "spec.yaml"], tmp_path)
     assert r.exit_code == 2 and "trajectory.params.radius: must be greater than 0" in r.stderr, r.stderr
+
+
+def test_a_worker_without_the_plugin_says_so() -> None:
+    """A sweep's specs are validated where it starts; a worker (a process, a Ray node) that
+    cannot load the plugin gives an error row that says what differs."""
+    from trapctl.sweep.executors import run_one
+
+    out = run_one(json.dumps({"duration": 1.0, "controller": {"variant": "pure-pursuit"}}))
+    assert out["status"] == "error"
+    assert "unknown variant 'pure-pursuit'" in out["error"] and "must be importable" in out["error"]
+    assert out["error"].startswith("worker ")

@@ -138,13 +138,19 @@ def run_one(spec_text: str, *, log: bool = False) -> dict[str, Any]:
     from trapctl.closedloop import simulate
     from trapctl.metrics import timing_metrics
     from trapctl.runs import build_summary
-    from trapctl.spec import Experiment
+    from trapctl.spec import parse_spec
 
     t0 = time.perf_counter()
     out: dict[str, Any] = {"status": "ok", "error": None, "summary": None}
     timing: dict[str, Any] = {"worker": f"{socket.gethostname()}:{os.getpid()}"}
     try:
-        experiment = Experiment.model_validate(json.loads(spec_text))
+        try:
+            experiment = parse_spec(json.loads(spec_text), "spec")
+        except Exception as exc:  # it validated in the driver: this worker's environment differs
+            raise RunError(
+                f"worker {timing['worker']}: {one_line(exc)} (the spec validated where the sweep started: "
+                "a controller or trajectory plugin must be importable, with the same files, on every worker)"
+            ) from None
         t1 = time.perf_counter()
         trace = simulate(experiment)
         t2 = time.perf_counter()
