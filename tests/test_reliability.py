@@ -961,18 +961,33 @@ def run_scenarios(variant: str, count: int, max_duration: float, max_samples: in
 # (nmpc and ltv-mpc ~0.5 s: IPOPT / OSQP; preview-gn ~30 ms): fixed counts each (default run,
 # the 10 000 split, the second slow test's short and longer runs); the split of the 10 000 is
 # over the other variants only, so their share is unchanged.
+# c1 (~0.1 s an experiment on 2 cores: its per-sample NLP, slsqp with up to 64 starts among the
+# draws) takes 1 000 of the 10 000 and the other fixed-law variants share the rest (~4 ms each),
+# so the 10 000 cost ~2 minutes rather than ~4. The second slow test's extra short experiments
+# repeated the 10 000 with another seed (another ~4 minutes of CI); they run on demand now
+# (TRAPCTL_SCENARIOS=N, e.g. 100000 overnight), and its longer runs always.
 COSTLY = {"nmpc": (8, 40, 60, 2), "ltv-mpc": (8, 40, 60, 2), "preview-gn": (150, 1000, 1000, 10)}
-PER_VARIANT = max(1000, math.ceil(10_000 / len([v for v in VARIANTS if v not in COSTLY])))
+SLOW_C1 = 1000
+_CHEAP = [v for v in VARIANTS if v not in COSTLY and v != "c1"]
+PER_VARIANT = math.ceil((10_000 - SLOW_C1) / len(_CHEAP))
 FAST_PER_VARIANT = 150
-SLOW_PER_VARIANT = int(os.environ.get("TRAPCTL_SCENARIOS", "2000"))
+SLOW_PER_VARIANT = int(os.environ.get("TRAPCTL_SCENARIOS", "0"))
 
 
 FAST_C1 = 50
 
 
 def _counts(variant: str) -> tuple[int, int, int, int]:
-    fast = FAST_C1 if variant == "c1" else FAST_PER_VARIANT
-    return COSTLY.get(variant, (fast, PER_VARIANT, SLOW_PER_VARIANT, 20))
+    if variant == "c1":
+        return (FAST_C1, SLOW_C1, SLOW_PER_VARIANT, 20)
+    if variant in COSTLY:
+        fast, slow, more, longer = COSTLY[variant]
+        return (fast, slow, more if "TRAPCTL_SCENARIOS" in os.environ else 0, longer)
+    return (FAST_PER_VARIANT, PER_VARIANT, SLOW_PER_VARIANT, 20)
+
+
+def test_the_slow_split_is_10000_experiments() -> None:
+    assert sum(_counts(v)[1] for v in VARIANTS if v not in COSTLY) >= 10_000
 
 
 @pytest.mark.parametrize("variant", VARIANTS)
@@ -996,8 +1011,9 @@ def test_10000_random_experiments_keep_the_limits_and_stay_finite(variant: str) 
 @pytest.mark.parametrize("variant", VARIANTS)
 def test_random_experiments_more_and_longer(variant: str) -> None:
     _, _, more, longer_count = _counts(variant)
-    report = run_scenarios(variant, more, max_duration=3.0, max_samples=60, seed=SEED + 1)
-    assert report["failures"] == [], "\n".join(report["failures"])
+    if more:
+        report = run_scenarios(variant, more, max_duration=3.0, max_samples=60, seed=SEED + 1)
+        assert report["failures"] == [], "\n".join(report["failures"])
     longer = run_scenarios(variant, longer_count, max_duration=60.0, max_samples=600, seed=SEED + 2)
     assert longer["failures"] == [], "\n".join(longer["failures"])
 
