@@ -138,7 +138,7 @@ def test_exact_matches_brute_force(problems: list[GainProblem], every: int) -> N
     assert not worse, f"{len(worse)} exact optima worse than the grid, e.g. {worse[:2]}"
 
 
-@pytest.mark.parametrize("size", [pytest.param(50, id="50"), pytest.param(300, id="300", marks=pytest.mark.slow)])
+@pytest.mark.parametrize("size", [pytest.param(20, id="20"), pytest.param(300, id="300", marks=pytest.mark.slow)])
 def test_slsqp_multistart_agrees_with_exact(problems: list[GainProblem], size: int) -> None:
     rng = np.random.default_rng(3)
     idx = rng.choice(len(problems), size=size, replace=False)

@@ -94,7 +94,8 @@ def test_a_signal_during_a_long_run_leaves_nothing(tmp_path: Path, sig: int, cod
 
 
 @pytest.mark.parametrize("delays", [
-    pytest.param([0.0, 0.15, 0.6, 1.6], id="4 moments"),
+    # the default run: two of the slow set's eight moments (a subset: 5 s of the 2-minute budget for 4)
+    pytest.param([0.15, 1.6], id="2 moments"),
     # Failed once (2026-12-15) in the slow set run by pytest-xdist beside another worker, at the
     # check that an exit-0 run has an empty stderr and one folder; the message was lost. Not
     # reproduced in 12 runs of this test beside busy loops nor in 170 runs signalled at random

@@ -404,7 +404,8 @@ def test_no_shipped_controller_beats_the_optimum_random_limits(scenario):
     """The bound alone (no run handed in): over a random family of limit pairs, no run of a
     shipped controller nor of C2 over a gain grid is below the best known optimum, and none is
     below the certified lower bound."""
-    for v_max, w_max in _limit_family(3, 1 if scenario == "eight" else 2):
+    # one pair in the default run (the slow set adds the square and the 90 s families)
+    for v_max, w_max in _limit_family(1 if scenario == "eight" else 3, 1 if scenario == "eight" else 2):
         _no_run_below(scenario, v_max, w_max, 30.0, "kinematic", ALL + ("preview-gn",), (0.9, 0.97))
 
 

@@ -951,12 +951,11 @@ def run_scenarios(variant: str, count: int, max_duration: float, max_samples: in
             "redrawn": sum(p["redrawn"] for p in parts), "failures": [f for p in parts for f in p["failures"]]}
 
 
-# 10 000 experiments in the slow set, split evenly over the variants (at least 1 000 each), and
-# the first 150 of each variant in the default run (the same generator, the same checks: the
-# property in a faster form; c1's NLP makes 1 000 of its experiments cost ~20 s on 2 cores, so
-# the default run takes c1's first 50: 1 s, where 150 took 3 s of the 2-minute budget).
-# The second slow test adds more, and longer runs. TRAPCTL_SCENARIOS=N scales it to N short
-# experiments per variant for a soak run (e.g. 100000 overnight).
+# 10 000 experiments in the slow set, split over the variants by cost (below), and the first
+# 150 of each variant in the default run (the same generator, the same checks: the property in a
+# faster form; c1's first 20 only, ~1.5 s where 50 took 4 s of the 2-minute budget).
+# The second slow test adds longer runs; TRAPCTL_SCENARIOS=N adds N short experiments per
+# variant for a soak run (e.g. 100000 overnight).
 # Issue 14: variants that run a solver over a preview every sample cost far more per experiment
 # (nmpc and ltv-mpc ~0.5 s: IPOPT / OSQP; preview-gn ~30 ms): fixed counts each (default run,
 # the 10 000 split, the second slow test's short and longer runs); the split of the 10 000 is
@@ -974,7 +973,7 @@ FAST_PER_VARIANT = 150
 SLOW_PER_VARIANT = int(os.environ.get("TRAPCTL_SCENARIOS", "0"))
 
 
-FAST_C1 = 50
+FAST_C1 = 20
 
 
 def _counts(variant: str) -> tuple[int, int, int, int]:

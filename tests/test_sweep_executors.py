@@ -216,7 +216,7 @@ class Listener:
 
 
 @pytest.mark.parametrize(("mode", "options", "said"), [
-    ("silent", ["--connect-timeout", "2"], "no answer within 2 s"),
+    pytest.param("silent", ["--connect-timeout", "2"], "no answer within 2 s", marks=pytest.mark.slow),  # waits 2 s
     ("http", [], "another protocol ('HTTP/1.1"),
     ("close", [], "closed the connection"),
 ])

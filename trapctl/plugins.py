@@ -81,13 +81,20 @@ def installed(group: str = CONTROLLER_GROUP) -> dict[str, str]:
     """The plugins installed in ``group``: name -> ``module:attr`` (sorted by name).
 
     Read from the installed distributions' metadata (``importlib.metadata``), once per process."""
-    from importlib.metadata import entry_points
-
     found: dict[str, str] = {}
-    for ep in entry_points(group=group):
+    for ep in _entry_points().select(group=group):
         if ep.name not in (BUILTIN_VARIANTS if group == CONTROLLER_GROUP else BUILTIN_TRAJECTORIES):
             found.setdefault(ep.name, ep.value)
     return dict(sorted(found.items()))
+
+
+@functools.cache
+def _entry_points() -> Any:
+    """Every installed entry point, read once (one pass over the distributions' metadata
+    serves both groups: a pass is ~20 ms in an environment of ~150 distributions)."""
+    from importlib.metadata import entry_points
+
+    return entry_points()
 
 
 def load_entry_point(name: str, group: str = CONTROLLER_GROUP) -> Loaded:
