@@ -188,3 +188,6 @@ def test_readme_python_example_runs_in_a_fresh_interpreter(tmp_path: Path) -> No
     assert {"run.mcap", "summary.json", "spec.yaml", "timing.json"} <= files
     assert {"paths.png", "errors.png", "velocities.png", "gains.png"} <= files  # plot_run
     assert "ISE" in p.stdout
+    # ... and runs again as written, over its own earlier output
+    again = fresh(readme_python_example(), cwd=tmp_path)
+    assert again.returncode == 0 and again.stderr == "", again.stderr

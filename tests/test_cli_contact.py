@@ -437,3 +437,30 @@ def test_unknown_key_message_in_every_union_member_with_list_defaults():
                 load_spec(ROOT / "configs" / "circle.yaml",
                           [f"{block}.{key}={tag}", f"{block}.zzz_not_a_field=1"])
             assert "internal" not in str(info.value)
+
+
+def test_sweep_of_an_experiment_spec_says_what_it_is(tmp_path: Path) -> None:
+    """Not 'sample_time: unknown key; did you mean sample_time': one line that says the file is
+    a spec and what to do with it."""
+    r = invoke(["sweep", str(ROOT / "configs" / "circle.yaml")], cwd=tmp_path)
+    assert r.exit_code == 2
+    assert "an experiment spec, not a sweep file" in r.stderr and "trapctl run" in r.stderr, r.stderr
+    assert "unknown key" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("command", ["bound", "compare", "reproduce", "sweep", "run"])
+def test_help_keeps_the_extras_in_brackets(command: str, tmp_path: Path) -> None:
+    """rich markup ate `[mpc]` in "pip install 'trapctl[mpc]'"."""
+    text = " ".join(invoke([command, "--help"], columns=200, cwd=tmp_path).stdout.split())
+    assert "trapctl[mpc]" in text or "trapctl[live]" in text, text
+    assert "trapctl\\[" not in text
+
+
+def test_variants_as_the_reports_write_them(tmp_path: Path) -> None:
+    """`C1` (as reports and figures write it) is the variant c1, in a spec and in options."""
+    (tmp_path / "s.yaml").write_text("name: s\nduration: 2\ncontroller: {variant: C2, k_v: 0.9}\nrobot: {model: kinematic}\n")
+    assert load_spec(tmp_path / "s.yaml").controller.variant == "c2"
+    assert load_spec(tmp_path / "s.yaml", [("--controller C1", "controller.variant=C1")]).controller.variant == "c1"
+    r = invoke(["compare", "s.yaml", "--controllers", "C1,c2", "--no-plots", "-q", "-o", "cmp"], cwd=tmp_path)
+    assert r.exit_code == 0, r.stderr
+    assert sorted(p.name for p in (tmp_path / "cmp").iterdir() if p.is_dir()) == ["c1", "c2"]

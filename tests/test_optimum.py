@@ -256,9 +256,10 @@ def test_compare_bound_prints_the_gap_at_80_columns(tmp_path):
     rows = json.loads((tmp_path / "cmp" / "comparison.json").read_text())["rows"]
     lines = [ln for ln in p.stdout.splitlines() if not ln.startswith("compare folder:")]  # a path may be long
     assert max(map(len, lines)) <= 80 and any("gap to" in ln for ln in lines), p.stdout
-    for row in rows:  # each controller's line carries its gap, whole (4 significant digits)
+    for row in rows:  # each controller's line carries its gap, as a signed percentage
         line = next(ln for ln in lines if f" {row['controller']} " in ln)
-        assert f"{row['gap_to_optimum']:.4g}" in line.split(), line
+        pct = 100 * row["gap_to_optimum"]
+        assert (f"{pct:+.2f}" if abs(pct) < 10 else f"{pct:+.1f}") in line.split(), line
     q = subprocess.run([sys.executable, "-m", "trapctl", "compare", str(spec), "--controllers", "c1",
                         "--bound", "--no-plots", "--columns", "ise,gap", "-o", str(tmp_path / "cmp2")],
                        capture_output=True, text=True, env=env)

@@ -401,3 +401,18 @@ def test_off_scale_commands_are_stated(traces: dict[str, Trace]) -> None:
             else:
                 assert notes == []
     assert found >= 1  # C3 commands far more than V_max at the start of the eight
+
+
+def test_plot_of_a_compare_folder_redraws_the_comparison(tmp_path: Path) -> None:
+    """`trapctl plot` of a compare folder draws the comparison's figures again (the same bytes
+    compare wrote), never single-run figures of its first controller over them."""
+    from conftest import in_process
+
+    (tmp_path / "s.yaml").write_text("name: s\nduration: 4\ntrajectory: {type: square}\nrobot: {model: kinematic}\n")
+    assert in_process(["compare", "s.yaml", "--controllers", "c1,c2", "--out", "cmp", "-q"], tmp_path).exit_code == 0
+    before = {p.name: p.read_bytes() for p in (tmp_path / "cmp").glob("*.png")}
+    assert set(before) == set(plots.COMPARISON_FIGURE_FILES) & set(before) and "paths.png" in before
+    r = in_process(["plot", "cmp"], tmp_path)
+    assert r.exit_code == 0, r.stderr
+    after = {p.name: p.read_bytes() for p in (tmp_path / "cmp").glob("*.png")}
+    assert after == before  # redrawn identically; no gains.png or errors.png of one run

@@ -60,3 +60,14 @@ def test_the_comparison_tables_take_their_units_from_the_table() -> None:
 ])
 def test_format_value(value: object, digits: int, text: str) -> None:
     assert format_value(value, digits) == text
+
+
+def test_a_gap_prints_as_a_signed_percentage() -> None:
+    """0.0186 is +1.86 % of the optimum in every printed table (the files keep the ratio)."""
+    from trapctl.units import format_value
+
+    assert format_value(0.0186, key="gap_to_optimum") == "+1.86 %"
+    assert format_value(0.3042, key="gap_bound") == "+30.4 %"
+    assert format_value(-0.0004, key="gap_to_optimum") == "-0.04 %"
+    assert format_value(0.0186) == "0.0186"  # any other figure as before
+    assert format_value(None, key="gap_to_optimum") == "—"

@@ -254,7 +254,9 @@ def table_markdown(rows: Sequence[dict[str, Any]], title: str) -> str:
     head = ["rank", "controller"] + [f"{h} ({u})" for _, h, u in COLUMNS]
     lines = [f"# {md_cell(title)}", "", "| " + " | ".join(map(md_cell, head)) + " |", "|" + "---|" * len(head)]
     for r in rows:
-        cells = [md_cell(str(r["rank"])), md_cell(str(r["controller"]))] + [format_value(r[k]) for k, _, _ in COLUMNS]
+        cells = [md_cell(str(r["rank"])), md_cell(str(r["controller"]))] + [
+            format_value(r[k], key=k) for k, _, _ in COLUMNS
+        ]
         lines.append("| " + " | ".join(cells) + " |")
     lines.append("")
     lines.append(

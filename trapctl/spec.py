@@ -884,6 +884,21 @@ Controller = Annotated[
     Field(discriminator="variant"),
 ]
 
+_BUILTIN_VARIANT_NAMES: Final = frozenset(
+    str(m.model_fields["variant"].default)
+    for m in (
+        C1Controller,
+        C2Controller,
+        C3Controller,
+        C4Controller,
+        EulerController,
+        TanhController,
+        NMPCController,
+        LTVMPCController,
+        PreviewGNController,
+    )
+)
+
 # --- robots --------------------------------------------------------------------------------
 
 Pose = tuple[Coord, Coord, Annotated[float, _bounded(-1e6, 1e6), NotBool]]  # x, y within ±1e6 m; θ within ±1e6 rad
@@ -1071,6 +1086,17 @@ class Experiment(_Model):
     controller: Controller = Field(default_factory=C1Controller)
     robot: Robot = Field(default_factory=Pioneer3ATRobot)
     seed: Annotated[int, Field(ge=0, le=2**63 - 1), NotBool] = Field(0, description="seed of every random source")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _variant_case(cls, data: Any) -> Any:
+        """``C1`` as the paper, the reports and the figures write it: the variant ``c1``."""
+        if isinstance(data, dict):
+            ctrl = data.get("controller")
+            tag = ctrl.get("variant") if isinstance(ctrl, dict) else None
+            if isinstance(ctrl, dict) and isinstance(tag, str) and tag.lower() in _BUILTIN_VARIANT_NAMES - {tag}:
+                data = {**data, "controller": {**ctrl, "variant": tag.lower()}}
+        return data
 
     @model_validator(mode="after")
     def _duration(self) -> Experiment:

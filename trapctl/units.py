@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["UNITS", "SHORT_UNITS", "COUNTS", "unit", "format_value"]
+__all__ = ["UNITS", "SHORT_UNITS", "COUNTS", "PERCENTS", "unit", "format_value"]
 
 #: The unit of each figure that has one, by its key in summary.json, a comparison's rows, a
 #: sweep's results.csv or a whole-run optimum's summary. A key ending in ``_s`` not listed here
@@ -67,18 +67,26 @@ def unit(key: str, *, short: bool = False, counts: bool = True) -> str:
     return UNITS.get(key, "s" if key.endswith("_s") else "")
 
 
-def format_value(value: Any, digits: int = 4) -> str:
+#: Figures that are ratios minus one: printed as signed percentages (the files keep the ratio).
+PERCENTS = frozenset({"gap_to_optimum", "gap_bound"})
+
+
+def format_value(value: Any, digits: int = 4, *, key: str | None = None) -> str:
     """A figure as trapctl's tables print it: ``—`` for None, ``yes``/``no`` for a bool, a float
     to ``digits`` significant digits, anything else as ``str``.
 
     ``digits`` is 4 in the comparison and reproduce tables (comparison.md, report.md, the
     ranked terminal table) and 6 where one run's figures are listed (``trapctl run``,
-    ``inspect``, ``bound``).
+    ``inspect``, ``bound``). ``key``: the figure's key; a gap (:data:`PERCENTS`) prints as a
+    signed percentage, ``+1.86 %`` for 0.0186.
     """
     if value is None:
         return "—"
     if isinstance(value, bool):
         return "yes" if value else "no"
     if isinstance(value, float):
+        if key in PERCENTS:
+            pct = 100.0 * value
+            return f"{pct:+.2f} %" if abs(pct) < 10 else f"{pct:+.1f} %"
         return f"{value:.{digits}g}"
     return str(value)

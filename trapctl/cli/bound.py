@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from trapctl.cli.options import AllowLarge, as_overrides, known_variants
+from trapctl.cli.options import AllowLarge, as_overrides, known_variants, variant_list
 from trapctl.cli.render import make_console, progress_bar
 from trapctl.units import format_value, unit
 
@@ -58,7 +58,7 @@ def bound(
     model), solved from several starts: a cold start and the simulated runs of --warm. The NLP
     is not convex, so IPOPT's answer is a local optimum: the least ISE found is an upper bound
     on the true optimum. The lower bound is a relaxation (only the speed limit kept) solved
-    through its dual: the true optimum lies between the two. Needs pip install 'trapctl[mpc]'.
+    through its dual: the true optimum lies between the two. Needs pip install 'trapctl\\[mpc]'.
 
     Example: trapctl bound configs/square.yaml --set robot.model=kinematic
     """
@@ -73,7 +73,7 @@ def bound(
     from trapctl.spec import load_spec
 
     experiment = load_spec(spec, as_overrides(None, None, set_), allow_large=allow_large)
-    starts = list(DEFAULT_WARM) if warm is None else [v.strip() for v in warm.split(",") if v.strip()]
+    starts = list(DEFAULT_WARM) if warm is None else variant_list(warm)
     unknown = [v for v in starts if v not in set(known_variants())]
     if unknown:
         raise SpecError(

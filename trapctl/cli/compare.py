@@ -16,6 +16,7 @@ from trapctl.cli.options import (
     as_overrides,
     figure_options,
     known_variants,
+    variant_list,
 )
 from trapctl.cli.render import make_console, needed_width, print_table, whole_width
 from trapctl.units import format_value, unit
@@ -68,7 +69,7 @@ def compare(
         bool,
         typer.Option(
             "--bound",
-            help="Add the gap to the best known whole-run optimum (every run is one more start of it) and the largest gap its certified lower bound allows; needs trapctl[mpc].",
+            help="Add the gap to the best known whole-run optimum (every run is one more start of it) and the largest gap its certified lower bound allows; needs trapctl\\[mpc].",
         ),
     ] = False,
     wide: Annotated[bool, typer.Option("--wide", help="Show every column of the table, however wide.")] = False,
@@ -123,7 +124,7 @@ def compare(
         overrides = as_overrides(None, seed, set_)
         experiment = load_spec(specs[0], overrides, allow_large=allow_large)
         tag = override_tag(overrides)
-        variants = [v.strip() for v in controllers.split(",") if v.strip()]
+        variants = variant_list(controllers)
         known = set(known_variants())
         unknown = [v for v in variants if v not in known]
         if unknown:
@@ -209,7 +210,7 @@ def _rows_table(rows: list[dict[str, Any]], title: str, columns: list[tuple[str,
     for key, head, shown in columns:
         table.add_column(_two_line_header(head, shown or unit(key)), justify="right", no_wrap=True)
     for r in rows:
-        table.add_row(str(r["rank"]), str(r["controller"]), *(format_value(r.get(k)) for k, _, _ in columns))
+        table.add_row(str(r["rank"]), str(r["controller"]), *(format_value(r.get(k), key=k) for k, _, _ in columns))
     return table
 
 

@@ -9,7 +9,15 @@ from typing import Annotated, Any
 
 import typer
 
-__all__ = ["AllowLarge", "FORMAT_OPTION", "DPI_OPTION", "figure_options", "as_overrides", "known_variants"]
+__all__ = [
+    "AllowLarge",
+    "FORMAT_OPTION",
+    "DPI_OPTION",
+    "figure_options",
+    "as_overrides",
+    "known_variants",
+    "variant_list",
+]
 
 #: ``--allow-large`` of run, validate, compare, sweep and bound: one option, one help text.
 AllowLarge = Annotated[
@@ -44,6 +52,15 @@ def as_overrides(controller: str | None, seed: int | None, sets: list[str] | Non
     if seed is not None:
         out.append((f"--seed {seed}", f"seed={seed}"))
     return out + [(f"--set {s}", s) for s in sets or []]
+
+
+def variant_list(text: str) -> list[str]:
+    """``c1,C2, preview-gn`` → the variants named, ``C1`` written as the reports write it
+    taken as ``c1``."""
+    from trapctl.plugins import BUILTIN_VARIANTS
+
+    names = [v.strip() for v in text.split(",") if v.strip()]
+    return [v.lower() if v.lower() in BUILTIN_VARIANTS else v for v in names]
 
 
 def known_variants() -> list[str]:

@@ -36,7 +36,7 @@ def reproduce(
         typer.Option(
             "--bound",
             help="Add gap_to_optimum (ISE / whole-run optimum − 1) to every §V run and "
-            "the optimum's path to Figs. 2, 7, 14; needs trapctl[mpc].",
+            "the optimum's path to Figs. 2, 7, 14; needs trapctl\\[mpc].",
         ),
     ] = False,
 ) -> None:

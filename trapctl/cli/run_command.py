@@ -56,7 +56,8 @@ def run(
     live: Annotated[
         bool,
         typer.Option(
-            "--live", help="Serve the run to Foxglove over its WebSocket protocol while it runs (needs trapctl[live])."
+            "--live",
+            help="Serve the run to Foxglove over its WebSocket protocol while it runs (needs trapctl\\[live]).",
         ),
     ] = False,
     port: Annotated[int, typer.Option("--port", help="--live: TCP port (0 picks a free one).")] = 8765,

@@ -68,7 +68,7 @@ def sweep(
         typer.Option(
             "--bound",
             help="Also solve each scenario's whole-run optimum once and add gap_to_optimum "
-            "(ISE / optimum − 1) to the tables; needs trapctl[mpc].",
+            "(ISE / optimum − 1) to the tables; needs trapctl\\[mpc].",
         ),
     ] = False,
     allow_large: AllowLarge = False,

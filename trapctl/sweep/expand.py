@@ -30,6 +30,7 @@ from pydantic import ValidationError
 
 from trapctl.errors import SpecError
 from trapctl.spec import (
+    Experiment,
     check_cost,
     format_validation_error,
     parse_spec,
@@ -237,6 +238,13 @@ def load_sweep(path: str | Path) -> tuple[SweepFile, dict[str, Any]]:
     if not isinstance(data, dict):
         kind = "empty" if data is None else type(data).__name__
         raise SpecError(f"{path}: a sweep file must be a YAML mapping (name, base, grid …), got {kind}")
+    sweep_keys = set(SweepFile.model_fields)
+    spec_keys = set(Experiment.model_fields) - sweep_keys
+    if not data.keys() & (sweep_keys - {"name", "seed"}) and data.keys() & spec_keys:
+        raise SpecError(
+            f"{path}: an experiment spec, not a sweep file: run it with `trapctl run {path}`, or "
+            f"sweep it from a sweep file with `base: {path.name}` and a grid (trapctl schema --sweep)"
+        )
     try:
         sweep = SweepFile.model_validate(data)
     except ValidationError as err:
