@@ -59,8 +59,10 @@ def test_compare_refuses_different_scenarios(compared, tmp_path: Path) -> None: 
     from trapctl.runs import run_experiment
 
     other = run_experiment(paper_experiment("circle-r2", duration=5.0), out=tmp_path / "other")
-    with pytest.raises(SpecError, match="different scenarios.*--mixed"):
+    with pytest.raises(SpecError, match="different scenarios.*--mixed") as info:
         compare_runs([compared.path / "c1", other.path], out=tmp_path / "x", figures=False)
+    # named by their folders (both are c1: the labels c1 and c1-2 would say nothing)
+    assert f"{compared.path / 'c1'} and {other.path} are different" in str(info.value)
     assert not (tmp_path / "x").exists()
     with pytest.raises(SpecError, match="different scenarios"):  # --force replaces --out, nothing more
         compare_runs([compared.path / "c1", other.path], out=tmp_path / "x", force=True, figures=False)

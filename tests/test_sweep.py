@@ -50,6 +50,18 @@ def write_sweep(tmp_path: Path, doc: dict[str, Any], name: str = "s.yaml") -> Pa
 # --- grid ---------------------------------------------------------------------------------
 
 
+def test_a_grid_value_that_does_not_apply_to_a_point_is_refused_before_anything_runs() -> None:
+    """radius × {circle, square}: the square has no radius, so its two points would be one
+    experiment run twice and labelled with two radii."""
+    grid = {"trajectory.radius": [1.0, 2.0], "trajectory.type": ["circle", "square"]}
+    with pytest.raises(SpecError, match=r"point 3 \(trajectory.radius=2.0, trajectory.type=square\) and point 1 .*"
+                                        r"the same experiment: trajectory.radius does not apply there"):
+        expand(sweep_of(grid=grid), BASE)
+    # Every point distinct: fine (a radius per circle, one square).
+    ok = expand(sweep_of(grid={"trajectory.radius": [1.0, 2.0]}), BASE)
+    assert len(ok.points) == 2
+
+
 def test_grid_is_the_cartesian_product_first_axis_slowest() -> None:
     grid = {"limits.v_max": [0.4, 0.5, 0.6], "trajectory.radius": [1.0, 2.0]}
     exp = expand(sweep_of(grid=grid, controllers=["c1", "c2"], seeds=3), BASE)

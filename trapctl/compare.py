@@ -417,8 +417,11 @@ def _placed(folder: Placement, rows: list[dict[str, Any]], traces: dict[str, Tra
     )
 
 
-def load_runs(run_dirs: Sequence[str | Path]) -> dict[str, Trace]:
-    """Traces rebuilt from each run folder's ``run.mcap`` alone, labelled by controller."""
+def load_runs(run_dirs: Sequence[str | Path], sources: dict[str, str] | None = None) -> dict[str, Trace]:
+    """Traces rebuilt from each run folder's ``run.mcap`` alone, labelled by controller.
+
+    ``sources``, when given, is filled with label → where the trace came from (the folder,
+    and the topic prefix inside a compare log), for messages that must name the folder."""
     from trapctl.mcaplog import log_prefixes, read_trace
     from trapctl.runs import LOG_FILE, PARTIAL_PREFIX
 
@@ -443,6 +446,8 @@ def load_runs(run_dirs: Sequence[str | Path]) -> dict[str, Trace]:
                 label = f"{base}-{k}"
                 k += 1
             traces[label] = tr
+            if sources is not None:
+                sources[label] = f"{d} ({prefix.strip('/')})" if prefix else str(d)
     return traces
 
 
@@ -466,14 +471,15 @@ def compare_runs(
 
     if len(run_dirs) < 1:
         raise SpecError("compare: give a spec or at least one run folder")
-    traces = load_runs(run_dirs)
+    where: dict[str, str] = {}
+    traces = load_runs(run_dirs, where)
     keys = {label: scenario_key(tr.experiment) for label, tr in traces.items()}
     first_label, first = next(iter(keys.items()))
     for label, key in keys.items():
         if key != first and not mixed:
             diff = sorted(k for k in set(key) | set(first) if key.get(k) != first.get(k))
             raise SpecError(
-                f"compare: runs {first_label} and {label} are different scenarios "
+                f"compare: {where[first_label]} and {where[label]} are different scenarios "
                 f"(they differ in {', '.join(diff)}); pass --mixed to compare them anyway"
             )
     name = next(iter(traces.values())).experiment.name

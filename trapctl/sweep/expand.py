@@ -345,6 +345,7 @@ def expand(sweep: SweepFile, base: dict[str, Any], source: str = "<sweep>", *, a
     runs: list[Run] = []
     templates: dict[tuple[int, str], tuple[str, str]] = {}
     seen: dict[str, Run] = {}
+    same_spec: dict[tuple[str, str, str], Point] = {}  # (controller, spec but its seed) -> first point
     seeds = replica_seeds(sweep.seed, sweep.n_points, sweep.seeds)
     bases = [
         (label, base if block is None else set_fields(base, [(f"{source}: controller {label}:", "controller", block)]))
@@ -382,6 +383,15 @@ def expand(sweep: SweepFile, base: dict[str, Any], source: str = "<sweep>", *, a
                         raise  # pragma: no cover
                 head, tail = _split_at_seed(exp.model_dump(mode="json"))
                 templates[(index, label)] = (head, tail)
+                twin = same_spec.setdefault((label, head, tail), point)
+                if twin is not point:
+                    differ = [p for p in order if twin.values.get(p) != values.get(p)]
+                    raise SpecError(
+                        f"{source}: {point.where()} and {twin.where()} give controller {label} the same "
+                        f"experiment: {' and '.join(differ) or 'their values'} "
+                        f"{'does' if len(differ) == 1 else 'do'} not apply there (a field its block does not "
+                        "have); remove the value or split the sweep"
+                    )
                 for replica in range(sweep.seeds):
                     seed = seeds[index * sweep.seeds + replica]
                     rid = run_id(f"{head}{seed}{tail}")
