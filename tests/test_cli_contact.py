@@ -464,3 +464,13 @@ def test_variants_as_the_reports_write_them(tmp_path: Path) -> None:
     r = invoke(["compare", "s.yaml", "--controllers", "C1,c2", "--no-plots", "-q", "-o", "cmp"], cwd=tmp_path)
     assert r.exit_code == 0, r.stderr
     assert sorted(p.name for p in (tmp_path / "cmp").iterdir() if p.is_dir()) == ["c1", "c2"]
+
+
+def test_a_field_a_switched_block_needs_blames_the_option(tmp_path: Path) -> None:
+    """--set trajectory.type=waypoints made trajectory.points required: the option is what to
+    fix, not the spec file's line."""
+    r = invoke(["validate", str(ROOT / "configs" / "circle.yaml")], cwd=tmp_path)
+    assert r.exit_code == 0
+    r = invoke(["run", str(ROOT / "configs" / "circle.yaml"), "--set", "trajectory.type=waypoints"], cwd=tmp_path)
+    assert r.exit_code == 2
+    assert r.stderr.strip() == "trapctl: error: --set trajectory.type=waypoints: trajectory.points: required field is missing"

@@ -1767,6 +1767,13 @@ def _blamer(overrides: Sequence[Override]) -> Any:
                 continue
             if loc[: len(path)] == path or (loc and path[: len(loc)] == loc):
                 return label
+            if (
+                len(path) == 2
+                and path[0] in _DEFAULT_TAGS
+                and path[1] == union_tags()[path[0]][0]
+                and loc[:1] == path[:1]
+            ):
+                return label  # the option switched the block's kind: a field it now needs is its doing
             if not loc and path[0] in message:  # a check across fields, e.g. duration >= sample_time
                 return label
         return None
