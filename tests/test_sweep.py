@@ -596,3 +596,15 @@ def test_an_alias_bomb_in_grid_values_is_refused_before_it_is_built(tmp_path: Pa
     assert r.returncode == 2, r.stderr
     line = r.stderr.strip()
     assert len(line.splitlines()) == 1 and "bomb.yaml:4" in line and "aliases expand to more than" in line, line
+
+
+def test_a_configured_variant_can_be_named() -> None:
+    """A second c2 with other gains is `c2-2` unless the entry gives its own label."""
+    exp = expand(sweep_of(controllers=["c2", {"variant": "c2", "k_v": 0.97, "k_w": 0.97, "label": "c2-fast"}]), BASE)
+    assert exp.controllers == ["c2", "c2-fast"]
+    assert {r.controller for r in exp.runs} == {"c2", "c2-fast"}
+    assert expand(sweep_of(controllers=["c2", {"variant": "c2", "k_v": 0.97}]), BASE).controllers == ["c2", "c2-2"]
+    with pytest.raises(SpecError, match="label 'c2' names two entries"):
+        expand(sweep_of(controllers=["c2", {"variant": "c2", "k_v": 0.97, "label": "c2"}]), BASE)
+    with pytest.raises(SpecError, match=r"controllers\[1\].label: 'a/b'"):
+        expand(sweep_of(controllers=["c2", {"variant": "c2", "label": "a/b"}]), BASE)

@@ -303,17 +303,32 @@ def _grid_values(sweep: SweepFile) -> Iterator[dict[str, Any]]:
 
 def _controller_blocks(sweep: SweepFile, base_variant: str) -> list[tuple[str, Any]]:
     """(label, override value or None for "keep the base's block") per controller entry."""
+    import re
+
     entries = sweep.controllers if sweep.controllers is not None else [base_variant]
     out: list[tuple[str, Any]] = []
     used: dict[str, int] = {}
-    for entry in entries:
+    for i, entry in enumerate(entries):
         variant = entry if isinstance(entry, str) else str(entry.get("variant", "c1"))
         used[variant] = used.get(variant, 0) + 1
         label = variant if used[variant] == 1 else f"{variant}-{used[variant]}"
         if isinstance(entry, str):
             out.append((label, None if entry == base_variant else {"variant": entry}))
-        else:
-            out.append((label, entry))
+            continue
+        block = dict(entry)
+        given = block.pop("label", None)  # the name of a configured variant in the tables
+        if given is not None:
+            if not (isinstance(given, str) and re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}", given)):
+                raise SpecError(
+                    f"controllers[{i}].label: {given!r}: expected 1 to 64 letters, digits, '.', '_' or '-' "
+                    "(it names the run's rows and topics)"
+                )
+            label = given
+        out.append((label, block))
+    labels = [label for label, _ in out]
+    twice = sorted({x for x in labels if labels.count(x) > 1})
+    if twice:
+        raise SpecError(f"controllers: the label {twice[0]!r} names two entries; give each a label of its own")
     return out
 
 

@@ -144,7 +144,8 @@ class SweepFile(_Model):
         None,
         min_length=1,
         description="controllers to run at every point: a variant name (the base's own block "
-        "if it has that variant, else the variant's defaults) or a whole controller block; "
+        "if it has that variant, else the variant's defaults) or a whole controller block, with an "
+        "optional `label` naming it in the tables (default: the variant, then variant-2, …); "
         "default: the base's controller",
     )
     grid: dict[AxisPath, Annotated[list[Any], Field(min_length=1)]] = Field(
