@@ -414,9 +414,9 @@ def test_no_shipped_controller_beats_the_optimum_random_limits(scenario):
 @pytest.mark.parametrize("scenario", ["eight", "square"])
 @pytest.mark.parametrize("model", ["kinematic", "pioneer3at"])
 def test_no_shipped_controller_beats_the_optimum_random_limits_90s(scenario, model):
-    # Two pairs on the pioneer3at plant (its optimum is ~4x the kinematic one's cost: ~1 minute
-    # a pair on this machine), four on the kinematic one.
-    for v_max, w_max in _limit_family(4 if model == "kinematic" else 2, 3 if scenario == "eight" else 4):
+    # One pair on the pioneer3at plant (its multi-start optimum costs ~1.5 minutes a pair on this
+    # machine, ~6x the kinematic one's), four on the kinematic plant.
+    for v_max, w_max in _limit_family(4 if model == "kinematic" else 1, 3 if scenario == "eight" else 4):
         _no_run_below(scenario, v_max, w_max, 90.0 if model == "kinematic" else 45.0, model,
                       ALL + ("preview-gn",), (0.9, 0.94, 0.97, 0.99))
 

@@ -960,13 +960,13 @@ def run_scenarios(variant: str, count: int, max_duration: float, max_samples: in
 # (nmpc and ltv-mpc ~0.5 s: IPOPT / OSQP; preview-gn ~30 ms): fixed counts each (default run,
 # the 10 000 split, the second slow test's short and longer runs); the split of the 10 000 is
 # over the other variants only, so their share is unchanged.
-# c1 (~0.1 s an experiment on 2 cores: its per-sample NLP, slsqp with up to 64 starts among the
-# draws) takes 1 000 of the 10 000 and the other fixed-law variants share the rest (~4 ms each),
-# so the 10 000 cost ~2 minutes rather than ~4. The second slow test's extra short experiments
+# c1 (~0.15 s an experiment: its per-sample NLP, slsqp with up to 64 starts among the draws)
+# takes 500 of the 10 000 and the other fixed-law variants share the rest (~4 ms each), so the
+# 10 000 cost ~1.5 minutes rather than ~4. The second slow test's extra short experiments
 # repeated the 10 000 with another seed (another ~4 minutes of CI); they run on demand now
 # (TRAPCTL_SCENARIOS=N, e.g. 100000 overnight), and its longer runs always.
 COSTLY = {"nmpc": (8, 40, 60, 2), "ltv-mpc": (8, 40, 60, 2), "preview-gn": (150, 1000, 1000, 10)}
-SLOW_C1 = 1000
+SLOW_C1 = 500
 _CHEAP = [v for v in VARIANTS if v not in COSTLY and v != "c1"]
 PER_VARIANT = math.ceil((10_000 - SLOW_C1) / len(_CHEAP))
 FAST_PER_VARIANT = 150
@@ -978,7 +978,7 @@ FAST_C1 = 20
 
 def _counts(variant: str) -> tuple[int, int, int, int]:
     if variant == "c1":
-        return (FAST_C1, SLOW_C1, SLOW_PER_VARIANT, 20)
+        return (FAST_C1, SLOW_C1, SLOW_PER_VARIANT, 10)  # 10 longer runs: ~3.4 s each
     if variant in COSTLY:
         fast, slow, more, longer = COSTLY[variant]
         return (fast, slow, more if "TRAPCTL_SCENARIOS" in os.environ else 0, longer)
