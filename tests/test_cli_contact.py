@@ -474,3 +474,18 @@ def test_a_field_a_switched_block_needs_blames_the_option(tmp_path: Path) -> Non
     r = invoke(["run", str(ROOT / "configs" / "circle.yaml"), "--set", "trajectory.type=waypoints"], cwd=tmp_path)
     assert r.exit_code == 2
     assert r.stderr.strip() == "trapctl: error: --set trajectory.type=waypoints: trajectory.points: required field is missing"
+
+
+def test_compare_sets_one_controllers_field_as_reproduce_does(tmp_path: Path) -> None:
+    (tmp_path / "s.yaml").write_text("name: s\nduration: 2\nrobot: {model: kinematic}\n")
+    r = invoke(["compare", "s.yaml", "--controllers", "c1,c2", "--set", "c2.k_v=0.97", "--set", "c2.k_w=0.96",
+                "--no-plots", "-q", "-o", "cmp"], cwd=tmp_path)
+    assert r.exit_code == 0, r.stderr
+    c2 = load_spec(tmp_path / "cmp" / "c2" / "spec.yaml").controller
+    assert (c2.k_v, c2.k_w) == (0.97, 0.96)
+    assert load_spec(tmp_path / "cmp" / "c1" / "spec.yaml").controller.variant == "c1"
+    for args, said in ((["--set", "c3.k_x=2"], "--set c3.k_x=2: c3 is not among --controllers c1,c2"),
+                       (["--set", "c2.k_v=1.5"], "--set c2.k_v=1.5: controller.k_v: must be less than 1")):
+        r = invoke(["compare", "s.yaml", "--controllers", "c1,c2", *args, "--no-plots", "-q", "-o", "bad"], cwd=tmp_path)
+        assert r.exit_code == 2 and said in r.stderr, r.stderr
+        assert not (tmp_path / "bad").exists()

@@ -18,7 +18,7 @@ from __future__ import annotations
 import csv
 import io
 import json
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
@@ -157,14 +157,20 @@ def compare_folder_problem(folder: Path, entries: list[Path]) -> str | None:
 COMPARE_FOLDER = FolderKind("compare", compare_folder_problem)
 
 
-def with_controller(experiment: Experiment, variant: str) -> Experiment:
-    """The same experiment with the controller replaced by ``variant`` at its defaults."""
-    from trapctl.spec import parse_spec
+def with_controller(experiment: Experiment, variant: str, overrides: Sequence[Any] = ()) -> Experiment:
+    """The same experiment with the controller replaced by ``variant`` at its defaults (the
+    spec's own block if it is that variant), then ``overrides`` (``--set`` style, paths from
+    the spec's root: ``controller.k_v=0.97``) applied to it."""
+    from trapctl.spec import apply_overrides, parse_spec
 
     data = experiment.model_dump(mode="json")
     current = data["controller"]
     data["controller"] = current if current.get("variant") == variant else {"variant": variant}
-    return parse_spec(data, f"--controllers {variant}")
+    if not overrides:
+        return parse_spec(data, f"--controllers {variant}")
+    data = apply_overrides(data, list(overrides))
+    labels = [o[0] if isinstance(o, tuple) else f"--set {o}" for o in overrides]
+    return parse_spec(data, ", ".join(labels))
 
 
 def scenario_key(experiment: Experiment) -> dict[str, Any]:
@@ -344,8 +350,12 @@ def run_comparison(
     dpi: float | None = None,
     tag: str = "",
     bound: bool = False,
+    variant_overrides: Mapping[str, Sequence[Any]] | None = None,
 ) -> Comparison:
     """Run every controller in ``variants`` on ``experiment``'s scenario and write the compare folder.
+
+    ``variant_overrides``: variant → overrides of its block (``controller.k_v=0.97``), as
+    ``compare --set c2.k_v=0.97`` gives them.
 
     ``progress(variant, done, total)`` reports each controller's simulation. ``fig_format``
     (png, svg, pdf) and ``dpi`` are the figures'; ``tag`` ends an automatic folder name.
@@ -358,7 +368,13 @@ def run_comparison(
         raise SpecError("--controllers: give at least one controller variant")
     if len(set(variants)) != len(variants):
         raise SpecError(f"--controllers: each variant once, got {','.join(variants)}")
-    exps = {v: with_controller(experiment, v) for v in variants}
+    per = variant_overrides or {}
+    unknown = sorted(set(per) - set(variants))
+    if unknown:
+        first = list(per[unknown[0]])[0]
+        label = first[0] if isinstance(first, tuple) else f"{unknown[0]}: {first}"
+        raise SpecError(f"{label}: {unknown[0]} is not among --controllers {','.join(variants)}")
+    exps = {v: with_controller(experiment, v, per.get(v, ())) for v in variants}
     final, numbered = _final_name(out, root, experiment.name, tag)
     # locked from creation to placement: `trapctl clean` leaves a live compare alone
     with placed_folder(

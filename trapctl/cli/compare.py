@@ -121,7 +121,18 @@ def compare(
         from trapctl.runs import override_tag
         from trapctl.spec import load_spec
 
-        overrides = as_overrides(None, seed, set_)
+        # `--set c2.k_v=0.97` sets a field of one controller's block, as reproduce takes it
+        known_names = set(known_variants())
+        general: list[str] = []
+        per: dict[str, list[tuple[str, str]]] = {}
+        for item in set_ or []:
+            path, eq, value = item.partition("=")
+            head, dot, rest = path.strip().partition(".")
+            if eq and dot and rest and head in known_names:
+                per.setdefault(head, []).append((f"--set {item}", f"controller.{rest}={value}"))
+            else:
+                general.append(item)
+        overrides = as_overrides(None, seed, general)
         experiment = load_spec(specs[0], overrides, allow_large=allow_large)
         tag = override_tag(overrides)
         variants = variant_list(controllers)
@@ -147,6 +158,7 @@ def compare(
                 result = run_comparison(
                     experiment,
                     variants,
+                    variant_overrides=per,
                     out=out,
                     force=force,
                     figures=plots,
@@ -166,6 +178,7 @@ def compare(
             result = run_comparison(
                 experiment,
                 variants,
+                variant_overrides=per,
                 out=out,
                 force=force,
                 figures=plots,
