@@ -468,11 +468,7 @@ def test_mean_ci_edge_cases() -> None:
     assert flat["std"] == 0.0 and flat["ci_low"] == flat["ci_high"] == 1.0
 
 
-def test_figures_and_heatmap_cells_on_a_2d_grid(tmp_path: Path) -> None:
-    from matplotlib.image import imread
-
-    from trapctl.sweep.stats import heatmap_cells, write_figures
-
+def _grid_2d() -> tuple[Any, list[dict[str, Any]]]:
     grid = {"limits.v_max": [0.4, 0.5, 0.6], "limits.w_max": [0.3, 0.5], "trajectory": [{"type": "circle"}, {"type": "eight"}]}
     exp = expand(sweep_of(grid=grid, controllers=["c1", "c2"], seeds=2), BASE)
     rng = np.random.default_rng(1)
@@ -483,6 +479,13 @@ def test_figures_and_heatmap_cells_on_a_2d_grid(tmp_path: Path) -> None:
         rows.append({"run_id": run.run_id, "point": run.point, **p, "controller": run.controller,
                      "replica": run.replica, "status": "ok", "ise": ise, "iae": ise, "rmse": ise,
                      "steady_state_max_error": ise, "clipped_samples": 1, "infeasible_samples": 0})
+    return exp, rows
+
+
+def test_heatmap_cells_on_a_2d_grid() -> None:
+    from trapctl.sweep.stats import heatmap_cells
+
+    exp, rows = _grid_2d()
     cells = heatmap_cells(exp, rows, "c1", "c2")
     assert len(cells) == 2 and cells[0].shape == (2, 3)  # one panel per trajectory, [w_max, v_max]
     for panel, traj in zip(cells, ("circle", "eight")):  # sorted facet labels
@@ -494,6 +497,15 @@ def test_figures_and_heatmap_cells_on_a_2d_grid(tmp_path: Path) -> None:
                 b = {r["replica"]: r["ise"] for r in sel if r["controller"] == "c2"}
                 expected = np.mean([100 * (a[k] - b[k]) / b[k] for k in a])
                 assert panel[iy, ix] == pytest.approx(expected, rel=1e-12)
+
+
+@pytest.mark.slow  # ~5 s of drawing; the default run draws the SVGs of a smaller grid below
+def test_figures_of_a_2d_grid(tmp_path: Path) -> None:
+    from matplotlib.image import imread
+
+    from trapctl.sweep.stats import write_figures
+
+    exp, rows = _grid_2d()
     files = write_figures(tmp_path, exp, rows, paired_stats(rows, ["c1", "c2"]))
     names = sorted(f.name for f in files)
     assert names == ["heatmap_c1_vs_c2.png", "vs_limits.v_max.png", "vs_limits.w_max.png", "vs_trajectory.png"]
@@ -608,3 +620,31 @@ def test_a_configured_variant_can_be_named() -> None:
         expand(sweep_of(controllers=["c2", {"variant": "c2", "k_v": 0.97, "label": "c2"}]), BASE)
     with pytest.raises(SpecError, match=r"controllers\[1\].label: 'a/b'"):
         expand(sweep_of(controllers=["c2", {"variant": "c2", "label": "a/b"}]), BASE)
+
+
+def test_a_band_is_a_ci_only_over_replicas() -> None:
+    """Points of other axes are not seeds of one experiment: their spread is drawn, not a CI."""
+    from trapctl.sweep.stats import marker_and_band
+
+    m, lo, hi, spread = marker_and_band([2.0], [1.0, 2.0, 3.0])
+    assert (m, spread) == (2.0, False)
+    half = 2.0 / 3 ** 0.5 * 4.302652729911275  # t(0.975, 2) · s / √n, s = 1
+    assert lo == pytest.approx(2.0 - half / 2) and hi == pytest.approx(2.0 + half / 2)
+    assert marker_and_band([1.0, 4.0, 7.0], [0.5, 1.5, 4.0, 4.0, 6.0, 8.0]) == (4.0, 1.0, 7.0, True)
+
+
+def test_sweep_figures_in_another_format(tmp_path: Path) -> None:
+    from trapctl.sweep.stats import write_figures
+
+    grid = {"limits.v_max": [0.4, 0.5], "limits.w_max": [0.3, 0.4, 0.5]}
+    exp = expand(sweep_of(grid=grid, controllers=["c1", "c2"]), BASE)
+    rows = [{"run_id": r.run_id, "point": r.point, **exp.points[r.point].values, "controller": r.controller,
+             "replica": r.replica, "status": "ok", "ise": 1.0 + r.point + (r.controller == "c2"), "iae": 1.0,
+             "rmse": 1.0, "steady_state_max_error": 1.0, "clipped_samples": 1, "infeasible_samples": 0}
+            for r in exp.runs]
+    files = write_figures(tmp_path, exp, rows, paired_stats(rows, ["c1", "c2"]), fmt="svg", dpi=72)
+    assert sorted(f.name for f in files) == ["heatmap_c1_vs_c2.svg", "vs_limits.v_max.svg", "vs_limits.w_max.svg"]
+    for f in files:
+        text = f.read_text()
+        assert text.lstrip().startswith("<?xml") and "<svg" in text and "Date" not in text
+

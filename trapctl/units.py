@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["UNITS", "SHORT_UNITS", "COUNTS", "PERCENTS", "unit", "format_value"]
+__all__ = ["UNITS", "SHORT_UNITS", "SPEC_UNITS", "COUNTS", "PERCENTS", "unit", "axis_label", "format_value"]
 
 #: The unit of each figure that has one, by its key in summary.json, a comparison's rows, a
 #: sweep's results.csv or a whole-run optimum's summary. A key ending in ``_s`` not listed here
@@ -44,6 +44,32 @@ SHORT_UNITS: dict[str, str] = {
     "gap_to_optimum": "ISE/best − 1",
     "gap_bound": "ISE/lower − 1",
 }
+
+#: The unit of a spec field a sweep varies, by its path (a sweep figure's axis label).
+SPEC_UNITS: dict[str, str] = {
+    "sample_time": "s",
+    "duration": "s",
+    "limits.v_max": "m/s",
+    "limits.w_max": "rad/s",
+    "trajectory.speed": "m/s",
+    "trajectory.radius": "m",
+    "trajectory.side": "m",
+    "trajectory.period": "s",
+    "trajectory.amplitude_x": "m",
+    "trajectory.amplitude_y": "m",
+    "robot.delay_samples": "samples",
+    "robot.substeps": "per sample",
+    "robot.noise.position_std": "m",
+    "robot.noise.heading_std": "rad",
+    "controller.horizon": "samples",
+}
+
+
+def axis_label(path: str) -> str:
+    """A spec path as an axis label, with its unit where it has one: ``limits.w_max (rad/s)``."""
+    u = SPEC_UNITS.get(path)
+    return f"{path} ({u})" if u else path
+
 
 #: The counts of samples among :data:`UNITS` (unit ``samples``).
 COUNTS = frozenset(k for k, u in UNITS.items() if u == "samples")

@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 import typer
 
 from trapctl.cli.app import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_TERMINATED
-from trapctl.cli.options import AllowLarge
+from trapctl.cli.options import DPI_OPTION, FORMAT_OPTION, AllowLarge, figure_options
 from trapctl.cli.render import make_console, stderr_line
 from trapctl.signals import Terminated
 
@@ -72,6 +72,8 @@ def sweep(
         ),
     ] = False,
     allow_large: AllowLarge = False,
+    fig_format: Annotated[str, FORMAT_OPTION] = "png",
+    dpi: Annotated[float | None, DPI_OPTION] = None,
 ) -> None:
     """Run a grid, random or Monte Carlo study: many runs from one sweep file, with statistics.
 
@@ -91,6 +93,7 @@ def sweep(
 
     if executor not in EXECUTORS:
         raise SpecError(f"--executor {executor!r}: expected one of {', '.join(EXECUTORS)}")
+    fig_format, fig_dpi = figure_options(fig_format, dpi)
     if workers is not None and workers < 1:
         raise SpecError("--workers: must be at least 1")
     if address is not None and executor != "ray":
@@ -169,6 +172,8 @@ def sweep(
         log=log,
         bound=bound,
         connect_timeout=timeout,
+        fig_format=fig_format,
+        dpi=fig_dpi,
     )
     try:
         if errors.is_terminal and not quiet:

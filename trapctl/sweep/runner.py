@@ -73,6 +73,8 @@ def run_sweep(
     progress: Progress | None = None,
     bound: bool = False,
     connect_timeout: float = CONNECT_TIMEOUT_S,
+    fig_format: str = "png",
+    dpi: float | None = None,
 ) -> SweepResult:
     """Run every run of ``expansion`` not yet done in ``out``, writing as results arrive.
 
@@ -80,7 +82,8 @@ def run_sweep(
     unless the runs go to a Ray cluster at ``address``. ``connect_timeout``: how long the host at
     ``address`` may take to show it is a Ray head, s.
 
-    ``progress`` counts the optima as units of work too (they run first).
+    ``progress`` counts the optima as units of work too (they run first). ``fig_format`` (png,
+    svg, pdf) and ``dpi`` are the figures'.
 
     ``bound``: also solve each scenario's whole-run optimum once, in the workers (needs
     ``trapctl[mpc]``), and add ``gap_to_optimum`` and the optimum's columns to the tables
@@ -122,6 +125,8 @@ def run_sweep(
             analyse=analyse,
             progress=progress,
             bound=bound,
+            fig_format=fig_format,
+            dpi=dpi,
         )
 
 
@@ -137,6 +142,8 @@ def _run(
     analyse: bool,
     progress: Progress | None,
     bound: bool = False,
+    fig_format: str = "png",
+    dpi: float | None = None,
 ) -> SweepResult:
     t0 = time.perf_counter()
     document = expansion.document()
@@ -164,6 +171,8 @@ def _run(
             progress=progress,
             opt_tasks=opt_tasks,
             optima=optima,
+            fig_format=fig_format,
+            dpi=dpi,
         )
 
 
@@ -180,6 +189,8 @@ def _fill(
     progress: Progress | None,
     opt_tasks: dict[str, str],
     optima: dict[str, str] | None,
+    fig_format: str = "png",
+    dpi: float | None = None,
 ) -> SweepResult:
     done = store.done_ids(expansion)
     todo = {r.run_id: r for r in expansion.runs if r.run_id not in done}
@@ -235,7 +246,7 @@ def _fill(
     if complete and analyse:
         from trapctl.sweep.stats import write_analysis
 
-        files = write_analysis(store.path, expansion, rows)
+        files = write_analysis(store.path, expansion, rows, fmt=fig_format, dpi=dpi)
     opt_records = store.optimum_records() if optima is not None else {}
     return SweepResult(
         path=store.path,

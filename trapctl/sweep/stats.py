@@ -46,6 +46,7 @@ __all__ = [
     "paired_stats",
     "verdicts",
     "write_analysis",
+    "marker_and_band",
 ]
 
 METRICS = ("ise", "iae", "rmse", "steady_state_max_error", "clipped_samples", "infeasible_samples")
@@ -209,8 +210,11 @@ def stats_text(stats: list[dict[str, Any]], expansion: Expansion) -> str:
     return buf.getvalue()
 
 
-def write_analysis(folder: Path, expansion: Expansion, rows: list[dict[str, Any]]) -> list[Path]:
-    """stats.csv, the figures (when matplotlib is installed) and report.md; their paths."""
+def write_analysis(
+    folder: Path, expansion: Expansion, rows: list[dict[str, Any]], *, fmt: str = "png", dpi: float | None = None
+) -> list[Path]:
+    """stats.csv, the figures (when matplotlib is installed; ``fmt`` png, svg or pdf at ``dpi``,
+    default 80) and report.md; their paths."""
     from trapctl.folders import atomic_write
 
     controllers = expansion.controllers
@@ -226,7 +230,7 @@ def write_analysis(folder: Path, expansion: Expansion, rows: list[dict[str, Any]
         figures: list[Path] = []
         note = "matplotlib is not installed (pip install 'trapctl[plot]'): no figures."
     else:
-        figures = write_figures(folder / FIGURES_DIR, expansion, rows, paired)
+        figures = write_figures(folder / FIGURES_DIR, expansion, rows, paired, fmt=fmt, dpi=dpi)
         note = ""
     written.extend(figures)
     report = folder / REPORT_FILE
@@ -238,13 +242,15 @@ def write_analysis(folder: Path, expansion: Expansion, rows: list[dict[str, Any]
 # --- figures ------------------------------------------------------------------------------
 
 
-def _save_png(fig: Any, path: Path) -> None:
+def _save_figure(fig: Any, path: Path, fmt: str, dpi: float) -> None:
     """Render in memory, then write as every file of the sweep folder is written (atomically;
-    a full disk is an error naming the file, not a half-written figure)."""
+    a full disk is an error naming the file, not a half-written figure). No date in the file:
+    the same sweep gives the same bytes."""
     from trapctl.folders import atomic_write
 
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=80)
+    metadata = {"png": {"Software": None}, "svg": {"Date": None}, "pdf": {"CreationDate": None}}.get(fmt)
+    fig.savefig(buf, format=fmt, dpi=dpi, metadata=metadata)
     atomic_write(path, buf.getvalue())
 
 
@@ -324,16 +330,60 @@ def _facets(
     return axes, keys
 
 
+def _point_means(group: list[dict[str, Any]], metric: str) -> tuple[list[float], list[float]]:
+    """(the mean over its seeds of each point in ``group``, every run's value) for ``metric``."""
+    per: dict[int, list[float]] = defaultdict(list)
+    for r in group:
+        v = _num(r.get(metric))
+        if v is not None:
+            per[int(r["point"])].append(v)
+    return [sum(v) / len(v) for v in per.values()], [x for v in per.values() for x in v]
+
+
+def marker_and_band(means: list[float], values: list[float]) -> tuple[float, float, float, bool]:
+    """(marker, band low, band high, whether the band is a spread of points) at one axis value.
+
+    ``means``: each point's mean over its seeds; ``values``: every run. One point: the mean of
+    its seeds and the 95 % CI of that mean (its seeds are replicas). Several points (other axes
+    vary): they are not replicas, so no CI: the mean of their means and their lowest and
+    highest."""
+    if len(means) == 1:
+        st = mean_ci(values)
+        m = st["mean"] if st["mean"] is not None else means[0]
+        low = st["ci_low"] if st["ci_low"] is not None else m
+        high = st["ci_high"] if st["ci_high"] is not None else m
+        return m, low, high, False
+    return sum(means) / len(means), min(means), max(means), True
+
+
 def write_figures(
-    folder: Path, expansion: Expansion, rows: list[dict[str, Any]], paired: list[dict[str, Any]]
+    folder: Path,
+    expansion: Expansion,
+    rows: list[dict[str, Any]],
+    paired: list[dict[str, Any]],
+    *,
+    fmt: str = "png",
+    dpi: float | None = None,
 ) -> list[Path]:
-    """The figures of merit against each axis, and the pairwise heatmaps."""
+    """The figures of merit against each axis, and the pairwise heatmaps.
+
+    At an axis value that holds one point per controller (the axis is the only one that
+    varies), the marker is the mean over the seeds and the band its 95 % CI. Where other axes
+    vary too, the points at that value are not replicas of one another: the marker is the mean
+    of the points' means (each over its seeds) and the band spans the lowest and highest of
+    them; the title says which. A numeric axis is drawn as lines, a categorical one (a
+    trajectory block, a preset) as markers with bars, never a line between categories.
+    ``fmt``: png, svg or pdf; ``dpi``: default 80 (800 × 560 px for one panel set)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
+    from matplotlib.ticker import MaxNLocator
+
+    from trapctl.units import axis_label
 
     ok = _ok(rows)
     if not ok:
         return []
+    dpi = 80.0 if dpi is None else dpi
     folder.mkdir(parents=True, exist_ok=True)
     controllers = [c for c in expansion.controllers if any(r["controller"] == c for r in ok)]
     written = []
@@ -347,38 +397,52 @@ def write_figures(
             fig = Figure(figsize=(10, 7), layout="constrained")
             axs = fig.subplots(2, 2).ravel().reshape(4, 1)
         else:
-            fig = Figure(figsize=(max(10.0, 3.0 * ncols + 0.8), 9.0), layout="constrained")
+            fig = Figure(figsize=(max(10.0, 3.0 * ncols + 1.6), 9.0), layout="constrained")
             axs = fig.subplots(len(PLOTTED), ncols, squeeze=False)
         FigureCanvasAgg(fig)
         xs = list(keys) if numeric else list(range(len(keys)))
+        integer = numeric and all(float(x).is_integer() for x in xs)
+        pooled = False
+        handles: dict[str, Any] = {}
         for col, fk in enumerate(facet_keys):
             for row_i, metric in enumerate(PLOTTED):
                 ax = axs[row_i, col] if ncols > 1 else axs[row_i, 0]
                 lows: list[float] = []
-                for ctrl in controllers:
+                for ci, ctrl in enumerate(controllers):
                     mean, lo, hi, xx = [], [], [], []
                     for x, k in zip(xs, keys):
-                        vals = [
-                            v
-                            for v in (
-                                _num(r.get(metric))
-                                for r in groups[k]
-                                if r["controller"] == ctrl and tuple(short_label(r[a]) for a in facet_axes) == fk
-                            )
-                            if v is not None
+                        sel = [
+                            r
+                            for r in groups[k]
+                            if r["controller"] == ctrl and tuple(short_label(r[a]) for a in facet_axes) == fk
                         ]
-                        if not vals:
+                        means, values = _point_means(sel, metric)
+                        if not means:
                             continue
-                        st = mean_ci(vals)
-                        assert st["mean"] is not None  # vals is not empty
+                        m, low, high, spread = marker_and_band(means, values)
+                        pooled = pooled or spread
                         xx.append(x)
-                        mean.append(st["mean"])
-                        lo.append(st["ci_low"] if st["ci_low"] is not None else st["mean"])
-                        hi.append(st["ci_high"] if st["ci_high"] is not None else st["mean"])
+                        mean.append(m)
+                        lo.append(low)
+                        hi.append(high)
                     if not xx:
                         continue
-                    (line,) = ax.plot(xx, mean, marker="o", ms=3, label=ctrl)
-                    ax.fill_between(xx, lo, hi, color=line.get_color(), alpha=0.2, linewidth=0)
+                    if numeric:
+                        (line,) = ax.plot(xx, mean, marker="o", ms=3, label=ctrl)
+                        ax.fill_between(xx, lo, hi, color=line.get_color(), alpha=0.2, linewidth=0)
+                    else:  # categories: dodge the controllers, no line between categories
+                        off = (ci - (len(controllers) - 1) / 2) * min(0.6 / max(len(controllers), 1), 0.15)
+                        xd = [x + off for x in xx]
+                        line = ax.errorbar(
+                            xd,
+                            mean,
+                            yerr=[[m - a for m, a in zip(mean, lo)], [b - m for m, b in zip(mean, hi)]],
+                            fmt="o",
+                            ms=4,
+                            capsize=3,
+                            label=ctrl,
+                        )
+                    handles.setdefault(ctrl, line)
                     lows.extend(mean)
                 positive = [v for v in lows if v > 0]
                 if positive and len(positive) == len(lows) and max(positive) / min(positive) > 10:
@@ -387,21 +451,26 @@ def write_figures(
                 if facet_axes:
                     title = ", ".join(fk) + ": " + title
                 ax.set_title(title, fontsize=8)
-                ax.set_xlabel(axis, fontsize=8)
+                ax.set_xlabel(axis_label(axis), fontsize=8)
                 if not numeric:
                     ax.set_xticks(xs, [short_label(groups[k][0][axis]) for k in keys], rotation=20, fontsize=7)
+                    ax.set_xlim(-0.5, len(xs) - 0.5)
+                elif integer:
+                    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
                 ax.tick_params(labelsize=7)
                 ax.grid(alpha=0.3)
-        axs[0, 0].legend(fontsize=7)
-        fig.suptitle(
-            f"{expansion.sweep.name}: figures of merit vs {axis}\n(mean; band: 95 % CI of the "
-            f"mean over the seeds and the other numeric axes)",
-            fontsize=10,
+        fig.legend(list(handles.values()), list(handles), loc="outside right upper", fontsize=8)
+        stat = (
+            "marker: mean over the other axes' points (each a mean over its seeds); band or bar: "
+            "lowest to highest of those points"
+            if pooled
+            else "marker: mean over the seeds; band or bar: 95 % CI of that mean"
         )
-        path = folder / f"vs_{_safe(axis)}.png"
-        _save_png(fig, path)
+        fig.suptitle(f"{expansion.sweep.name}: figures of merit vs {axis}\n({stat})", fontsize=10)
+        path = folder / f"vs_{_safe(axis)}.{fmt}"
+        _save_figure(fig, path, fmt, dpi)
         written.append(path)
-    written.extend(_heatmaps(folder, expansion, ok, controllers))
+    written.extend(_heatmaps(folder, expansion, ok, controllers, fmt, dpi))
     return written
 
 
@@ -450,11 +519,15 @@ def heatmap_cells(expansion: Expansion, ok: list[dict[str, Any]], a: str, b: str
     return cells
 
 
-def _heatmaps(folder: Path, expansion: Expansion, ok: list[dict[str, Any]], controllers: list[str]) -> list[Path]:
+def _heatmaps(
+    folder: Path, expansion: Expansion, ok: list[dict[str, Any]], controllers: list[str], fmt: str, dpi: float
+) -> list[Path]:
     import numpy as np
     from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.colors import TwoSlopeNorm
+    from matplotlib.colors import SymLogNorm
     from matplotlib.figure import Figure
+
+    from trapctl.units import axis_label
 
     layout = heatmap_layout(expansion, ok)
     if layout is None:
@@ -469,42 +542,40 @@ def _heatmaps(folder: Path, expansion: Expansion, ok: list[dict[str, Any]], cont
             cells = heatmap_cells(expansion, ok, a, b)
             finite = np.concatenate([c[np.isfinite(c)] for c in cells]) if cells else np.array([])
             lim = float(np.max(np.abs(finite))) if finite.size else 1.0
-            # Colours saturate at ±100 % (the numbers in the cells say the rest): a +3000 %
-            # breakdown must not wash out a −90 % region.
-            lim = min(lim, 100.0) if lim > 0 else 1.0
-            norm = TwoSlopeNorm(vcenter=0.0, vmin=-lim, vmax=lim)
+            lim = lim if lim > 0 else 1.0
+            # A symmetric log scale past ±10 %: a +5000 % breakdown and a −90 % region both keep
+            # their own colours (a linear scale capped at ±100 % made them one).
+            norm = SymLogNorm(linthresh=min(10.0, lim), vmin=-lim, vmax=lim, base=10)
+            n_cells = max((m.size for m in cells), default=1)
+            size = 7 if n_cells <= 30 else 6 if n_cells <= 64 else 5
             for ax, fk, m in zip(axs, facet_keys, cells):
-                im = ax.imshow(np.clip(m, -lim, lim), origin="lower", cmap="RdBu_r", norm=norm, aspect="auto")
+                im = ax.imshow(m, origin="lower", cmap="RdBu_r", norm=norm, aspect="auto")
                 ax.set_xticks(range(len(xv)), [f"{v:g}" for v in xv], fontsize=7)
                 ax.set_yticks(range(len(yv)), [f"{v:g}" for v in yv], fontsize=7)
-                ax.set_xlabel(ax_x)
-                ax.set_ylabel(ax_y)
+                ax.set_xlabel(axis_label(ax_x), fontsize=8)
+                ax.set_ylabel(axis_label(ax_y), fontsize=8)
                 ax.set_title(", ".join(f"{o}={k}" for o, k in zip(others, fk)) or "all points", fontsize=8)
                 if m.size <= 100:
                     for iy in range(m.shape[0]):
                         for ix in range(m.shape[1]):
                             if np.isfinite(m[iy, ix]):
-                                dark = abs(m[iy, ix]) > 0.6 * lim
+                                v = float(m[iy, ix])
+                                dark = abs(norm(v) - 0.5) > 0.3
                                 ax.text(
                                     ix,
                                     iy,
-                                    f"{m[iy, ix]:+.0f}",
+                                    f"{v:+.0f}" if abs(v) < 1000 else f"{v / 1000:+.1f}k",
                                     ha="center",
                                     va="center",
-                                    fontsize=6,
+                                    fontsize=size,
                                     color="white" if dark else "black",
                                 )
-            fig.colorbar(
-                im,
-                ax=list(axs),
-                label=f"ISE({a}) − ISE({b}), % of ISE({b})",
-                extend="both" if lim >= 100.0 else "neither",
-            )
+            fig.colorbar(im, ax=list(axs), label=f"ISE({a}) − ISE({b}), % of ISE({b}) (log past ±10 %)")
             fig.suptitle(
                 f"{expansion.sweep.name}: where {a} beats {b} (blue: {a} lower ISE; red: {b} lower)", fontsize=10
             )
-            path = folder / f"heatmap_{_safe(a)}_vs_{_safe(b)}.png"
-            _save_png(fig, path)
+            path = folder / f"heatmap_{_safe(a)}_vs_{_safe(b)}.{fmt}"
+            _save_figure(fig, path, fmt, dpi)
             written.append(path)
     return written
 
