@@ -772,8 +772,9 @@ def figure_gains(traces: Traces) -> Figure:
     col = _colors(list(ts))
     boxes: set[tuple[float, float]] = set()
     for label, d in data.items():
-        axv.plot(d["t"], d["k_v"], color=col[label], lw=1.2, label=label, gid=f"k_v/{label}")
-        axw.plot(d["t"], d["k_w"], color=col[label], lw=1.2, label=label, gid=f"k_w/{label}")
+        # above the bounds (zorder): a gain held on its bound stays visible over the dashes
+        axv.plot(d["t"], d["k_v"], color=col[label], lw=1.6, label=label, gid=f"k_v/{label}", zorder=3)
+        axw.plot(d["t"], d["k_w"], color=col[label], lw=1.6, label=label, gid=f"k_w/{label}", zorder=3)
         if d["k_bounds"] is not None:
             boxes.add(d["k_bounds"])
     for ax in (axv, axw):
@@ -782,8 +783,10 @@ def figure_gains(traces: Traces) -> Figure:
                 ax.axhline(
                     k,
                     color="red",
-                    ls="--",
-                    lw=1.0,
+                    ls=(0, (4, 4)),
+                    lw=0.9,
+                    alpha=0.7,
+                    zorder=2,
                     gid=f"k_bound/{'min' if j == 0 else 'max'}/{i}",
                     label=f"k bounds [{lo:g}, {hi:g}]" if j == 0 else None,
                 )
