@@ -416,3 +416,11 @@ def test_plot_of_a_compare_folder_redraws_the_comparison(tmp_path: Path) -> None
     assert r.exit_code == 0, r.stderr
     after = {p.name: p.read_bytes() for p in (tmp_path / "cmp").glob("*.png")}
     assert after == before  # redrawn identically; no gains.png or errors.png of one run
+
+
+def test_several_scenarios_share_one_reference_legend_entry() -> None:
+    ts = {s: simulate(paper_experiment(s, duration=3.0)) for s in ("circle-r1.5", "circle-r2", "circle-r2.5")}
+    fig = plots.figure_paths(ts)
+    texts = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    assert texts.count("references") == 1 and not any(t.startswith("reference (") for t in texts), texts
+    assert len([ln for ln in fig.axes[0].lines if str(ln.get_gid()).startswith("reference/")]) == 3

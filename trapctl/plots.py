@@ -391,9 +391,12 @@ def figure_paths(traces: Traces) -> Figure:
     data = prepare_paths(ts)
     fig, (ax,) = _new_figure(height=6.0, width=9.0)
     col = _colors(list(ts))
+    several = len(data["references"]) > 1
     for i, (name, (rx, ry)) in enumerate(data["references"].items()):
-        # Drawn over the robot paths (which converge onto it), thin and dashed.
-        ax.plot(rx, ry, color="black", lw=1.0, ls=(0, (4, 2 + 2 * i)), label=name, gid=f"reference/{name}", zorder=4)
+        # Drawn over the robot paths (which converge onto it), thin and dashed; several
+        # scenarios' references share one legend entry (each robot's label names its scenario).
+        label = ("references" if several else name) if i == 0 else None
+        ax.plot(rx, ry, color="black", lw=1.0, ls=(0, (4, 2)), label=label, gid=f"reference/{name}", zorder=4)
         sx, sy = data["reference_starts"][name]
         ax.plot(
             [sx],
