@@ -70,6 +70,7 @@ def _check_figures(env: Path, tmp_path: Path) -> None:
     assert (tmp_path / "cmp" / "ise.png").is_file()
 
 
+@pytest.mark.slow  # building the wheel costs ~5 s; the slow set installs it too
 def test_wheel_requires_matplotlib_unconditionally(wheel: Path) -> None:
     import zipfile
 
@@ -80,6 +81,7 @@ def test_wheel_requires_matplotlib_unconditionally(wheel: Path) -> None:
     assert requires and not any("extra ==" in ln for ln in requires), requires
 
 
+@pytest.mark.slow
 def test_wheel_holds_every_file_of_the_package_and_the_command(wheel: Path) -> None:
     """The fast form of the install tests below: a module or data file left out of the wheel
     (the Foxglove layout, py.typed) or a lost entry point shows here without installing."""
