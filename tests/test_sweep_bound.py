@@ -29,7 +29,7 @@ CIRCLE = {"type": "circle", "radius": 1.5, "speed": 0.3}
 SQUARE = {"type": "square", "side": 2.0, "speed": 0.3, "start": [1.0, 1.0]}
 KIN: dict[str, Any] = {
     "name": "kin-bound",
-    "base": {"name": "kb", "duration": 5.0, "trajectory": CIRCLE, "robot": {"model": "kinematic"}},
+    "base": {"name": "kb", "duration": 10.0, "trajectory": CIRCLE, "robot": {"model": "kinematic"}},
     "controllers": ["c1", "c2", "c3"],
     "grid": {"trajectory": [CIRCLE, SQUARE], "limits.w_max": [0.3, 0.5]},
     "seeds": 2,
