@@ -424,3 +424,23 @@ def test_several_scenarios_share_one_reference_legend_entry() -> None:
     texts = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
     assert texts.count("references") == 1 and not any(t.startswith("reference (") for t in texts), texts
     assert len([ln for ln in fig.axes[0].lines if str(ln.get_gid()).startswith("reference/")]) == 3
+
+
+def test_many_controllers_get_one_path_panel_each() -> None:
+    """Seven controllers overlaid on one eight were a tangle of laps: one panel each, with
+    the reference in every panel and the same scale; four or fewer stay overlaid."""
+    from types import SimpleNamespace
+
+    variants = ["c1", "c2", "c3", "c4", "euler", "tanh", "preview-gn"]
+    ts = {v: simulate(paper_experiment("eight", duration=4.0, controller={"variant": v})) for v in variants}
+    fig = plots.figure_paths(ts)
+    shown = [ax for ax in fig.axes if ax.get_visible()]
+    assert [ax.get_title() for ax in shown] == variants
+    for ax, v in zip(shown, variants):
+        gids = {ln.get_gid() for ln in ax.lines}
+        assert f"robot/{v}" in gids and any(str(g).startswith("reference/") for g in gids)
+    assert len({ax.get_xlim() for ax in shown}) == 1 and len({ax.get_ylim() for ax in shown}) == 1
+    assert len(plots.figure_paths({v: ts[v] for v in variants[:4]}).axes) == 1
+    opt = SimpleNamespace(x=ts["c1"].x, y=ts["c1"].y, ise=1.0, converged=True)
+    fig = plots.figure_optimum_path(ts, opt)
+    assert all(any(str(ln.get_gid()).startswith("optimum") for ln in ax.lines) for ax in fig.axes if ax.get_visible())

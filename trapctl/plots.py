@@ -385,10 +385,19 @@ def _fit_log(ax: Axes, values: list[np.ndarray]) -> None:
         ax.set_ylim(max(lo, _LOG_FLOOR) / 2, hi * 2)
 
 
+#: Above this many controllers on one scenario, the path figure is one panel per controller.
+PATH_PANELS_ABOVE = 4
+
+
 def figure_paths(traces: Traces) -> Figure:
-    """Reference and robot paths in the plane, equal axes, start points marked."""
+    """Reference and robot paths in the plane, equal axes, start points marked.
+
+    More than :data:`PATH_PANELS_ABOVE` controllers on one reference are drawn one panel each
+    (the reference in every panel, shared axes): overlaid, their laps are a tangle."""
     ts = _as_mapping(traces)
     data = prepare_paths(ts)
+    if len(data["references"]) == 1 and len(data["robots"]) > PATH_PANELS_ABOVE:
+        return _figure_path_panels(ts, data)
     fig, (ax,) = _new_figure(height=6.0, width=9.0)
     col = _colors(list(ts))
     several = len(data["references"]) > 1
@@ -431,6 +440,45 @@ def figure_paths(traces: Traces) -> Figure:
     ax.set_ylabel("y [m]")
     ax.set_title(f"Reference and robot paths\n{_scenario_title(ts)}")
     ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize="small")
+    return fig
+
+
+def _figure_path_panels(ts: dict[str, Trace], data: dict[str, Any]) -> Figure:
+    import math
+
+    labels = list(data["robots"])
+    ncols = 3 if len(labels) > 4 else 2
+    nrows = math.ceil(len(labels) / ncols)
+    fig, grid = _new_grid(nrows, ncols, height=3.1 * nrows + 0.8, width=10.5, sharex="all")
+    for row in grid:
+        for ax in row:
+            ax.sharey(grid[0][0])
+    col = _colors(labels)
+    ((name, (rx, ry)),) = data["references"].items()
+    sx, sy = data["reference_starts"][name]
+    axes = [ax for row in grid for ax in row]
+    for ax, label in zip(axes, labels):
+        x, y = data["robots"][label]
+        ax.plot(x, y, color=col[label], lw=1.4, label=f"robot {label}", gid=f"robot/{label}", zorder=2)
+        ax.plot(
+            rx, ry, color="black", lw=0.9, ls=(0, (4, 2)), label="reference", gid=f"reference/{name}/{label}", zorder=4
+        )
+        ax.plot([sx], [sy], marker="s", ms=6, color="black", ls="none", zorder=5)
+        rsx, rsy = data["robot_starts"][label]
+        ax.plot([rsx], [rsy], marker="o", ms=6, mfc="white", mec=col[label], mew=2, ls="none", zorder=3)
+        ax.set_title(label, fontsize=9)
+        ax.set_aspect("equal", adjustable="box")  # shared x and y: every panel the same scale
+        ax.tick_params(labelsize=7)
+    for ax in axes[len(labels) :]:
+        ax.set_visible(False)
+    for row in grid:
+        row[0].set_ylabel("y [m]")
+    for ax in grid[-1]:
+        ax.set_xlabel("x [m]")
+    fig.suptitle(
+        f"Reference (dashed, ■ start) and robot paths (○ start), one panel per controller\n{_scenario_title(ts)}",
+        fontsize=10,
+    )
     return fig
 
 
@@ -953,20 +1001,25 @@ def figure_optimum_path(traces: dict[str, Any], opt: Any) -> Any:
     ``opt`` is a :class:`trapctl.optimum.Optimum` (its ``x``, ``y``, ``ise``, ``converged``)."""
     opts = dict(opt) if isinstance(opt, dict) else {"": opt}
     fig = figure_paths(traces)
-    ax = fig.axes[0]
-    for name, o in opts.items():
-        ax.plot(
-            o.x,
-            o.y,
-            color="0.35",
-            lw=4.0,
-            alpha=0.35,
-            zorder=1,
-            gid=f"optimum/{name}" if name else "optimum",
-            label=f"best known optimum{' ' + name if name else ''} "
-            f"(ISE {o.ise:.4g}{'' if o.converged else ', not converged'})",
-        )
-    ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize="small")
+    panels = [ax for ax in fig.axes if ax.get_visible()]
+    for i, ax in enumerate(panels if len(panels) > 1 else panels[:1]):
+        for name, o in opts.items():
+            ax.plot(
+                o.x,
+                o.y,
+                color="0.35",
+                lw=4.0,
+                alpha=0.35,
+                zorder=1,
+                gid=(f"optimum/{name}" if name else "optimum") + (f"/{i}" if i else ""),
+                label=f"best known optimum{' ' + name if name else ''} "
+                f"(ISE {o.ise:.4g}{'' if o.converged else ', not converged'})",
+            )
+    if len(panels) == 1:
+        panels[0].legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize="small")
+    else:
+        handles, labels = panels[0].get_legend_handles_labels()
+        fig.legend(handles, labels, loc="outside lower center", ncols=3, fontsize="small")
     return fig
 
 
