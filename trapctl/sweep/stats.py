@@ -47,6 +47,8 @@ __all__ = [
     "verdicts",
     "write_analysis",
     "marker_and_band",
+    "axis_figure_data",
+    "heatmap_figure_data",
 ]
 
 METRICS = ("ise", "iae", "rmse", "steady_state_max_error", "clipped_samples", "infeasible_samples")
@@ -243,15 +245,12 @@ def write_analysis(
 
 
 def _save_figure(fig: Any, path: Path, fmt: str, dpi: float) -> None:
-    """Render in memory, then write as every file of the sweep folder is written (atomically;
-    a full disk is an error naming the file, not a half-written figure). No date in the file:
-    the same sweep gives the same bytes."""
+    """Write as every file of the sweep folder is written (atomically: a full disk is an error
+    naming the file, not a half-written figure), the bytes trapctl's figures always have."""
     from trapctl.folders import atomic_write
+    from trapctl.plots import figure_bytes
 
-    buf = io.BytesIO()
-    metadata = {"png": {"Software": None}, "svg": {"Date": None}, "pdf": {"CreationDate": None}}.get(fmt)
-    fig.savefig(buf, format=fmt, dpi=dpi, metadata=metadata)
-    atomic_write(path, buf.getvalue())
+    atomic_write(path, figure_bytes(fig, fmt, dpi))
 
 
 def _is_number(v: Any) -> bool:
@@ -356,6 +355,64 @@ def marker_and_band(means: list[float], values: list[float]) -> tuple[float, flo
     return sum(means) / len(means), min(means), max(means), True
 
 
+def axis_figure_data(expansion: Expansion, ok: list[dict[str, Any]], axis: str) -> dict[str, Any] | None:
+    """What the figure of merit against ``axis`` shows, as numbers (:func:`trapctl.plots.figure_sweep_axis`
+    draws it); None when the axis has fewer than two values among the finished runs.
+
+    At an axis value that holds one point per controller (the axis is the only one that
+    varies), the marker is the mean over the seeds and the band its 95 % CI. Where other axes
+    vary too, the points at that value are not replicas of one another: the marker is the mean
+    of the points' means (each over its seeds) and the band spans the lowest and highest of
+    them; ``pooled`` says which."""
+    from trapctl.units import axis_label
+
+    keys, _labels, groups, numeric = _axis_groups(axis, ok)
+    if len(keys) < 2:
+        return None
+    controllers = [c for c in expansion.controllers if any(r["controller"] == c for r in ok)]
+    facet_axes, facet_keys = _facets(expansion, ok, (axis,))
+    xs = list(keys) if numeric else list(range(len(keys)))
+    pooled = False
+    series: dict[tuple[int, int, str], tuple[list[float], list[float], list[float], list[float]]] = {}
+    for col, fk in enumerate(facet_keys):
+        for row_i, metric in enumerate(PLOTTED):
+            for ctrl in controllers:
+                xx: list[float] = []
+                mean: list[float] = []
+                lo: list[float] = []
+                hi: list[float] = []
+                for x, k in zip(xs, keys):
+                    sel = [
+                        r
+                        for r in groups[k]
+                        if r["controller"] == ctrl and tuple(short_label(r[a]) for a in facet_axes) == fk
+                    ]
+                    means, values = _point_means(sel, metric)
+                    if not means:
+                        continue
+                    m, low, high, spread = marker_and_band(means, values)
+                    pooled = pooled or spread
+                    xx.append(x)
+                    mean.append(m)
+                    lo.append(low)
+                    hi.append(high)
+                if xx:
+                    series[(col, row_i, ctrl)] = (xx, mean, lo, hi)
+    return {
+        "title": f"{expansion.sweep.name}: figures of merit vs {axis}",
+        "xlabel": axis_label(axis),
+        "metrics": [(m, unit(m)) for m in PLOTTED],
+        "facets": [", ".join(fk) for fk in facet_keys] if facet_axes else [""],
+        "controllers": controllers,
+        "numeric": numeric,
+        "integer": numeric and all(float(x).is_integer() for x in xs),
+        "xs": xs,
+        "ticklabels": None if numeric else [short_label(groups[k][0][axis]) for k in keys],
+        "series": series,
+        "pooled": pooled,
+    }
+
+
 def write_figures(
     folder: Path,
     expansion: Expansion,
@@ -365,112 +422,33 @@ def write_figures(
     fmt: str = "png",
     dpi: float | None = None,
 ) -> list[Path]:
-    """The figures of merit against each axis, and the pairwise heatmaps.
-
-    At an axis value that holds one point per controller (the axis is the only one that
-    varies), the marker is the mean over the seeds and the band its 95 % CI. Where other axes
-    vary too, the points at that value are not replicas of one another: the marker is the mean
-    of the points' means (each over its seeds) and the band spans the lowest and highest of
-    them; the title says which. A numeric axis is drawn as lines, a categorical one (a
-    trajectory block, a preset) as markers with bars, never a line between categories.
-    ``fmt``: png, svg or pdf; ``dpi``: default 80 (800 × 560 px for one panel set)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-    from matplotlib.ticker import MaxNLocator
-
-    from trapctl.units import axis_label
+    """The figures of merit against each axis (:func:`axis_figure_data`), and the pairwise
+    heatmaps (:func:`heatmap_figure_data`), drawn by :mod:`trapctl.plots`. ``fmt``: png, svg or
+    pdf; ``dpi``: default 80 (800 × 560 px for one panel set)."""
+    from trapctl.plots import figure_sweep_axis, figure_sweep_heatmap
 
     ok = _ok(rows)
     if not ok:
         return []
     dpi = 80.0 if dpi is None else dpi
     folder.mkdir(parents=True, exist_ok=True)
-    controllers = [c for c in expansion.controllers if any(r["controller"] == c for r in ok)]
     written = []
     for axis in expansion.sweep.axes:
-        keys, labels, groups, numeric = _axis_groups(axis, ok)
-        if len(keys) < 2:
+        data = axis_figure_data(expansion, ok, axis)
+        if data is None:
             continue
-        facet_axes, facet_keys = _facets(expansion, ok, (axis,))
-        ncols = len(facet_keys)
-        if ncols == 1:
-            fig = Figure(figsize=(10, 7), layout="constrained")
-            axs = fig.subplots(2, 2).ravel().reshape(4, 1)
-        else:
-            fig = Figure(figsize=(max(10.0, 3.0 * ncols + 1.6), 9.0), layout="constrained")
-            axs = fig.subplots(len(PLOTTED), ncols, squeeze=False)
-        FigureCanvasAgg(fig)
-        xs = list(keys) if numeric else list(range(len(keys)))
-        integer = numeric and all(float(x).is_integer() for x in xs)
-        pooled = False
-        handles: dict[str, Any] = {}
-        for col, fk in enumerate(facet_keys):
-            for row_i, metric in enumerate(PLOTTED):
-                ax = axs[row_i, col] if ncols > 1 else axs[row_i, 0]
-                lows: list[float] = []
-                for ci, ctrl in enumerate(controllers):
-                    mean, lo, hi, xx = [], [], [], []
-                    for x, k in zip(xs, keys):
-                        sel = [
-                            r
-                            for r in groups[k]
-                            if r["controller"] == ctrl and tuple(short_label(r[a]) for a in facet_axes) == fk
-                        ]
-                        means, values = _point_means(sel, metric)
-                        if not means:
-                            continue
-                        m, low, high, spread = marker_and_band(means, values)
-                        pooled = pooled or spread
-                        xx.append(x)
-                        mean.append(m)
-                        lo.append(low)
-                        hi.append(high)
-                    if not xx:
-                        continue
-                    if numeric:
-                        (line,) = ax.plot(xx, mean, marker="o", ms=3, label=ctrl)
-                        ax.fill_between(xx, lo, hi, color=line.get_color(), alpha=0.2, linewidth=0)
-                    else:  # categories: dodge the controllers, no line between categories
-                        off = (ci - (len(controllers) - 1) / 2) * min(0.6 / max(len(controllers), 1), 0.15)
-                        xd = [x + off for x in xx]
-                        line = ax.errorbar(
-                            xd,
-                            mean,
-                            yerr=[[m - a for m, a in zip(mean, lo)], [b - m for m, b in zip(mean, hi)]],
-                            fmt="o",
-                            ms=4,
-                            capsize=3,
-                            label=ctrl,
-                        )
-                    handles.setdefault(ctrl, line)
-                    lows.extend(mean)
-                positive = [v for v in lows if v > 0]
-                if positive and len(positive) == len(lows) and max(positive) / min(positive) > 10:
-                    ax.set_yscale("log")  # a breakdown spans decades: keep the rest readable
-                title = f"{metric} ({unit(metric)})"
-                if facet_axes:
-                    title = ", ".join(fk) + ": " + title
-                ax.set_title(title, fontsize=8)
-                ax.set_xlabel(axis_label(axis), fontsize=8)
-                if not numeric:
-                    ax.set_xticks(xs, [short_label(groups[k][0][axis]) for k in keys], rotation=20, fontsize=7)
-                    ax.set_xlim(-0.5, len(xs) - 0.5)
-                elif integer:
-                    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-                ax.tick_params(labelsize=7)
-                ax.grid(alpha=0.3)
-        fig.legend(list(handles.values()), list(handles), loc="outside right upper", fontsize=8)
-        stat = (
-            "marker: mean over the other axes' points (each a mean over its seeds); band or bar: "
-            "lowest to highest of those points"
-            if pooled
-            else "marker: mean over the seeds; band or bar: 95 % CI of that mean"
-        )
-        fig.suptitle(f"{expansion.sweep.name}: figures of merit vs {axis}\n({stat})", fontsize=10)
         path = folder / f"vs_{_safe(axis)}.{fmt}"
-        _save_figure(fig, path, fmt, dpi)
+        _save_figure(figure_sweep_axis(data), path, fmt, dpi)
         written.append(path)
-    written.extend(_heatmaps(folder, expansion, ok, controllers, fmt, dpi))
+    controllers = [c for c in expansion.controllers if any(r["controller"] == c for r in ok)]
+    for i, a in enumerate(controllers):
+        for b in controllers[i + 1 :]:
+            hm = heatmap_figure_data(expansion, ok, a, b)
+            if hm is None:
+                continue
+            path = folder / f"heatmap_{_safe(a)}_vs_{_safe(b)}.{fmt}"
+            _save_figure(figure_sweep_heatmap(hm), path, fmt, dpi)
+            written.append(path)
     return written
 
 
@@ -519,65 +497,28 @@ def heatmap_cells(expansion: Expansion, ok: list[dict[str, Any]], a: str, b: str
     return cells
 
 
-def _heatmaps(
-    folder: Path, expansion: Expansion, ok: list[dict[str, Any]], controllers: list[str], fmt: str, dpi: float
-) -> list[Path]:
-    import numpy as np
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.colors import SymLogNorm
-    from matplotlib.figure import Figure
-
+def heatmap_figure_data(expansion: Expansion, ok: list[dict[str, Any]], a: str, b: str) -> dict[str, Any] | None:
+    """What the heatmap of ``a`` against ``b`` shows (:func:`trapctl.plots.figure_sweep_heatmap`
+    draws it): per panel the mean paired ISE difference in % of ``b``'s; None without two
+    numeric grid axes."""
     from trapctl.units import axis_label
 
     layout = heatmap_layout(expansion, ok)
     if layout is None:
-        return []
+        return None
     ax_x, ax_y, others, facet_keys, xv, yv = layout
-    written = []
-    for i, a in enumerate(controllers):
-        for b in controllers[i + 1 :]:
-            fig = Figure(figsize=(min(4.6 * len(facet_keys), 14) + 1.0, 4.4), layout="constrained")
-            FigureCanvasAgg(fig)
-            axs = np.atleast_1d(fig.subplots(1, len(facet_keys)))
-            cells = heatmap_cells(expansion, ok, a, b)
-            finite = np.concatenate([c[np.isfinite(c)] for c in cells]) if cells else np.array([])
-            lim = float(np.max(np.abs(finite))) if finite.size else 1.0
-            lim = lim if lim > 0 else 1.0
-            # A symmetric log scale past ±10 %: a +5000 % breakdown and a −90 % region both keep
-            # their own colours (a linear scale capped at ±100 % made them one).
-            norm = SymLogNorm(linthresh=min(10.0, lim), vmin=-lim, vmax=lim, base=10)
-            n_cells = max((m.size for m in cells), default=1)
-            size = 7 if n_cells <= 30 else 6 if n_cells <= 64 else 5
-            for ax, fk, m in zip(axs, facet_keys, cells):
-                im = ax.imshow(m, origin="lower", cmap="RdBu_r", norm=norm, aspect="auto")
-                ax.set_xticks(range(len(xv)), [f"{v:g}" for v in xv], fontsize=7)
-                ax.set_yticks(range(len(yv)), [f"{v:g}" for v in yv], fontsize=7)
-                ax.set_xlabel(axis_label(ax_x), fontsize=8)
-                ax.set_ylabel(axis_label(ax_y), fontsize=8)
-                ax.set_title(", ".join(f"{o}={k}" for o, k in zip(others, fk)) or "all points", fontsize=8)
-                if m.size <= 100:
-                    for iy in range(m.shape[0]):
-                        for ix in range(m.shape[1]):
-                            if np.isfinite(m[iy, ix]):
-                                v = float(m[iy, ix])
-                                dark = abs(norm(v) - 0.5) > 0.3
-                                ax.text(
-                                    ix,
-                                    iy,
-                                    f"{v:+.0f}" if abs(v) < 1000 else f"{v / 1000:+.1f}k",
-                                    ha="center",
-                                    va="center",
-                                    fontsize=size,
-                                    color="white" if dark else "black",
-                                )
-            fig.colorbar(im, ax=list(axs), label=f"ISE({a}) − ISE({b}), % of ISE({b}) (log past ±10 %)")
-            fig.suptitle(
-                f"{expansion.sweep.name}: where {a} beats {b} (blue: {a} lower ISE; red: {b} lower)", fontsize=10
-            )
-            path = folder / f"heatmap_{_safe(a)}_vs_{_safe(b)}.{fmt}"
-            _save_figure(fig, path, fmt, dpi)
-            written.append(path)
-    return written
+    cells = heatmap_cells(expansion, ok, a, b)
+    return {
+        "title": f"{expansion.sweep.name}: where {a} beats {b} (blue: {a} lower ISE; red: {b} lower)",
+        "xlabel": axis_label(ax_x),
+        "ylabel": axis_label(ax_y),
+        "xv": xv,
+        "yv": yv,
+        "panels": [
+            (", ".join(f"{o}={k}" for o, k in zip(others, fk)) or "all points", m) for fk, m in zip(facet_keys, cells)
+        ],
+        "colorbar": f"ISE({a}) − ISE({b}), % of ISE({b}) (log past ±10 %)",
+    }
 
 
 # --- report -------------------------------------------------------------------------------
