@@ -19,8 +19,6 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from trapctl.errors import OutputError
-
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
@@ -162,10 +160,8 @@ def figure_appendix(
 
 
 def save_png(fig: Figure, path: str | Path) -> Path:
-    """Save ``fig`` as a PNG at ``path``."""
-    path = Path(path)
-    try:
-        fig.savefig(path, dpi=DPI, format="png")
-    except OSError as exc:
-        raise OutputError(f"{path}: cannot write the figure ({exc.strerror or exc})") from None
-    return path
+    """Save ``fig`` as a PNG at ``path``, as every figure of trapctl is saved
+    (:func:`trapctl.plots.save_figure`)."""
+    from trapctl.plots import save_figure
+
+    return save_figure(fig, path, fmt="png", dpi=DPI)

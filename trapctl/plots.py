@@ -76,6 +76,7 @@ __all__ = [
     "prepare_ise",
     "figure_paths",
     "figure_bytes",
+    "save_figure",
     "figure_sweep_axis",
     "figure_sweep_heatmap",
     "figure_errors",
@@ -1011,6 +1012,12 @@ def figure_sweep_heatmap(data: dict[str, Any]) -> Figure:
         fig.colorbar(im, ax=list(axs), label=data["colorbar"])
     fig.suptitle(data["title"], fontsize=10)
     return fig
+
+
+def save_figure(fig: Figure, path: str | Path, *, fmt: str | None = None, dpi: float | None = None) -> Path:
+    """Save ``fig`` at ``path`` (see :func:`figure_bytes`); a file that cannot be written is an
+    :class:`~trapctl.errors.OutputError` naming it."""
+    return _save(fig, path, fmt=fmt, dpi=dpi)
 
 
 def _save(fig: Figure, path: str | Path, *, fmt: str | None = None, dpi: float | None = None) -> Path:
