@@ -128,7 +128,7 @@ def _print_figures(console: Console, prefix: str, report: dict[str, Any]) -> Non
     keys = list(recomputed) + [k for k in (stored or {}) if k not in recomputed]
     head = f"{prefix}: summary" if prefix else "summary"
     figures = Table(title=f"{head}: recomputed from the log vs {report['stored_source']}", title_justify="left")
-    figures.add_column("figure")
+    figures.add_column("metric")
     figures.add_column("from log", justify="right", no_wrap=True)
     figures.add_column("stored", justify="right", no_wrap=True)
     figures.add_column("", no_wrap=True)

@@ -118,7 +118,7 @@ def run(
         result = run_experiment(experiment, out=out, root=DEFAULT_ROOT, force=force, tag=tag)
     completed(f"run folder {result.path}")
     table = Table(title=f"{experiment.name} · {experiment.controller.variant}", title_justify="left")
-    table.add_column("figure")
+    table.add_column("metric")
     table.add_column("value", justify="right", no_wrap=True)
     table.add_column("unit", no_wrap=True)
     for key, value in result.summary.items():
