@@ -181,3 +181,55 @@ def test_within_two_percent_of_the_optimum_and_beats_the_baselines(scenario):
         for c in ("c1", "c2", "c3", "c4", "euler", "tanh"):
             other = ise(simulate(paper_experiment(scenario, controller={"variant": c}, model=model)))
             assert ours < other, (scenario, model, c, ours, other)
+
+
+@pytest.mark.parametrize("delay", [1, 3])
+def test_delay_prediction_is_the_pose_the_plant_reaches(delay: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    """With ``delay_samples = d`` the law plans from the pose the robot will have when its
+    command arrives: predicted through the commands already sent (the trace's applied ones,
+    n − d … n − 1) by the exact ZOH unicycle. On the pioneer3at plant with a d-sample delay
+    the prediction misses the true pose at n + d only by the velocity loop's lag: a small part
+    of the motion over those d samples (and exactly the ZOH rollout of the sent commands)."""
+    from trapctl.controllers.preview_gn import PreviewGN
+
+    seen: list[tuple[int, tuple[float, float, float], tuple[float, float, float]]] = []
+    real = PreviewGN._predicted
+
+    def spy(self: PreviewGN, n: int, s0: tuple[float, float, float]) -> tuple[float, float, float]:
+        out = real(self, n, s0)
+        seen.append((n, s0, out))
+        return out
+
+    monkeypatch.setattr(PreviewGN, "_predicted", spy)
+    exp = paper_experiment("eight", duration=20.0, controller={"variant": "preview-gn", "delay_samples": delay},
+                           model="pioneer3at", delay_samples=delay)
+    tr = simulate(exp)
+    assert len(seen) == len(tr.t)
+    miss, moved = [], []
+    for n, s0, (x, y, th) in seen:
+        # the same rollout, independently: the exact unicycle through the applied commands
+        px, py, pth = s0
+        for k in range(max(n - delay, 0), n):
+            v, w = tr.v[k], tr.w[k]
+            c = v * 0.1 * np.sinc(w * 0.1 / 2 / np.pi)
+            px, py, pth = px + c * np.cos(pth + w * 0.05), py + c * np.sin(pth + w * 0.05), pth + w * 0.1
+        assert abs(px - x) < 1e-12 and abs(py - y) < 1e-12 and abs(pth - th) < 1e-12
+        if 10 < n and n + delay < len(tr.t):
+            miss.append(np.hypot(x - tr.x[n + delay], y - tr.y[n + delay]))
+            moved.append(np.hypot(tr.x[n + delay] - tr.x[n], tr.y[n + delay] - tr.y[n]))
+    # measured: 10 % (d = 1) and less for d = 3 of the motion over the d samples, the lag of the
+    # velocity loop the kinematic prediction leaves out
+    assert np.median(miss) < 0.15 * np.median(moved), (np.median(miss), np.median(moved))
+
+
+def test_delay_compensation_pays_on_a_delayed_robot() -> None:
+    """Planned for the delay the robot has, the law tracks it better than planned for none
+    (the eight, 30 s, pioneer3at plant, 2 samples), within the limits on every sample."""
+    def run(d: int) -> float:
+        exp = paper_experiment("eight", duration=30.0, controller={"variant": "preview-gn", "delay_samples": d},
+                               model="pioneer3at", delay_samples=2)
+        tr = simulate(exp)
+        assert not tr.clipped.any()
+        return ise(tr)
+
+    assert run(2) < 0.9 * run(0)

@@ -766,6 +766,11 @@ class PreviewGNController(_Model):
     first_iterations: Annotated[int, Field(ge=1, le=100), NotBool] = Field(
         10, description="Gauss–Newton steps at n = 0 (the plan starts from the reference's speeds)"
     )
+    delay_samples: Annotated[int, Field(ge=0, le=20), NotBool] = Field(
+        0,
+        description="the command delay the law compensates, samples: it predicts the pose through "
+        "the commands already sent but not yet applied, and plans from there (0: none)",
+    )
 
 
 # --- controllers from outside trapctl (plugins.py) ---------------------------------

@@ -66,6 +66,13 @@ lag makes the undamped Gauss–Newton step overshoot (circle r = 2.5 m: ISE 3.19
 paper limits): within 0.01–0.22 % of the whole-run optimum on the kinematic plant, below every
 paper baseline on both plants, never clipped.
 
+**A command delay** of d samples (``delay_samples``, the law's own model of the robot: it is
+not read from the plant): the command planned at n reaches the robot at n + d, after the d
+commands already sent. The law rolls the exact unicycle from the measured pose through those
+(``Setup.sent``) and plans from the predicted pose, with the reference from n + d on: a Smith
+predictor on the kinematic model. On the pioneer3at plant with a 2-sample delay this took the
+law from rank 6–7 to first among the shipped controllers on the circle, the square and the eight.
+
 Deterministic: no randomness, fixed iteration counts; ``iterations`` reports the active-set
 solves of the step, ``solve_time`` the wall time of the whole step.
 """
@@ -182,6 +189,8 @@ class PreviewGN:
         self._rdiag = rdiag + float(spec.trust)
         self._r = float(spec.r) * T0
         self._first = int(spec.first_iterations)
+        self._delay = int(getattr(spec, "delay_samples", 0))
+        self._sent = setup.sent
         self._qp_iter = _QP_MAX_SOLVES
         n0 = min(H, len(reference.v))
         U = np.zeros((2, H))
@@ -255,12 +264,32 @@ class PreviewGN:
         np.clip(Un, -self._umax, self._umax, out=Un)  # δ_b is inside the box up to rounding
         return Un, solves
 
+    def _predicted(self, n: int, s0: tuple[float, float, float]) -> tuple[float, float, float]:
+        """The pose at n + d (d = ``delay_samples``): the exact ZOH unicycle from the measured
+        pose through the commands sent at n − d … n − 1, which the robot applies before the
+        one planned now reaches it (none before the run: the robot rests)."""
+        lo = max(n - self._delay, 0)
+        if lo >= n:
+            return s0
+        v = self._sent.v[lo:n]
+        w = self._sent.w[lo:n]
+        half = (0.5 * self._T0) * w
+        turn = np.cumsum(w) * self._T0
+        mid = s0[2] + turn - half  # heading at the middle of each held sample
+        chord = v * self._t0_sinc(half) * np.exp(1j * mid)
+        p = complex(s0[0], s0[1]) + chord.sum()
+        return (float(p.real), float(p.imag), float(s0[2] + turn[-1]))
+
     def step(self, n: int, x: float, y: float, theta: float) -> Command:
         t0 = time.perf_counter()
         s0 = (x, y, theta)
         U = self._U
         iters = 0
-        for _ in range(self._first if n == 0 else 1):
+        steps = self._first if n == 0 else 1
+        if self._delay:  # plan the command that reaches the robot d samples from now
+            s0 = self._predicted(n, s0)
+            n = min(n + self._delay, self._N)
+        for _ in range(steps):
             U, it = self._gn_step(n, s0, U)
             iters += it
         v = float(U[0, 0])
