@@ -524,6 +524,17 @@ def _csv_spline(model: CsvTrajectory, columns: list[Any], last_line: int, src: s
     return CsvPath(spline, t_end, model.loop, len(columns) == 4, knot_heading, lap_turn, rows, sha256, src, last_line)
 
 
+# The fields a plugin block (controller or trajectory) has besides its tag.
+PluginTarget = Annotated[
+    str | None, Field(description="custom only: module:Class, or path/to/file.py:Class relative to the spec's folder")
+]
+PluginHash = Annotated[
+    str | None,
+    Field(description="custom file targets: the file's SHA-256 (trapctl records it; a changed file is refused)"),
+]
+PluginParams = Annotated[dict[str, Any], Field(description="the plugin's parameters (its Params model)")]
+
+
 def _trajectory_plugin_types() -> tuple[str, ...]:
     from trapctl.plugins import TRAJECTORY_GROUP, installed
 
@@ -549,13 +560,9 @@ class PluginTrajectory(_Model):
     type: PluginTrajectoryType = Field(
         ..., description="an installed trajectory plugin's name, or custom (with target)"
     )
-    target: str | None = Field(
-        None, description="custom only: module:Class, or path/to/file.py:Class relative to the spec's folder"
-    )
-    sha256: str | None = Field(
-        None, description="custom file targets: the file's SHA-256 (trapctl records it; a changed file is refused)"
-    )
-    params: dict[str, Any] = Field(default_factory=dict, description="the plugin's parameters (its Params model)")
+    target: PluginTarget = None
+    sha256: PluginHash = None
+    params: PluginParams = Field(default_factory=dict)
 
     @model_validator(mode="after")
     def _load(self, info: ValidationInfo) -> PluginTrajectory:
@@ -802,13 +809,9 @@ class PluginController(_Model):
     """
 
     variant: PluginVariant = Field(..., description="an installed plugin's entry-point name, or custom (with target)")
-    target: str | None = Field(
-        None, description="custom only: module:Class, or path/to/file.py:Class relative to the spec's folder"
-    )
-    sha256: str | None = Field(
-        None, description="custom file targets: the file's SHA-256 (trapctl records it; a changed file is refused)"
-    )
-    params: dict[str, Any] = Field(default_factory=dict, description="the plugin's parameters (its Params model)")
+    target: PluginTarget = None
+    sha256: PluginHash = None
+    params: PluginParams = Field(default_factory=dict)
 
     @model_validator(mode="after")
     def _load(self, info: ValidationInfo) -> PluginController:

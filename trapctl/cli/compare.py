@@ -142,6 +142,16 @@ def compare(
             raise SpecError(
                 f"--controllers: unknown variant {unknown[0]!r}; expected some of {', '.join(sorted(known))}"
             )
+        common: dict[str, Any] = dict(
+            variant_overrides=per,
+            out=out,
+            force=force,
+            figures=plots,
+            fig_format=fig_format,
+            dpi=dpi,
+            tag=tag,
+            bound=bound,
+        )
         errors = make_console(stderr=True)
         if errors.is_terminal and not quiet:
             from rich.progress import (
@@ -158,10 +168,7 @@ def compare(
                 result = run_comparison(
                     experiment,
                     variants,
-                    variant_overrides=per,
-                    out=out,
-                    force=force,
-                    figures=plots,
+                    **common,
                     progress=lambda v, d, t: bar.update(
                         tasks[v]
                         if v in tasks
@@ -169,24 +176,9 @@ def compare(
                         completed=d,
                         total=t,
                     ),
-                    fig_format=fig_format,
-                    dpi=dpi,
-                    tag=tag,
-                    bound=bound,
                 )
         else:
-            result = run_comparison(
-                experiment,
-                variants,
-                variant_overrides=per,
-                out=out,
-                force=force,
-                figures=plots,
-                fig_format=fig_format,
-                dpi=dpi,
-                tag=tag,
-                bound=bound,
-            )
+            result = run_comparison(experiment, variants, **common)
         title = f"{experiment.name}: {len(variants)} controllers, ranked by ISE"
     else:
         if set_ or seed is not None:
