@@ -281,6 +281,7 @@ def trapctl_process(args: list[str], cwd: Path, **kw: Any) -> subprocess.Complet
                           timeout=60, **kw)
 
 
+@pytest.mark.slow  # ~4 s of processes; the default run checks FIFOs through inspect and run (test_safety)
 def test_layout_refuses_a_fifo_as_inspect_does(run_log: Path, tmp_path: Path) -> None:
     import os
     import shutil

@@ -466,6 +466,7 @@ def test_non_finite_value_names_sample_time_topic_and_field(
         assert make_reader(f).get_summary() is not None
 
 
+@pytest.mark.slow  # ~4 s: a long run's log
 def test_robot_path_stays_bounded_and_spans_the_whole_run(tmp_path: Path) -> None:
     """A long run: the trail is halved and sampled half as often at each overflow, so every
     /robot/path message is bounded, starts at the start, ends at the robot, evenly spaced."""

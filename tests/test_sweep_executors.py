@@ -217,7 +217,7 @@ class Listener:
 
 @pytest.mark.parametrize(("mode", "options", "said"), [
     pytest.param("silent", ["--connect-timeout", "2"], "no answer within 2 s", marks=pytest.mark.slow),  # waits 2 s
-    ("http", [], "another protocol ('HTTP/1.1"),
+    pytest.param("http", [], "another protocol ('HTTP/1.1", marks=pytest.mark.slow),  # ~3 s; "close" stays
     ("close", [], "closed the connection"),
 ])
 def test_an_address_where_something_else_listens_is_refused_in_seconds(
