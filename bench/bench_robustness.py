@@ -2,6 +2,9 @@
 
     python bench/bench_robustness.py [--duration 90] [--seeds 5] [--json out.json] [--no-write]
     python bench/bench_robustness.py --from-json out.json      # rewrite the section only
+    python bench/bench_robustness.py --scenarios square --controllers preview-gn --update out.json
+        # rerun one controller's rows of a saved file (and every controller of a condition the
+        # file lacks); the optimum is solved again where a new run is below it
 
 On the pioneer3at plant (paper limits, T0 0.1 s, start (0, 0, 0)), for the circle (r = 1.5 m),
 the square and the eight, every shipped controller under each condition:
@@ -11,7 +14,8 @@ the square and the eight, every shipped controller under each condition:
   controllers (nmpc, ltv-mpc, preview-gn) are told so in their own block (``delay_samples: d``),
   the same knowledge for the three;
 - model error: the plant runs another published set (p3dx-laser), or p3dx-aurora with its
-  time constants 1.5× longer (θ1, θ2 × 1.2 and θ4, θ6 × 0.8: "slow") or 1.5× shorter ("fast");
+  time constants 1.5× longer (θ1, θ2 × 1.2 and θ4, θ6 × 0.8: "slow") or 1.5× shorter ("fast"),
+  or p3dx-aurora with each θi scaled by 1 + U(−0.2, 0.2) (three seeded draws, "θ ±20 % #k");
   the controllers keep their nominal model;
 - noise: odometry noise 1 cm on x and y, 0.02 rad on θ, over ``--seeds`` seeds (the mean, and
   the spread as min–max);
@@ -61,6 +65,12 @@ def _scaled(inertia: float, damping: float) -> list[float]:
     return th
 
 
+def _perturbed(draw: int) -> list[float]:
+    """p3dx-aurora with each of θ1..θ6 scaled by 1 + U(−0.2, 0.2), seeded by the draw."""
+    rng = np.random.default_rng(draw)
+    return [float(t * (1.0 + f)) for t, f in zip(AURORA, rng.uniform(-0.2, 0.2, 6), strict=True)]
+
+
 # name → (robot block overrides, delay the model-based controllers are told, noisy)
 CONDITIONS: dict[str, tuple[dict[str, Any], int, bool]] = {
     "nominal": ({}, 0, False),
@@ -70,6 +80,7 @@ CONDITIONS: dict[str, tuple[dict[str, Any], int, bool]] = {
     "p3dx-laser": ({"preset": "p3dx-laser"}, 0, False),
     "θ slow": ({"preset": "custom", "dynamics": _scaled(1.2, 0.8)}, 0, False),
     "θ fast": ({"preset": "custom", "dynamics": _scaled(0.8, 1.2)}, 0, False),
+    **{f"θ ±20 % #{k}": ({"preset": "custom", "dynamics": _perturbed(k)}, 0, False) for k in (1, 2, 3)},
     "noise": ({"noise": NOISE}, 0, True),
     "laser + delay 2 + noise": ({"preset": "p3dx-laser", "delay_samples": 2, "noise": NOISE}, 2, True),
 }
@@ -96,6 +107,9 @@ def main() -> int:
     ap.add_argument("--conditions", default=",".join(CONDITIONS))
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--no-write", action="store_true")
+    ap.add_argument("--controllers", default=",".join(CONTROLLERS), help="with --update: the controllers to rerun")
+    ap.add_argument("--update", type=Path, default=None,
+                    help="a saved --json file: keep its rows but the --controllers', rewrite it in place")
     ap.add_argument("--from-json", type=Path, nargs="+", default=None,
                     help="rewrite the section from saved --json files (no runs): several, e.g. one per scenario run in parallel, are merged")
     args = ap.parse_args()
@@ -105,6 +119,8 @@ def main() -> int:
                 "loads": [la for d in parts for la in d["loads"]], "total_s": max(d["total_s"] for d in parts),
                 "processes": len(parts)}
         data["goals"] = goals(data["rows"])
+        if any("updated" in d for d in parts):
+            data["updated"] = next(d["updated"] for d in parts if "updated" in d)
         write_section(HERE / "RESULTS.md", section(data), START, END)
         return 0
 
@@ -116,13 +132,20 @@ def main() -> int:
     t_all = time.perf_counter()
     rows: list[dict[str, Any]] = []
     optima: list[dict[str, Any]] = []
+    old = json.loads(args.update.read_text()) if args.update else None
+    rerun = args.controllers.split(",")
     for scen in args.scenarios.split(","):
         for cond in args.conditions.split(","):
             noisy = CONDITIONS[cond][2]
             seeds = range(args.seeds) if noisy else range(1)
             per: dict[str, dict[str, Any]] = {}
             runs: dict[str, Any] = {}
+            kept = {r["controller"]: r for r in (old["rows"] if old else []) if r["scenario"] == scen and r["condition"] == cond}
+            old_opt = next((o for o in (old["optima"] if old else []) if o["scenario"] == scen and o["condition"] == cond), None)
             for c in CONTROLLERS:
+                if c in kept and c not in rerun:
+                    per[c] = {k: kept[c][k] for k in ("ise", "ise_min", "ise_max", "median_us", "p95_us", "clipped", "failures")}
+                    continue
                 ises, times, clipped, fails = [], [], 0, 0
                 for seed in seeds:
                     j, t, cl, fl, _ = timed_run(experiment(scen, cond, c, args.duration, seed))
@@ -137,24 +160,34 @@ def main() -> int:
                 if not noisy:  # the noise-free runs may start the optimum too
                     runs[c] = simulate(experiment(scen, cond, c, args.duration))
             base = experiment(scen, cond, "c1", args.duration, noisy=False)
-            # Started cold, from preview-gn's default run and from the best two runs of the
-            # condition (so that no run is below the optimum; every run would cost 9 solves).
-            best = sorted(runs, key=lambda c: per[c]["ise"])[:2]
-            opt = whole_run_optimum(base, warm_controllers=("preview-gn",), runs={c: runs[c] for c in best} or None)
-            optima.append({"scenario": scen, "condition": cond, "optimum": opt.ise, "lower_bound": opt.lower_bound,
-                           "converged": opt.converged, "solve_s": opt.solve_time})
+            best = sorted(per, key=lambda c: per[c]["ise"])[:2]
+            if old_opt is not None and min(per[c]["ise"] for c in per) >= old_opt["optimum"]:
+                optima.append(old_opt)  # no run below the saved optimum: it stands
+                opt_ise = old_opt["optimum"]
+            else:
+                # Started cold, from preview-gn's default run and from the best two runs of the
+                # condition (so that no run is below the optimum; every run would cost 9 solves).
+                for c in best:
+                    runs.setdefault(c, simulate(experiment(scen, cond, c, args.duration)))
+                opt = whole_run_optimum(base, warm_controllers=("preview-gn",), runs={c: runs[c] for c in best} or None)
+                optima.append({"scenario": scen, "condition": cond, "optimum": opt.ise, "lower_bound": opt.lower_bound,
+                               "converged": opt.converged, "solve_s": opt.solve_time})
+                opt_ise = opt.ise
             order = sorted(CONTROLLERS, key=lambda c: per[c]["ise"])
             for c in CONTROLLERS:
                 r = {"scenario": scen, "condition": cond, "controller": c, "seeds": len(seeds),
-                     "rank": order.index(c) + 1, "gap": per[c]["ise"] / opt.ise - 1.0, **per[c]}
+                     "rank": order.index(c) + 1, "gap": per[c]["ise"] / opt_ise - 1.0, **per[c]}
                 rows.append(r)
             o = per[OURS]
-            print(f"{scen:12} {cond:24} optimum {opt.ise:8.4f}  ours ISE {o['ise']:8.4f} rank {order.index(OURS) + 1} "
-                  f"gap {o['ise'] / opt.ise - 1:+7.2%}  best other {order[0] if order[0] != OURS else order[1]}  "
+            print(f"{scen:12} {cond:24} optimum {opt_ise:8.4f}  ours ISE {o['ise']:8.4f} rank {order.index(OURS) + 1} "
+                  f"gap {o['ise'] / opt_ise - 1:+7.2%}  best other {order[0] if order[0] != OURS else order[1]}  "
                   f"median {o['median_us']:.0f} µs", flush=True)
             loads.append(load_average())
     data = {"started": started, "duration_s": args.duration, "seeds": args.seeds, "rows": rows, "optima": optima,
             "loads": loads, "total_s": time.perf_counter() - t_all, "machine": machine()}
+    if old is not None:
+        data["updated"] = {"controllers": rerun, "from": old["started"]}
+        args.json = args.json or args.update
     data["goals"] = goals(rows)
     if args.json:
         args.json.write_text(json.dumps(data, indent=2) + "\n")
@@ -190,7 +223,11 @@ def section(d: dict[str, Any]) -> str:
            + f", {d['duration_s']:g} s runs, "
            f"{d['seeds']} seeds for the noisy conditions; load averages "
            + "; ".join("(" + ", ".join(f"{x:.1f}" for x in la) + ")" for la in d["loads"][:: max(1, len(d["loads"]) // 4)] if la)
-           + "). The conditions are in the script's docstring: the model-based controllers (nmpc, ltv-mpc, "
+           + ")"
+           + (f"; the rows of {', '.join(d['updated']['controllers'])} and the conditions new since were run again "
+              f"on {d['started']} over the saved run of {d['updated']['from']} (`--update`), the other rows are that run's"
+              if d.get("updated") else "")
+           + ". The conditions are in the script's docstring: the model-based controllers (nmpc, ltv-mpc, "
            "preview-gn) are told a delay in their own block, never the plant's parameters; gap = ISE / optimum − 1 "
            "with the optimum of the noise-free plant of the condition (noisy rows: the mean ISE over the seeds, "
            "min–max in brackets).", "",

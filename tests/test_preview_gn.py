@@ -256,7 +256,7 @@ def test_delay_compensation_pays_on_a_delayed_robot(loop: str, ratio: float) -> 
 def _lag(theta=(0.5338, 0.2168, 0.0, 0.9560, 0.0, 1.0590), H=24, sizes=(1, 1, 2, 4, 8, 8)):  # type: ignore[no-untyped-def]
     from trapctl.controllers.preview_gn import VelocityLoop
 
-    return VelocityLoop(theta, 0.1, H, np.asarray(sizes))
+    return VelocityLoop.of(theta, 0.1, H, np.asarray(sizes))
 
 
 def _lag_ode(theta, c, x0, T0=0.1, steps=2000):  # type: ignore[no-untyped-def]
@@ -407,7 +407,7 @@ def test_a_model_based_law_never_reads_the_plant():
     from trapctl.spec import ROBOT_PRESETS
 
     assert "robot" not in {f.name for f in fields(Setup)}  # the plant's block is not handed over
-    nominal = VelocityLoop(ROBOT_PRESETS["p3dx-aurora"].theta, 0.1, 40, np.array([1, 1, 2, 4, 8, 12, 12]))
+    nominal = VelocityLoop.of(ROBOT_PRESETS["p3dx-aurora"].theta, 0.1, 40, np.array([1, 1, 2, 4, 8, 12, 12]))
     for robot in ({"preset": "p3dx-laser", "delay_samples": 3},
                   {"preset": "custom", "dynamics": [0.6, 0.3, 0.0, 0.8, 0.0, 0.9], "delay_samples": 1}):
         for variant in ("preview-gn", "ltv-mpc"):
@@ -419,7 +419,7 @@ def test_a_model_based_law_never_reads_the_plant():
         told = paper_experiment("eight", duration=5.0, model="pioneer3at", preset="p3dx-laser", delay_samples=3,
                                 controller={"variant": "preview-gn", "delay_samples": 3, "velocity_loop": "p3dx-laser"})
         ctrl, _ = make_controller(told, sample_reference(told.trajectory, 0.1, told.n_samples + 1))
-        laser = VelocityLoop(ROBOT_PRESETS["p3dx-laser"].theta, 0.1, 40, np.array([1, 1, 2, 4, 8, 12, 12]))
+        laser = VelocityLoop.of(ROBOT_PRESETS["p3dx-laser"].theta, 0.1, 40, np.array([1, 1, 2, 4, 8, 12, 12]))
         assert ctrl._delay == 3 and np.array_equal(ctrl._lag.L, laser.L)
     kin = paper_experiment("eight", duration=5.0, controller={"variant": "preview-gn"})
     ctrl, _ = make_controller(kin, sample_reference(kin.trajectory, 0.1, kin.n_samples + 1))

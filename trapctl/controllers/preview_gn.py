@@ -97,6 +97,24 @@ through the commands in flight. Measured on the pioneer3at plant (90 s, paper li
 the kinematic model: the square 5.290 → 5.176 nominal and 6.455 → 6.038 with a 2-sample
 delay; the circle and the eight by 0.2–0.8 %.
 
+**An observer** (``observer``, default ``auto``: ``adaptive`` when the law has a velocity-loop
+model, none without). Rolling the loop's state from the commands assumes the loop is the
+nominal one; a real robot's is not (another unit, another floor, wear), and its odometry is
+noisy. With ``ekf`` an extended Kalman filter (:mod:`~trapctl.controllers.observer`) estimates
+the pose and the loop's state (u, ω) from the measured poses and the commands applied; with
+``adaptive`` it estimates each channel's rate a and DC gain g as well (joint state and
+parameter estimation, random-walk parameters started at the nominal set, kept within ¼–4×
+of it), and the preview is planned through the estimated loop (the :class:`VelocityLoop` is
+rebuilt when a rate or gain has moved by 2 % since the last build). The filter assumes
+odometry noise of ``observer_noise`` (default 1 cm, 0.02 rad: its own model, never the
+plant's); with a delay it estimates the state at n and the Smith predictor above carries it
+to n + d. Measured on the pioneer3at plant (90 s, paper limits; ``bench/bench_robustness.py``):
+with the plant's loop 1.5× slower than the nominal model, the square 4.689 → 4.561 (the
+optimum 4.549); 1.5× faster, the circle (r = 1.5 m) 3.879 → 3.838 (optimum 3.835; ltv-mpc,
+which predicts with the kinematic model, 3.847); nominal and with a told delay within 0.01 %
+of the law without it on the circle and the eight, the square 5.176 → 5.168. The filtered
+pose's error is ~0.4 of the raw noise's (tests/test_observer.py). It costs about 35 µs a step.
+
 Deterministic: no randomness, fixed iteration counts; ``iterations`` reports the active-set
 solves of the step, ``solve_time`` the wall time of the whole step.
 """
@@ -110,6 +128,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from trapctl.controllers.base import Command, Setup, predicted_pose, sinc
+from trapctl.controllers.observer import EKF
 from trapctl.spec import ROBOT_PRESETS
 
 if TYPE_CHECKING:
@@ -167,6 +186,8 @@ _QP_MAX_SOLVES = 64
 #: Active sets whose index arrays :func:`_solve_on` keeps (a few dozen recur on the paper's
 #: square; 2·7 variables allow 3¹⁴, so the cache is bounded).
 _INDEX_CACHE = 256
+#: Relative change of the adaptive filter's rates or gains that rebuilds the loop model.
+_REBUILD = 0.02
 #: |W T0/2| below which the sinc series to h⁶ is exact to rounding (error h⁸/9! < 3e-14).
 _SERIES_MAX = 0.1
 
@@ -218,9 +239,17 @@ class PreviewGN:
         self._delay = int(getattr(spec, "delay_samples", 0))
         self._sent = setup.sent
         loop = getattr(spec, "velocity_loop", "none")
-        self._lag = None if loop == "none" else VelocityLoop(ROBOT_PRESETS[loop].theta, T0, H, sizes)
+        self._lag = None if loop == "none" else VelocityLoop.of(ROBOT_PRESETS[loop].theta, T0, H, sizes)
         self._lag_state = np.zeros(2)  # the model's (u, ω) at sample self._lag_n
         self._lag_n = 0
+        self._sizes = sizes
+        # The filter estimates the loop's state: without a loop model it is off ("auto" is the
+        # adaptive filter with one).
+        observer = "adaptive" if spec.observer == "auto" else spec.observer
+        self._observer = observer if self._lag is not None else "none"
+        noise = spec.observer_noise
+        self._noise = (float(noise.position_std), float(noise.heading_std))
+        self._ekf: EKF | None = None
         self._qp_iter = _QP_MAX_SOLVES
         n0 = min(H, len(reference.v))
         U = np.zeros((2, H))
@@ -352,12 +381,36 @@ class PreviewGN:
         self._lag_state = np.array([u, w])
         return self._lag_state
 
+    def _observed(self, n: int, s0: tuple[float, float, float]) -> tuple[tuple[float, float, float], np.ndarray]:
+        """The filter's pose and loop state at n from the measured pose ``s0`` (the
+        :mod:`~trapctl.controllers.observer` EKF), the command applied over [n − 1, n) first;
+        with ``adaptive``, the loop model follows the filter's rates and gains."""
+        lag = self._lag
+        assert lag is not None
+        ekf = self._ekf
+        if ekf is None:
+            ekf = self._ekf = EKF(self._T0, lag.rates, lag.gains, self._noise, self._observer == "adaptive", s0)
+        else:
+            j = n - 1 - self._delay
+            ekf.predict(float(self._sent.v[j]), float(self._sent.w[j])) if j >= 0 else ekf.predict(0.0, 0.0)
+        ekf.update(*s0)
+        if ekf.adapt:
+            au, gu, aw, gw = ekf.parameters()
+            ra, ga = lag.rates, lag.gains
+            if max(abs(au / ra[0] - 1), abs(aw / ra[1] - 1), abs(gu / ga[0] - 1), abs(gw / ga[1] - 1)) > _REBUILD:
+                self._lag = lag = VelocityLoop((au, aw), (gu, gw), self._T0, self._H, self._sizes)
+        s = ekf.s
+        return (float(s[0]), float(s[1]), float(s[2])), np.array([s[3], s[4]])
+
     def _predicted_lag(self, n: int, s0: tuple[float, float, float]) -> tuple[tuple[float, float, float], np.ndarray]:
         """:func:`~trapctl.controllers.base.predicted_pose` through the velocity loop: the pose
         and the loop's state at n + d."""
+        if self._observer != "none":
+            s0, x0 = self._observed(n, s0)
+        else:
+            x0 = self._lag_state_at(n)
         lag = self._lag
         assert lag is not None
-        x0 = self._lag_state_at(n)
         if self._delay == 0:
             return s0, x0
         T0 = self._T0
@@ -413,33 +466,44 @@ class VelocityLoop:
         α = e^{−aT0}, β = (1 − α) b/a, φ = (1 − α)/(a T0), κ = (1 − φ) b/a,
 
     with a = θ4/θ1, b = 1/θ1 for V and a = θ6/θ2, b = 1/θ2 for W (Martins et al.'s model
-    without its cross terms θ3 ω², θ5 u ω). Over a preview of H samples, ū = F x0 + L c with
+    without its cross terms θ3 ω², θ5 u ω), i.e. rate a and DC gain g = b/a per channel
+    (:meth:`of` builds it from θ1..θ6). Over a preview of H samples, ū = F x0 + L c with
     L lower triangular; ``LB`` = L times the move-blocking matrix (H × M per channel) and
     ``SB`` its running sum over j, which the block sensitivities need.
     """
 
-    def __init__(self, theta: tuple[float, ...], T0: float, H: int, sizes: np.ndarray) -> None:
+    @classmethod
+    def of(cls, theta: tuple[float, ...], T0: float, H: int, sizes: np.ndarray) -> VelocityLoop:
+        """The lag model of a parameter set θ1..θ6: a = θ4/θ1, g = 1/θ4 for V; a = θ6/θ2,
+        g = 1/θ6 for W."""
         th1, th2, _th3, th4, _th5, th6 = theta
-        a = np.array([th4 / th1, th6 / th2])
-        b = np.array([1.0 / th1, 1.0 / th2])
-        aT = a * T0
-        self.alpha = alpha = np.exp(-aT)
-        gain = b / a
-        self.beta = (1.0 - alpha) * gain
-        phi = np.where(np.abs(aT) < 1e-9, 1.0, -np.expm1(-aT) / np.where(aT == 0, 1.0, aT))
-        self.phi = phi
-        self.kappa = (1.0 - phi) * gain
-        j = np.arange(H)
-        lagj = j[:, None] - 1 - j[None, :]  # j − 1 − i
-        below = lagj >= 0
-        L = np.zeros((2, H, H))
-        for c in range(2):
-            L[c][below] = phi[c] * alpha[c] ** lagj[below] * self.beta[c]
-            L[c][j, j] = self.kappa[c]
-        self.L = L
-        self.F = phi[:, None] * alpha[:, None] ** j[None, :]  # 2 × H: ū's response to x0
-        B = np.zeros((H, sizes.size))
-        B[np.arange(H), np.repeat(np.arange(sizes.size), sizes)] = 1.0
+        return cls((th4 / th1, th6 / th2), (1.0 / th4, 1.0 / th6), T0, H, sizes)
+
+    def __init__(
+        self, rates: tuple[float, float], gains: tuple[float, float], T0: float, H: int, sizes: np.ndarray
+    ) -> None:
+        self.rates = (float(rates[0]), float(rates[1]))
+        self.gains = (float(gains[0]), float(gains[1]))
+        al, be, ph, ka = [], [], [], []
+        for a, g in zip(self.rates, self.gains, strict=True):
+            aT = a * T0
+            al.append(math.exp(-aT))
+            be.append((1.0 - al[-1]) * g)
+            ph.append(1.0 if abs(aT) < 1e-9 else -math.expm1(-aT) / aT)
+            ka.append((1.0 - ph[-1]) * g)
+        self.alpha = alpha = np.array(al)
+        self.beta = np.array(be)
+        self.phi = phi = np.array(ph)
+        self.kappa = np.array(ka)
+        lagidx, B = _loop_tables(H, sizes)
+        # L[c][j, i] = φβ α^(j−1−i) below the diagonal, κ on it: one gather of the powers
+        # (index H holds the zero above the diagonal; the diagonal's index H + 1 holds κ).
+        powers = np.empty((2, H + 2))
+        powers[:, :H] = (phi * self.beta)[:, None] * alpha[:, None] ** np.arange(H)[None, :]
+        powers[:, H] = 0.0
+        powers[:, H + 1] = self.kappa
+        self.L = L = powers[:, lagidx]
+        self.F = phi[:, None] * alpha[:, None] ** np.arange(H)[None, :]  # 2 × H: ū's response to x0
         self.LB = L @ B  # 2 × H × M
         self.SB = np.cumsum(self.LB[1], axis=0)
 
@@ -449,6 +513,25 @@ class VelocityLoop:
         out[0] += self.L[0] @ U[0]
         out[1] += self.L[1] @ U[1]
         return out
+
+
+_LOOP_TABLES: dict[tuple[int, bytes], tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _loop_tables(H: int, sizes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For :class:`VelocityLoop`: the gather index of its L (j − 1 − i below the diagonal, H
+    above it, H + 1 on it) and the move-blocking matrix B (H × M), kept per (H, blocks)."""
+    key = (H, sizes.tobytes())
+    tables = _LOOP_TABLES.get(key)
+    if tables is None:
+        j = np.arange(H)
+        lag = j[:, None] - 1 - j[None, :]
+        idx = np.where(lag >= 0, lag, H)
+        idx[j, j] = H + 1
+        B = np.zeros((H, sizes.size))
+        B[np.arange(H), np.repeat(np.arange(sizes.size), sizes)] = 1.0
+        tables = _LOOP_TABLES[key] = (idx, B)
+    return tables
 
 
 def box_qp_warm(
