@@ -146,7 +146,7 @@ def test_pioneer3at_dynamic_and_kinematic_reference():
     kin = whole_run_optimum(exp, model="kinematic")
     assert dyn.model == "pioneer3at-dynamic" and dyn.same_plant and dyn.converged
     assert kin.model == "pioneer3at-kinematic" and not kin.same_plant and kin.lower_bound is None
-    assert "reference figure" in kin.label
+    assert "reference value" in kin.label
     assert abs(dyn.ise - dyn.ise_nlp) < 1e-9
     assert dyn.max_clip == 0.0  # the robot's own velocity clip never acted
     for c in ("c1", "c2", "c3"):

@@ -261,7 +261,7 @@ def select_columns(
             hint = f"did you mean {close[0]!r}? " if close else ""
             raise SpecError(
                 f"--columns {name}: no such column; {hint}"
-                f"choose from {', '.join(sorted(COLUMN_ALIASES))} or a figure of summary.json"
+                f"choose from {', '.join(sorted(COLUMN_ALIASES))} or a metric of summary.json"
             )
         out.append(known.get(key, (key, key, "")))
     if not out:

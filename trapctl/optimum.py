@@ -20,7 +20,7 @@ F is the plant's exact discrete model, not an approximation of it:
   |u| ≤ v_limit, |ω| ≤ w_limit as bounds on the sampled states (the plant clips after every
   substep; the re-simulation shows whether that clip ever acted);
 - ``pioneer3at-kinematic``: for a pioneer3at spec, the optimum of the kinematic ZOH unicycle
-  with the same limits and start. It is a *reference figure*, not a bound: the real velocity
+  with the same limits and start. It is a *reference value*, not a bound: the real velocity
   loop lags and can overshoot V_max, so a pioneer3at run can differ from it either way.
 
 Multiple shooting (all states are variables) with CasADi, exact Hessian, IPOPT. The NLP is
@@ -159,7 +159,7 @@ class Optimum:
     ise_nlp : the NLP's own objective at the best solution (NaN when the best is a start), m²·s
     model : ``kinematic-zoh``, ``kinematic-foh``, ``pioneer3at-dynamic`` or ``pioneer3at-kinematic``
     same_plant : True when the NLP's model is the spec's plant; False for the kinematic
-        reference figure of a pioneer3at spec (then no run of the spec is a point of the NLP)
+        reference value of a pioneer3at spec (then no run of the spec is a point of the NLP)
     lower_bound : certified lower bound on the true optimum, m²·s; None when none is known
     status, converged : IPOPT's return status and success flag of the solve the best came
         from (of the best solve when the best is a start)
@@ -206,7 +206,7 @@ class Optimum:
     def label(self) -> str:
         """One phrase: what the figure is, how many starts agree, and the certified bound."""
         if not self.same_plant:
-            return "kinematic reference figure (not of this plant: neither bound applies to its runs)"
+            return "kinematic reference value (not of this plant: neither bound applies to its runs)"
         text = f"best known optimum, {self.starts_agreed} of {len(self.starts)} starts agree"
         if not any(s.converged for s in self.starts):
             text += f", NO START CONVERGED ({self.status})"
@@ -239,7 +239,7 @@ def optimum_model(experiment: Experiment, model: ModelChoice = "auto") -> str:
     """The NLP model for a spec: its own plant, or the kinematic reference for pioneer3at.
 
     ``auto`` is the spec's own plant: ``kinematic-zoh``/``-foh``, or ``pioneer3at-dynamic``;
-    ``kinematic`` asks for the kinematic ZOH reference figure of a pioneer3at spec. A
+    ``kinematic`` asks for the kinematic ZOH reference value of a pioneer3at spec. A
     skid-steer spec is refused (:class:`SpecError`): no NLP here models its ICR coefficient.
     """
     robot = experiment.robot
@@ -348,7 +348,7 @@ def step_bounds(experiment: Experiment, model: str) -> FloatArray | None:
       linear map on u' = A_i − (θ4/θ1)·u, where |A_i| ≤ |θ3/θ1|·Ω_i² + V_max/θ1 and Ω_i bounds
       |ω| at stage i (from |ω| ≤ w_limit at each substep's start, the plant's clip); |u| starts
       at 0 and is clipped to v_limit;
-    - the kinematic reference figure of a pioneer3at spec: None (it is not the spec's plant).
+    - the kinematic reference value of a pioneer3at spec: None (it is not the spec's plant).
     """
     N = experiment.n_samples
     T0 = experiment.sample_time

@@ -28,7 +28,7 @@ def bound(
         bool,
         typer.Option(
             "--kinematic",
-            help="pioneer3at specs: the kinematic ZOH optimum (a reference figure, not of this plant) instead of the optimum through the velocity loop.",
+            help="pioneer3at specs: the kinematic ZOH optimum (a reference metric, not of this plant) instead of the optimum through the velocity loop.",
         ),
     ] = False,
     warm: Annotated[

@@ -87,7 +87,7 @@ def compare(
             "--columns",
             metavar="A,B,…",
             help="Columns to show after rank and controller, e.g. ise,iae,rmse,max_v "
-            "(any figure of summary.json) [default: ise,iae,settle,steady,clipped,infeasible].",
+            "(any metric of summary.json) [default: ise,iae,settle,steady,clipped,infeasible].",
         ),
     ] = None,
 ) -> None:

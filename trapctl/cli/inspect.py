@@ -42,7 +42,7 @@ def inspect(
     On a folder of runs (e.g. runs/), list its finished run folders; unfinished .partial-*
     folders are ignored.
 
-    Exit code 1 if a recomputed figure differs from the stored one (relative 1e-12).
+    Exit code 1 if a recomputed metric differs from the stored one (relative 1e-12).
 
     Example: trapctl inspect runs/20250101-120000-circle-r1.5-c1
     """
@@ -81,7 +81,7 @@ def inspect(
     if mismatches:
         sources = sorted({r["stored_source"] for r in traces.values() if r["mismatches"]})
         stderr_line(
-            f"error: {len(mismatches)} figure(s) differ between the log and {', '.join(sources)}: "
+            f"error: {len(mismatches)} metric(s) differ between the log and {', '.join(sources)}: "
             f"{', '.join(mismatches)}"
         )
         raise typer.Exit(EXIT_MISMATCH)
