@@ -217,7 +217,7 @@ def goals(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 def section(d: dict[str, Any]) -> str:
-    out = [START, "## 6. Robustness: delay, noise, model error (pioneer3at)", "",
+    out = [START, "## 8. Robustness: delay, noise, model error (pioneer3at)", "",
            f"`python bench/bench_robustness.py` ({d['started']}, {d['total_s'] / 60:.1f} min"
            + (f" in {d['processes']} processes, one per scenario, side by side" if d.get("processes", 1) > 1 else "")
            + f", {d['duration_s']:g} s runs, "
