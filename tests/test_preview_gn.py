@@ -254,7 +254,7 @@ def test_delay_compensation_pays_on_a_delayed_robot(loop: str, ratio: float) -> 
 
 
 def _lag(theta=(0.5338, 0.2168, 0.0, 0.9560, 0.0, 1.0590), H=24, sizes=(1, 1, 2, 4, 8, 8)):  # type: ignore[no-untyped-def]
-    from trapctl.controllers.preview_gn import VelocityLoop
+    from trapctl.controllers.loop import VelocityLoop
 
     return VelocityLoop.of(theta, 0.1, H, np.asarray(sizes))
 
@@ -323,7 +323,7 @@ def test_velocity_loop_sensitivities_match_finite_differences():
     from trapctl.reference import sample_reference
 
     ctrl, _ = make_controller(exp_, sample_reference(exp_.trajectory, 0.1, exp_.n_samples + 1))
-    assert isinstance(ctrl, PreviewGN) and ctrl._lag is not None
+    assert isinstance(ctrl, PreviewGN) and ctrl._loop is not None
     rng = np.random.default_rng(4)
     H, M = ctrl._H, ctrl._M
     U = np.vstack([rng.uniform(0.0, 0.5, H), rng.uniform(-0.5, 0.5, H)])
@@ -339,14 +339,14 @@ def test_velocity_loop_sensitivities_match_finite_differences():
     G = captured["G"]
     blk = np.repeat(np.arange(M), ctrl._ends - ctrl._starts)
     h = 1e-6
-    P0 = _lag_rollout(ctrl._lag, s0, U, x0)
+    P0 = _lag_rollout(ctrl._loop.lag, s0, U, x0)
     assert np.max(np.abs(G[:, 2 * M] - (ctrl._Pref[1 : 1 + H] - P0))) < 1e-12
     for b in range(M):
         for i in range(2):
             up, um = U.copy(), U.copy()
             up[i, blk == b] += h
             um[i, blk == b] -= h
-            fd = (_lag_rollout(ctrl._lag, s0, up, x0) - _lag_rollout(ctrl._lag, s0, um, x0)) / (2 * h)
+            fd = (_lag_rollout(ctrl._loop.lag, s0, up, x0) - _lag_rollout(ctrl._loop.lag, s0, um, x0)) / (2 * h)
             col = G[:, i * M + b]
             tol = 1e-7 if i == 0 else 2e-4 * np.max(np.abs(fd)) + 1e-9
             assert np.max(np.abs(fd - col)) < tol, (i, b, np.max(np.abs(fd - col)))
@@ -356,11 +356,11 @@ def test_velocity_loop_prediction_is_the_pose_a_lag_robot_reaches():
     """On a plant whose velocity loop is the law's own model (θ3 = θ5 = 0: two pure lags) with
     a 2-sample delay, the pose predicted for n + d through the loop misses the true one by
     well under a millimetre, while the kinematic prediction misses it by centimetres."""
-    from trapctl.controllers.preview_gn import PreviewGN
+    from trapctl.controllers.loop import LoopPredictor
 
     theta = [0.5338, 0.2168, 0.0, 0.9560, 0.0, 1.0590]
     seen: list[tuple[int, tuple[float, float, float]]] = []
-    real = PreviewGN._predicted_lag
+    real = LoopPredictor.predicted
 
     def spy(self, n, s0):  # type: ignore[no-untyped-def]
         out = real(self, n, s0)
@@ -369,7 +369,7 @@ def test_velocity_loop_prediction_is_the_pose_a_lag_robot_reaches():
 
     import unittest.mock
 
-    with unittest.mock.patch.object(PreviewGN, "_predicted_lag", spy):
+    with unittest.mock.patch.object(LoopPredictor, "predicted", spy):
         tr = simulate(paper_experiment(
             "eight", duration=20.0, model="pioneer3at", delay_samples=2, preset="custom", dynamics=theta,
             controller={"variant": "preview-gn", "delay_samples": 2, "velocity_loop": "p3dx-aurora"}))
@@ -402,7 +402,8 @@ def test_a_model_based_law_never_reads_the_plant():
 
     from trapctl.controllers import make_controller
     from trapctl.controllers.base import Setup
-    from trapctl.controllers.preview_gn import PreviewGN, VelocityLoop
+    from trapctl.controllers.loop import VelocityLoop
+    from trapctl.controllers.preview_gn import PreviewGN
     from trapctl.reference import sample_reference
     from trapctl.spec import ROBOT_PRESETS
 
@@ -415,12 +416,12 @@ def test_a_model_based_law_never_reads_the_plant():
             ctrl, _ = make_controller(e, sample_reference(e.trajectory, 0.1, e.n_samples + 1))
             assert ctrl._delay == 0
             if isinstance(ctrl, PreviewGN):
-                assert ctrl._lag is not None and np.array_equal(ctrl._lag.L, nominal.L)
+                assert ctrl._loop is not None and np.array_equal(ctrl._loop.lag.L, nominal.L)
         told = paper_experiment("eight", duration=5.0, model="pioneer3at", preset="p3dx-laser", delay_samples=3,
                                 controller={"variant": "preview-gn", "delay_samples": 3, "velocity_loop": "p3dx-laser"})
         ctrl, _ = make_controller(told, sample_reference(told.trajectory, 0.1, told.n_samples + 1))
         laser = VelocityLoop.of(ROBOT_PRESETS["p3dx-laser"].theta, 0.1, 40, np.array([1, 1, 2, 4, 8, 12, 12]))
-        assert ctrl._delay == 3 and np.array_equal(ctrl._lag.L, laser.L)
+        assert ctrl._delay == 3 and np.array_equal(ctrl._loop.lag.L, laser.L)
     kin = paper_experiment("eight", duration=5.0, controller={"variant": "preview-gn"})
     ctrl, _ = make_controller(kin, sample_reference(kin.trajectory, 0.1, kin.n_samples + 1))
-    assert ctrl._lag is None  # auto on the kinematic plant: no velocity loop
+    assert ctrl._loop is None  # auto on the kinematic plant: no velocity loop

@@ -121,20 +121,18 @@ solves of the step, ``solve_time`` the wall time of the whole step.
 
 from __future__ import annotations
 
-import math
 import time
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from trapctl.controllers.base import Command, Setup, predicted_pose, sinc
-from trapctl.controllers.observer import EKF
-from trapctl.spec import ROBOT_PRESETS
+from trapctl.controllers.base import Command, Setup, predicted_pose
+from trapctl.controllers.loop import LoopPredictor
 
 if TYPE_CHECKING:
     pass
 
-__all__ = ["PreviewGN", "VelocityLoop", "box_qp", "block_sensitivities"]
+__all__ = ["PreviewGN", "box_qp", "block_sensitivities"]
 
 
 def box_qp(Hm: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray, max_iter: int = 64) -> tuple[np.ndarray, int]:
@@ -186,8 +184,6 @@ _QP_MAX_SOLVES = 64
 #: Active sets whose index arrays :func:`_solve_on` keeps (a few dozen recur on the paper's
 #: square; 2·7 variables allow 3¹⁴, so the cache is bounded).
 _INDEX_CACHE = 256
-#: Relative change of the adaptive filter's rates or gains that rebuilds the loop model.
-_REBUILD = 0.02
 #: |W T0/2| below which the sinc series to h⁶ is exact to rounding (error h⁸/9! < 3e-14).
 _SERIES_MAX = 0.1
 
@@ -239,17 +235,7 @@ class PreviewGN:
         self._delay = int(getattr(spec, "delay_samples", 0))
         self._sent = setup.sent
         loop = getattr(spec, "velocity_loop", "none")
-        self._lag = None if loop == "none" else VelocityLoop.of(ROBOT_PRESETS[loop].theta, T0, H, sizes)
-        self._lag_state = np.zeros(2)  # the model's (u, ω) at sample self._lag_n
-        self._lag_n = 0
-        self._sizes = sizes
-        # The filter estimates the loop's state: without a loop model it is off ("auto" is the
-        # adaptive filter with one).
-        observer = "adaptive" if spec.observer == "auto" else spec.observer
-        self._observer = observer if self._lag is not None else "none"
-        noise = spec.observer_noise
-        self._noise = (float(noise.position_std), float(noise.heading_std))
-        self._ekf: EKF | None = None
+        self._loop = None if loop == "none" else LoopPredictor(spec, setup, H, sizes)
         self._qp_iter = _QP_MAX_SOLVES
         n0 = min(H, len(reference.v))
         U = np.zeros((2, H))
@@ -336,8 +322,8 @@ class PreviewGN:
         the sample averages of the velocities they give from the loop's state ``x0`` (the
         module docstring, "Through the velocity loop")."""
         H, M, T0 = self._H, self._M, self._T0
-        lag = self._lag
-        assert lag is not None
+        assert self._loop is not None
+        lag = self._loop.lag
         Ub = lag.averages(U, x0)
         V = Ub[0]
         W = Ub[1]
@@ -361,85 +347,14 @@ class PreviewGN:
         np.subtract(self._Pref[n + 1 : n + 1 + H], P, out=Gc[:, 2 * M])
         return self._qp_step(n, U, Gc)
 
-    def _lag_state_at(self, n: int) -> np.ndarray:
-        """The loop model's (u, ω) at sample n: its state rolled through the commands applied
-        to the robot before n (those sent d samples earlier: zero before the run)."""
-        lag = self._lag
-        assert lag is not None
-        d = self._delay
-        (au, aw), (bu, bw) = lag.alpha.tolist(), lag.beta.tolist()
-        u, w = self._lag_state.tolist()
-        while self._lag_n < n:  # one sample per call but the first: scalars
-            j = self._lag_n - d
-            if j >= 0:
-                u = au * u + bu * float(self._sent.v[j])
-                w = aw * w + bw * float(self._sent.w[j])
-            else:
-                u *= au
-                w *= aw
-            self._lag_n += 1
-        self._lag_state = np.array([u, w])
-        return self._lag_state
-
-    def _observed(self, n: int, s0: tuple[float, float, float]) -> tuple[tuple[float, float, float], np.ndarray]:
-        """The filter's pose and loop state at n from the measured pose ``s0`` (the
-        :mod:`~trapctl.controllers.observer` EKF), the command applied over [n − 1, n) first;
-        with ``adaptive``, the loop model follows the filter's rates and gains."""
-        lag = self._lag
-        assert lag is not None
-        ekf = self._ekf
-        if ekf is None:
-            ekf = self._ekf = EKF(self._T0, lag.rates, lag.gains, self._noise, self._observer == "adaptive", s0)
-        else:
-            j = n - 1 - self._delay
-            ekf.predict(float(self._sent.v[j]), float(self._sent.w[j])) if j >= 0 else ekf.predict(0.0, 0.0)
-        ekf.update(*s0)
-        if ekf.adapt:
-            au, gu, aw, gw = ekf.parameters()
-            ra, ga = lag.rates, lag.gains
-            if max(abs(au / ra[0] - 1), abs(aw / ra[1] - 1), abs(gu / ga[0] - 1), abs(gw / ga[1] - 1)) > _REBUILD:
-                self._lag = lag = VelocityLoop((au, aw), (gu, gw), self._T0, self._H, self._sizes)
-        s = ekf.s
-        return (float(s[0]), float(s[1]), float(s[2])), np.array([s[3], s[4]])
-
-    def _predicted_lag(self, n: int, s0: tuple[float, float, float]) -> tuple[tuple[float, float, float], np.ndarray]:
-        """:func:`~trapctl.controllers.base.predicted_pose` through the velocity loop: the pose
-        and the loop's state at n + d."""
-        if self._observer != "none":
-            s0, x0 = self._observed(n, s0)
-        else:
-            x0 = self._lag_state_at(n)
-        lag = self._lag
-        assert lag is not None
-        if self._delay == 0:
-            return s0, x0
-        T0 = self._T0
-        (au, aw), (bu, bw) = lag.alpha.tolist(), lag.beta.tolist()
-        (pu, pw), (ku, kw) = lag.phi.tolist(), lag.kappa.tolist()
-        u, w = x0.tolist()
-        x, y, th = s0
-        lo = n - self._delay
-        for j in range(lo, n):  # the commands applied at n … n + d − 1: sent at n − d … n − 1
-            cu, cw = (float(self._sent.v[j]), float(self._sent.w[j])) if j >= 0 else (0.0, 0.0)
-            ub = pu * u + ku * cu  # the sample averages
-            wb = pw * w + kw * cw
-            u = au * u + bu * cu
-            w = aw * w + bw * cw
-            half = 0.5 * T0 * wb
-            chord = ub * T0 * sinc(half)
-            x += chord * math.cos(th + half)
-            y += chord * math.sin(th + half)
-            th += T0 * wb
-        return (x, y, th), np.array([u, w])
-
     def step(self, n: int, x: float, y: float, theta: float) -> Command:
         t0 = time.perf_counter()
         s0 = (x, y, theta)
         U = self._U
         iters = 0
         steps = self._first if n == 0 else 1
-        if self._lag is not None:
-            s0, x0 = self._predicted_lag(n, s0)
+        if self._loop is not None:
+            s0, x0 = self._loop.predicted(n, s0)
             n = min(n + self._delay, self._N)
             for _ in range(steps):
                 U, it = self._gn_step_lag(n, s0, U, x0)
@@ -456,82 +371,6 @@ class PreviewGN:
         self._U = np.concatenate([U[:, 1:], U[:, -1:]], axis=1)
         dt = time.perf_counter() - t0
         return Command(v, w, 0.0, 0.0, theta + w * self._T0, True, iters, dt)
-
-
-class VelocityLoop:
-    """The law's linear model of a velocity loop, one first-order lag per channel (the module
-    docstring, "Through the velocity loop"): for a command c held over a sample,
-
-        u_{j+1} = α u_j + β c_j,    ū_j = φ u_j + κ c_j   (ū_j: the velocity's sample average),
-        α = e^{−aT0}, β = (1 − α) b/a, φ = (1 − α)/(a T0), κ = (1 − φ) b/a,
-
-    with a = θ4/θ1, b = 1/θ1 for V and a = θ6/θ2, b = 1/θ2 for W (Martins et al.'s model
-    without its cross terms θ3 ω², θ5 u ω), i.e. rate a and DC gain g = b/a per channel
-    (:meth:`of` builds it from θ1..θ6). Over a preview of H samples, ū = F x0 + L c with
-    L lower triangular; ``LB`` = L times the move-blocking matrix (H × M per channel) and
-    ``SB`` its running sum over j, which the block sensitivities need.
-    """
-
-    @classmethod
-    def of(cls, theta: tuple[float, ...], T0: float, H: int, sizes: np.ndarray) -> VelocityLoop:
-        """The lag model of a parameter set θ1..θ6: a = θ4/θ1, g = 1/θ4 for V; a = θ6/θ2,
-        g = 1/θ6 for W."""
-        th1, th2, _th3, th4, _th5, th6 = theta
-        return cls((th4 / th1, th6 / th2), (1.0 / th4, 1.0 / th6), T0, H, sizes)
-
-    def __init__(
-        self, rates: tuple[float, float], gains: tuple[float, float], T0: float, H: int, sizes: np.ndarray
-    ) -> None:
-        self.rates = (float(rates[0]), float(rates[1]))
-        self.gains = (float(gains[0]), float(gains[1]))
-        al, be, ph, ka = [], [], [], []
-        for a, g in zip(self.rates, self.gains, strict=True):
-            aT = a * T0
-            al.append(math.exp(-aT))
-            be.append((1.0 - al[-1]) * g)
-            ph.append(1.0 if abs(aT) < 1e-9 else -math.expm1(-aT) / aT)
-            ka.append((1.0 - ph[-1]) * g)
-        self.alpha = alpha = np.array(al)
-        self.beta = np.array(be)
-        self.phi = phi = np.array(ph)
-        self.kappa = np.array(ka)
-        lagidx, B = _loop_tables(H, sizes)
-        # L[c][j, i] = φβ α^(j−1−i) below the diagonal, κ on it: one gather of the powers
-        # (index H holds the zero above the diagonal; the diagonal's index H + 1 holds κ).
-        powers = np.empty((2, H + 2))
-        powers[:, :H] = (phi * self.beta)[:, None] * alpha[:, None] ** np.arange(H)[None, :]
-        powers[:, H] = 0.0
-        powers[:, H + 1] = self.kappa
-        self.L = L = powers[:, lagidx]
-        self.F = phi[:, None] * alpha[:, None] ** np.arange(H)[None, :]  # 2 × H: ū's response to x0
-        self.LB = L @ B  # 2 × H × M
-        self.SB = np.cumsum(self.LB[1], axis=0)
-
-    def averages(self, U: np.ndarray, x0: np.ndarray) -> np.ndarray:
-        """The sample averages ū (2 × H) of the commands U (2 × H) from the state x0."""
-        out = self.F * x0[:, None]
-        out[0] += self.L[0] @ U[0]
-        out[1] += self.L[1] @ U[1]
-        return out
-
-
-_LOOP_TABLES: dict[tuple[int, bytes], tuple[np.ndarray, np.ndarray]] = {}
-
-
-def _loop_tables(H: int, sizes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """For :class:`VelocityLoop`: the gather index of its L (j − 1 − i below the diagonal, H
-    above it, H + 1 on it) and the move-blocking matrix B (H × M), kept per (H, blocks)."""
-    key = (H, sizes.tobytes())
-    tables = _LOOP_TABLES.get(key)
-    if tables is None:
-        j = np.arange(H)
-        lag = j[:, None] - 1 - j[None, :]
-        idx = np.where(lag >= 0, lag, H)
-        idx[j, j] = H + 1
-        B = np.zeros((H, sizes.size))
-        B[np.arange(H), np.repeat(np.arange(sizes.size), sizes)] = 1.0
-        tables = _LOOP_TABLES[key] = (idx, B)
-    return tables
 
 
 def box_qp_warm(
