@@ -208,7 +208,7 @@ def test_delay_prediction_is_the_pose_the_plant_reaches(variant: str, delay: int
     monkeypatch.setattr(pg, "predicted_pose", spy)
     monkeypatch.setattr(mpc, "predicted_pose", spy)
     controller = {"variant": variant, "delay_samples": delay}
-    if variant == "preview-gn":
+    if variant != "nmpc":  # the kinematic prediction (the loop's is tested below)
         controller["velocity_loop"] = "none"
     exp = paper_experiment("eight", duration=20.0 if variant != "nmpc" else 8.0, controller=controller,
                            model="pioneer3at", delay_samples=delay)
@@ -415,8 +415,7 @@ def test_a_model_based_law_never_reads_the_plant():
             e = paper_experiment("eight", duration=5.0, model="pioneer3at", controller={"variant": variant}, **robot)
             ctrl, _ = make_controller(e, sample_reference(e.trajectory, 0.1, e.n_samples + 1))
             assert ctrl._delay == 0
-            if isinstance(ctrl, PreviewGN):
-                assert ctrl._loop is not None and np.array_equal(ctrl._loop.lag.L, nominal.L)
+            assert ctrl._loop is not None and np.array_equal(ctrl._loop.lag.L, nominal.L)  # the same model
         told = paper_experiment("eight", duration=5.0, model="pioneer3at", preset="p3dx-laser", delay_samples=3,
                                 controller={"variant": "preview-gn", "delay_samples": 3, "velocity_loop": "p3dx-laser"})
         ctrl, _ = make_controller(told, sample_reference(told.trajectory, 0.1, told.n_samples + 1))
@@ -425,3 +424,18 @@ def test_a_model_based_law_never_reads_the_plant():
     kin = paper_experiment("eight", duration=5.0, controller={"variant": "preview-gn"})
     ctrl, _ = make_controller(kin, sample_reference(kin.trajectory, 0.1, kin.n_samples + 1))
     assert ctrl._loop is None  # auto on the kinematic plant: no velocity loop
+    assert isinstance(ctrl, PreviewGN)
+
+
+@pytest.mark.slow
+def test_ltv_mpc_plans_through_the_same_loop_model():
+    """ltv-mpc's default on the pioneer3at plant is preview-gn's loop model and observer: on the
+    square (90 s) it tracks better than with the kinematic model (measured 5.166 against
+    5.659), never clipped, no solver failure."""
+    def run(loop: str) -> float:
+        tr = simulate(paper_experiment("square", duration=90.0, model="pioneer3at",
+                                       controller={"variant": "ltv-mpc", "velocity_loop": loop}))
+        assert not tr.clipped.any() and not tr.solver_failure.any()
+        return ise(tr)
+
+    assert run("auto") < 0.95 * run("none")

@@ -10,8 +10,8 @@ the measured pose s_n:
 with w_k = 1 for samples inside the run (n + k <= N) and 0 past its end, so that near the end
 the MPC minimises the same objective as the whole-run optimum (:mod:`trapctl.optimum`).
 F is the ZOH step x⁺ = x + V T0 sinc(W T0/2) cos(θ + W T0/2), … (or the plant's FOH step for
-``nmpc`` on a FOH kinematic plant). For pioneer3at the controller sees only the pose, so it
-predicts with the kinematic ZOH model.
+``nmpc`` on a FOH kinematic plant). ``nmpc`` sees only the pose and predicts with the kinematic
+ZOH model on every plant.
 
 - ``nmpc``: multiple shooting, exact Hessian, IPOPT; warm-started from the previous plan
   shifted by one sample (the first sample from the reference's own speeds).
@@ -19,6 +19,11 @@ predicts with the kinematic ZOH model.
   (nominal states rolled out from s_n), the predicted positions written as affine functions of
   the command change δU (condensed), and one box-constrained QP solved by OSQP (a real-time
   iteration). ``trust`` ρ adds ρ‖δU‖² so the step stays where the linearisation holds.
+  ``velocity_loop``, ``observer`` (defaults ``auto``, as preview-gn's): on a robot with a
+  velocity loop it predicts through the same loop model as preview-gn
+  (:mod:`~trapctl.controllers.loop`): the unicycle moves by the velocities' sample averages
+  Ū = F x0 + L U, so ∂p/∂U = ∂p/∂Ū · L, the box stays on the commands, and the loop's state
+  x0 (and, adaptive, its rates and gains) comes from the same filter of the measured poses.
 
 A solve that does not converge (IPOPT's success flag, OSQP's status) is a solver failure: the
 sample's ``solver_failure`` is set (the summary's ``solver_failures`` counts them; the problem
@@ -39,6 +44,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from trapctl.controllers.base import Command, Setup, predicted_pose
+from trapctl.controllers.loop import LoopPredictor
 from trapctl.discrete import foh_step, require_casadi, zoh_step
 
 if TYPE_CHECKING:
@@ -268,11 +274,30 @@ class LTVMPC(_MPCBase):
         )
         self._lbU = np.tile(self._lb, H)
         self._ubU = -self._lbU
+        loop = getattr(spec, "velocity_loop", "none")
+        self._loop = None if loop == "none" else LoopPredictor(spec, setup, H, np.ones(H, dtype=np.int64))
+        self._Lint: tuple[Any, np.ndarray] | None = None
 
-    def _qp_step(self, n: int, s0: tuple[float, float, float], U: np.ndarray) -> tuple[np.ndarray, bool, int]:
+    def _loop_matrix(self) -> np.ndarray:
+        """∂Ū/∂U of the loop model, 2H × 2H in the QP's interleaved order (V_0, W_0, V_1, …)."""
+        assert self._loop is not None
+        lag = self._loop.lag
+        if self._Lint is None or self._Lint[0] is not lag:
+            H = self._H
+            M = np.zeros((2 * H, 2 * H))
+            M[0::2, 0::2] = lag.L[0]
+            M[1::2, 1::2] = lag.L[1]
+            self._Lint = (lag, M)
+        return self._Lint[1]
+
+    def _qp_step(
+        self, n: int, s0: tuple[float, float, float], U: np.ndarray, x0: np.ndarray | None = None
+    ) -> tuple[np.ndarray, bool, int]:
         H, T0 = self._H, self._T0
-        S = zoh_rollout(s0, U, T0)
-        A, B = zoh_jacobians(S, U, T0)
+        # With a loop model the unicycle moves by the velocities' sample averages Ū = F x0 + L U.
+        Um = U if x0 is None or self._loop is None else self._loop.lag.averages(U, x0)
+        S = zoh_rollout(s0, Um, T0)
+        A, B = zoh_jacobians(S, Um, T0)
         # Condensed sensitivities: G[k] = ∂s_{k+1}/∂U (3 × 2H), G[k] = A_k G[k−1] + B_k E_k.
         G = np.zeros((H, 3, 2 * H))
         prev = np.zeros((3, 2 * H))
@@ -282,6 +307,8 @@ class LTVMPC(_MPCBase):
             G[k] = cur
             prev = cur
         Gp = G[:, 0:2, :].reshape(2 * H, 2 * H)  # rows: x_1, y_1, x_2, y_2, ...
+        if Um is not U:
+            Gp = Gp @ self._loop_matrix()  # ∂p/∂U = ∂p/∂Ū · ∂Ū/∂U
         wq = T0 * self._spec.q_position * np.repeat(self._wts[n + 1 : n + 1 + H], 2)
         resid = (self._P[:, n + 1 : n + 1 + H] - S[0:2, 1:]).ravel(order="F")
         u_flat = U.ravel(order="F")
@@ -300,12 +327,18 @@ class LTVMPC(_MPCBase):
 
     def step(self, n: int, x: float, y: float, theta: float) -> Command:
         t0 = time.perf_counter()
-        n, s0 = self._planned_from(n, (x, y, theta))
+        first = n == 0
+        x0 = None
+        if self._loop is not None:  # the pose and the loop's state at n + d
+            s0, x0 = self._loop.predicted(n, (x, y, theta))
+            n = min(n + self._delay, self._N)
+        else:
+            n, s0 = self._planned_from(n, (x, y, theta))
         U = self._U
         ok_all = True
         iters = 0
-        for _ in range(self._first if n == 0 else 1):
-            U, ok, it = self._qp_step(n, s0, U)
+        for _ in range(self._first if first else 1):
+            U, ok, it = self._qp_step(n, s0, U, x0)
             ok_all = ok_all and ok
             iters += it
         v, w = self._box(float(U[0, 0]), float(U[1, 0]))

@@ -435,6 +435,46 @@ ModelDelay = Annotated[
 ]
 
 
+class ObserverNoise(_Model):
+    """The odometry noise a law's filter assumes (its own model: never the plant's)."""
+
+    position_std: Annotated[float, bounded(0.0, 1e3, gt=True), NotBool] = Field(
+        0.01, description="standard deviation of the measured x and y the filter assumes, m"
+    )
+    heading_std: Annotated[float, bounded(0.0, 1e3, gt=True), NotBool] = Field(
+        0.02, description="standard deviation of the measured heading the filter assumes, rad"
+    )
+
+
+class LoopModel(_Model):
+    """The velocity-loop model of a model-based law (preview-gn, ltv-mpc): which loop it plans
+    through and how it estimates the loop's state. See :mod:`trapctl.controllers.loop`."""
+
+    velocity_loop: Literal["none", "auto", "p3dx-aurora", "p3dx-laser"] = Field(
+        "auto",
+        description="the robot's velocity loop the law predicts through: none (the kinematic model), a "
+        "published set θ1..θ6 by name, or auto (none on the kinematic plant, the default set "
+        "p3dx-aurora on a robot with a velocity loop: pioneer3at, skid-steer; never the plant's own set)",
+    )
+    observer: Literal["auto", "none", "ekf", "adaptive"] = Field(
+        "auto",
+        description="how the law estimates the pose and the velocity loop's state from the measured poses: "
+        "none (the measured pose, the loop's state rolled from the commands), ekf (an extended Kalman "
+        "filter on pose and loop state), adaptive (the filter estimates the loop's rates and gains too, and "
+        "the plan follows them), or auto (adaptive when the law has a velocity-loop model, none without)",
+    )
+    observer_noise: ObserverNoise = Field(default_factory=ObserverNoise)
+
+    @model_validator(mode="after")
+    def _observer_needs_a_loop(self) -> LoopModel:
+        if self.velocity_loop == "none" and self.observer in ("ekf", "adaptive"):
+            raise ValueError(
+                f"observer: {self.observer} estimates the velocity loop's state and needs its model: "
+                "set velocity_loop (auto, p3dx-aurora, p3dx-laser) or observer: none"
+            )
+        return self
+
+
 class NMPCController(_Model):
     """Receding-horizon NMPC: CasADi + IPOPT on the exact discrete unicycle, box constraints.
 
@@ -457,7 +497,7 @@ class NMPCController(_Model):
     delay_samples: ModelDelay = 0
 
 
-class LTVMPCController(_Model):
+class LTVMPCController(LoopModel):
     """Linear time-varying MPC: one QP per sample (OSQP), linearised along the previous solution.
 
     The exact ZOH unicycle is linearised along the previous plan shifted by one sample; the
@@ -484,18 +524,7 @@ class LTVMPCController(_Model):
 # --- ours (controllers/preview_gn.py) ---------------------------------------------
 
 
-class ObserverNoise(_Model):
-    """The odometry noise preview-gn's filter assumes (its own model: never the plant's)."""
-
-    position_std: Annotated[float, bounded(0.0, 1e3, gt=True), NotBool] = Field(
-        0.01, description="standard deviation of the measured x and y the filter assumes, m"
-    )
-    heading_std: Annotated[float, bounded(0.0, 1e3, gt=True), NotBool] = Field(
-        0.02, description="standard deviation of the measured heading the filter assumes, rad"
-    )
-
-
-class PreviewGNController(_Model):
+class PreviewGNController(LoopModel):
     """preview-gn: one Gauss–Newton step per sample on a move-blocked preview of the reference.
 
     Keeps a plan of the next H = sum(blocks) commands, improves it by one Gauss–Newton step of
@@ -522,29 +551,6 @@ class PreviewGNController(_Model):
         10, description="Gauss–Newton steps at n = 0 (the plan starts from the reference's speeds)"
     )
     delay_samples: ModelDelay = 0
-    velocity_loop: Literal["none", "auto", "p3dx-aurora", "p3dx-laser"] = Field(
-        "auto",
-        description="the robot's velocity loop the law predicts through: none (the kinematic model), a "
-        "published set θ1..θ6 by name, or auto (none on the kinematic plant, the default set "
-        "p3dx-aurora on a robot with a velocity loop: pioneer3at, skid-steer; never the plant's own set)",
-    )
-    observer: Literal["auto", "none", "ekf", "adaptive"] = Field(
-        "auto",
-        description="how the law estimates the pose and the velocity loop's state from the measured poses: "
-        "none (the measured pose, the loop's state rolled from the commands), ekf (an extended Kalman "
-        "filter on pose and loop state), adaptive (the filter estimates the loop's rates and gains too, and "
-        "the preview follows them), or auto (adaptive when the law has a velocity-loop model, none without)",
-    )
-    observer_noise: ObserverNoise = Field(default_factory=ObserverNoise)
-
-    @model_validator(mode="after")
-    def _observer_needs_a_loop(self) -> PreviewGNController:
-        if self.velocity_loop == "none" and self.observer in ("ekf", "adaptive"):
-            raise ValueError(
-                f"observer: {self.observer} estimates the velocity loop's state and needs its model: "
-                "set velocity_loop (auto, p3dx-aurora, p3dx-laser) or observer: none"
-            )
-        return self
 
 
 # --- controllers from outside trapctl (plugins.py) ---------------------------------
