@@ -110,10 +110,11 @@ odometry noise of ``observer_noise`` (default 1 cm, 0.02 rad: its own model, nev
 plant's); with a delay it estimates the state at n and the Smith predictor above carries it
 to n + d. Measured on the pioneer3at plant (90 s, paper limits; ``bench/bench_robustness.py``):
 with the plant's loop 1.5× slower than the nominal model, the square 4.689 → 4.561 (the
-optimum 4.549); 1.5× faster, the circle (r = 1.5 m) 3.879 → 3.838 (optimum 3.835; ltv-mpc,
-which predicts with the kinematic model, 3.847); nominal and with a told delay within 0.01 %
-of the law without it on the circle and the eight, the square 5.176 → 5.168. The filtered
-pose's error is ~0.4 of the raw noise's (tests/test_observer.py). It costs about 35 µs a step.
+optimum 4.549); 1.5× faster, the circle (r = 1.5 m) 3.879 → 3.838 (optimum 3.835); nominal
+and with a told delay within 0.01 % of the law without it on the circle and the eight, the
+square 5.176 → 5.168. The filtered pose's error is ~0.4 of the raw noise's
+(tests/test_observer.py). It costs about 35 µs a step. The loop model and the filter live in
+:mod:`~trapctl.controllers.loop`, which ``ltv-mpc`` plans through too (the same knowledge).
 
 Deterministic: no randomness, fixed iteration counts; ``iterations`` reports the active-set
 solves of the step, ``solve_time`` the wall time of the whole step.
