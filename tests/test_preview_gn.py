@@ -207,9 +207,8 @@ def test_delay_prediction_is_the_pose_the_plant_reaches(variant: str, delay: int
 
     monkeypatch.setattr(pg, "predicted_pose", spy)
     monkeypatch.setattr(mpc, "predicted_pose", spy)
-    controller = {"variant": variant, "delay_samples": delay}
-    if variant != "nmpc":  # the kinematic prediction (the loop's is tested below)
-        controller["velocity_loop"] = "none"
+    # the kinematic prediction (the loop model's is tested below)
+    controller = {"variant": variant, "delay_samples": delay, "velocity_loop": "none"}
     exp = paper_experiment("eight", duration=20.0 if variant != "nmpc" else 8.0, controller=controller,
                            model="pioneer3at", delay_samples=delay)
     tr = simulate(exp)
@@ -411,7 +410,7 @@ def test_a_model_based_law_never_reads_the_plant():
     nominal = VelocityLoop.of(ROBOT_PRESETS["p3dx-aurora"].theta, 0.1, 40, np.array([1, 1, 2, 4, 8, 12, 12]))
     for robot in ({"preset": "p3dx-laser", "delay_samples": 3},
                   {"preset": "custom", "dynamics": [0.6, 0.3, 0.0, 0.8, 0.0, 0.9], "delay_samples": 1}):
-        for variant in ("preview-gn", "ltv-mpc"):
+        for variant in ("preview-gn", "ltv-mpc", "nmpc"):
             e = paper_experiment("eight", duration=5.0, model="pioneer3at", controller={"variant": variant}, **robot)
             ctrl, _ = make_controller(e, sample_reference(e.trajectory, 0.1, e.n_samples + 1))
             assert ctrl._delay == 0

@@ -10,11 +10,15 @@ the measured pose s_n:
 with w_k = 1 for samples inside the run (n + k <= N) and 0 past its end, so that near the end
 the MPC minimises the same objective as the whole-run optimum (:mod:`trapctl.optimum`).
 F is the ZOH step x⁺ = x + V T0 sinc(W T0/2) cos(θ + W T0/2), … (or the plant's FOH step for
-``nmpc`` on a FOH kinematic plant). ``nmpc`` sees only the pose and predicts with the kinematic
-ZOH model on every plant.
+``nmpc`` on a FOH kinematic plant). With ``velocity_loop`` (default ``auto``, as preview-gn's)
+both predict on a robot with a velocity loop through the same loop model and observer as
+preview-gn (:mod:`~trapctl.controllers.loop`): the state grows by the loop's (u, ω).
 
 - ``nmpc``: multiple shooting, exact Hessian, IPOPT; warm-started from the previous plan
-  shifted by one sample (the first sample from the reference's own speeds).
+  shifted by one sample (the first sample from the reference's own speeds). With a loop model
+  the shooting states are (x, y, θ, u, ω), the step ū = φ u + κ c held over the sample and
+  u⁺ = α u + β c per channel, the loop's α, β, φ, κ a parameter of the NLP (the adaptive
+  observer's estimates move them).
 - ``ltv-mpc``: the model is linearised along the previous plan shifted by one sample
   (nominal states rolled out from s_n), the predicted positions written as affine functions of
   the command change δU (condensed), and one box-constrained QP solved by OSQP (a real-time
@@ -159,14 +163,28 @@ class NMPC(_MPCBase):
         # built directly, the controller predicts with the zero-order hold.
         model = "zoh" if spec.model == "auto" else spec.model
         self._foh = model == "foh"
-        s = ca.SX.sym("s", 3)
+        loop = getattr(spec, "velocity_loop", "none")
+        self._loop = None if loop == "none" else LoopPredictor(spec, setup, H, np.ones(H, dtype=np.int64))
+        nx = 3 if self._loop is None else 5  # with a loop model: (x, y, θ, u, ω)
+        self._nx = nx
+        s = ca.SX.sym("s", nx)
         u = ca.SX.sym("u", 2)
-        X = ca.MX.sym("X", 3, H + 1)
+        X = ca.MX.sym("X", nx, H + 1)
         U = ca.MX.sym("U", 2, H)
         Pref = ca.MX.sym("Pref", 2, H)
         Wt = ca.MX.sym("Wt", 1, H)
         Uprev = ca.MX.sym("Uprev", 2, 1)
-        if self._foh:
+        Lp = ca.MX.sym("Lp", 8, 1)  # the loop model's α, β, φ, κ of V, then of W
+        if self._loop is not None:
+            # The loop per channel: ū = φ u + κ c moves the unicycle (held over the sample), u⁺ = α u + β c.
+            lp = ca.SX.sym("lp", 8)
+            ub = lp[2] * s[3] + lp[3] * u[0]
+            wb = lp[6] * s[4] + lp[7] * u[1]
+            pose = zoh_step(ca, s[0:3], ca.vertcat(ub, wb), T0)
+            lagged = ca.vertcat(lp[0] * s[3] + lp[1] * u[0], lp[4] * s[4] + lp[5] * u[1])
+            F = ca.Function("F", [s, u, lp], [ca.vertcat(pose, lagged)])
+            nxt = F.map(H)(X[:, :H], U, ca.repmat(Lp, 1, H))
+        elif self._foh:
             up = ca.SX.sym("up", 2)
             panels = max(1, math.ceil(T0 * self._w_max / 4.0))
             F = ca.Function("F", [s, up, u], [foh_step(ca, s, up, u, T0, panels)])
@@ -178,7 +196,7 @@ class NMPC(_MPCBase):
         J = T0 * spec.q_position * ca.sum2(Wt * ca.sum1(err * err))
         J = J + T0 * (spec.r_v * ca.sumsqr(U[0, :]) + spec.r_w * ca.sumsqr(U[1, :]))
         z = ca.veccat(X, U)
-        p = ca.veccat(Pref, Wt, Uprev)
+        p = ca.veccat(Pref, Wt, Uprev, Lp)
         opts = {
             "ipopt": {
                 "tol": spec.tol,
@@ -192,31 +210,45 @@ class NMPC(_MPCBase):
             "error_on_fail": False,
         }
         self._solver = ca.nlpsol("nmpc", "ipopt", {"x": z, "f": J, "g": ca.vec(X[:, 1:] - nxt), "p": p}, opts)
-        nz = 3 * (H + 1) + 2 * H
+        nz = nx * (H + 1) + 2 * H
         self._lbz = np.full(nz, -np.inf)
         self._ubz = np.full(nz, np.inf)
-        self._lbz[3 * (H + 1) :] = np.tile(self._lb, H)
-        self._ubz[3 * (H + 1) :] = np.tile(-self._lb, H)
+        self._lbz[nx * (H + 1) :] = np.tile(self._lb, H)
+        self._ubz[nx * (H + 1) :] = np.tile(-self._lb, H)
         self._X: np.ndarray | None = None
         self._u_prev = np.zeros(2)
 
     def step(self, n: int, x: float, y: float, theta: float) -> Command:
         t0 = time.perf_counter()
-        H = self._H
-        n, s0 = self._planned_from(n, (x, y, theta))
+        H, nx = self._H, self._nx
         U0 = self._U
-        X0 = zoh_rollout(s0, U0, self._T0) if self._X is None else np.hstack([self._X[:, 1:], self._X[:, -1:]])
+        lp = np.zeros(8)
+        s0: tuple[float, ...]
+        if self._loop is not None:  # the pose and the loop's state at n + d, and the loop model
+            pose, x0 = self._loop.predicted(n, (x, y, theta))
+            n = min(n + self._delay, self._N)
+            lag = self._loop.lag
+            lp = np.array([lag.alpha, lag.beta, lag.phi, lag.kappa]).T.ravel()
+            s0 = (*pose, float(x0[0]), float(x0[1]))
+            first = None if self._X is not None else _loop_rollout(pose, x0, U0, lag, self._T0)
+        else:
+            n, pose = self._planned_from(n, (x, y, theta))
+            s0 = pose
+            first = None if self._X is not None else zoh_rollout(pose, U0, self._T0)
+        X0 = first if first is not None else np.hstack([self._X[:, 1:], self._X[:, -1:]])  # type: ignore[index]
         X0[:, 0] = s0
         z0 = np.concatenate([X0.ravel(order="F"), U0.ravel(order="F")])
-        self._lbz[:3] = self._ubz[:3] = s0
-        p = np.concatenate([self._P[:, n + 1 : n + 1 + H].ravel(order="F"), self._wts[n + 1 : n + 1 + H], self._u_prev])
+        self._lbz[:nx] = self._ubz[:nx] = s0
+        p = np.concatenate(
+            [self._P[:, n + 1 : n + 1 + H].ravel(order="F"), self._wts[n + 1 : n + 1 + H], self._u_prev, lp]
+        )
         sol = self._solver(x0=z0, lbx=self._lbz, ubx=self._ubz, lbg=0.0, ubg=0.0, p=p)
         st = self._solver.stats()
         ok = bool(st.get("success", False))
         zs = np.asarray(sol["x"]).ravel()
         if ok and np.all(np.isfinite(zs)):
-            Xs = zs[: 3 * (H + 1)].reshape((3, H + 1), order="F")
-            Us = np.clip(zs[3 * (H + 1) :].reshape((2, H), order="F"), self._lb[:, None], -self._lb[:, None])
+            Xs = zs[: nx * (H + 1)].reshape((nx, H + 1), order="F")
+            Us = np.clip(zs[nx * (H + 1) :].reshape((2, H), order="F"), self._lb[:, None], -self._lb[:, None])
             self._X = Xs
         else:  # solver failure: the previous plan, shifted (inside the box)
             ok = False
@@ -229,6 +261,17 @@ class NMPC(_MPCBase):
         return Command(
             v, w, 0.0, 0.0, theta + w * self._T0, True, int(st.get("iter_count", 0)), dt, solver_failure=not ok
         )
+
+
+def _loop_rollout(pose: tuple[float, float, float], x0: np.ndarray, U: np.ndarray, lag: Any, T0: float) -> np.ndarray:
+    """States 5×(H+1) (x, y, θ, u, ω) of the unicycle behind the loop model ``lag`` from
+    (pose, x0) under the commands U: nmpc's first warm start."""
+    S = np.empty((5, U.shape[1] + 1))
+    S[0:3] = zoh_rollout(pose, lag.averages(U, x0), T0)
+    S[3:5, 0] = x0
+    for k in range(U.shape[1]):
+        S[3:5, k + 1] = lag.alpha * S[3:5, k] + lag.beta * U[:, k]
+    return S
 
 
 class LTVMPC(_MPCBase):

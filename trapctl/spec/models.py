@@ -475,7 +475,7 @@ class LoopModel(_Model):
         return self
 
 
-class NMPCController(_Model):
+class NMPCController(LoopModel):
     """Receding-horizon NMPC: CasADi + IPOPT on the exact discrete unicycle, box constraints.
 
     At every sample: minimise T0·Σ_{k=1..H} q‖p_ref,n+k − p_n+k‖² + T0·Σ_k (r_v V_k² + r_w W_k²)
@@ -495,6 +495,15 @@ class NMPCController(_Model):
     max_iter: Annotated[int, Field(ge=1, le=10_000), NotBool] = Field(200, description="IPOPT iterations per sample")
     tol: Tolerance = Field(1e-8, description="IPOPT tolerance")
     delay_samples: ModelDelay = 0
+
+    @model_validator(mode="after")
+    def _hold_of_the_loop(self) -> NMPCController:
+        if self.model == "foh" and self.velocity_loop not in ("none", "auto"):
+            raise ValueError(
+                "model: foh is the kinematic plant's hold; through a velocity loop the law holds the "
+                "velocities' sample averages (zoh): set model: zoh or velocity_loop: none"
+            )
+        return self
 
 
 class LTVMPCController(LoopModel):
