@@ -148,6 +148,45 @@ def test_history_figure_is_a_png(reference: Any) -> None:
     assert (reference.path / "history.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def _shown_labels(axis: Any) -> list[tuple[float, str, Any]]:
+    """(value, text, window extent) of every tick label the drawn axis shows, major and minor."""
+    fig = axis.axes.figure
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    lo, hi = sorted(axis.get_view_interval())
+    out = []
+    for tick in [*axis.get_major_ticks(), *axis.get_minor_ticks()]:
+        label = tick.label1
+        if label.get_visible() and label.get_text() and lo <= tick.get_loc() <= hi:
+            out.append((tick.get_loc(), label.get_text(), label.get_window_extent(renderer)))
+    return sorted(out, key=lambda x: x[0])
+
+
+@pytest.mark.parametrize("spread", [4.5, 10.0, 60.0, 2000.0])
+def test_history_log_axis_labels_round_values_apart(spread: float) -> None:
+    """On a log axis (the objective spreading more than 4×) only round values are labelled
+    (1, 2, 3, 5 × 10ⁿ), at least two of them, and no two labels touch: a gap of at least
+    half a label's height between neighbours."""
+    import math
+
+    from trapctl.tune.report import figure_history
+
+    values = [3.0 * spread ** (i / 19) for i in range(20)]
+    data = {"ok": list(enumerate(values)), "running": [(i, 3.0) for i in range(20)], "failed": [],
+            "trial0": values[0], "batches": []}
+    fig = figure_history(data, "t", "mean ISE")
+    ax = fig.axes[0]
+    assert ax.get_yscale() == "log"
+    shown = _shown_labels(ax.yaxis)
+    assert len(shown) >= 2, shown
+    for value, text, _ in shown:
+        mantissa = value / 10 ** math.floor(math.log10(value) + 1e-9)
+        assert round(mantissa, 6) in (1.0, 2.0, 3.0, 5.0), (value, text)
+        assert float(text) == pytest.approx(value)
+    for (_, a, box_a), (_, b, box_b) in zip(shown, shown[1:]):
+        assert box_b.y0 - box_a.y1 >= 0.5 * box_a.height, (a, b)
+
+
 def test_default_vs_tuned_figure_of_several_studies(reference: Any, tmp_path: Path) -> None:
     from trapctl.tune.report import figure_default_vs_tuned, plot_default_vs_tuned
 

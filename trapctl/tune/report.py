@@ -15,6 +15,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "SAMPLER_NAMES",
+    "log_labels",
     "history_data",
     "figure_history",
     "plot_history",
@@ -61,6 +62,34 @@ def history_data(trials: Sequence[Trial], batch: int = 0) -> dict[str, Any]:
     }
 
 
+def log_labels(axis: Any, low: float, high: float) -> None:
+    """Label a log axis at round values only: 1, 2, 3, 5 × 10ⁿ over at most one decade of data
+    (``low`` to ``high``), 1, 2, 5 over two, 1 over more; the other ticks stay unlabelled.
+    Every minor tick labelled crowds the axis (…, 6, 7, 8, 9, 10 a few pixels apart)."""
+    import math
+
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+
+    decades = math.log10(high / low) if low > 0 and high > low else 0.0
+    subs = (1.0, 2.0, 3.0, 5.0) if decades <= 1.0 else (1.0, 2.0, 5.0) if decades <= 2.0 else (1.0,)
+    axis.set_major_locator(LogLocator(base=10, subs=subs))
+    axis.set_major_formatter(FuncFormatter(lambda v, _pos: f"{v:g}"))
+    axis.set_minor_formatter(NullFormatter())
+
+
+def _extent(studies: Sequence[Mapping[str, Any]], specs: Sequence[str]) -> tuple[float, float]:
+    """The least and the largest ISE that :func:`figure_default_vs_tuned` draws."""
+    values = [
+        float(row[k])
+        for r in studies
+        for row in r["specs"]
+        if row["name"] in specs
+        for k in ("default", "tuned")
+        if isinstance(row.get(k), (int, float)) and row[k] > 0
+    ]
+    return (min(values), max(values)) if values else (1.0, 10.0)
+
+
 def figure_history(data: Mapping[str, Any], title: str, ylabel: str) -> Figure:
     """Above: the objective per trial (dots), the best so far (steps), trial 0's level
     (dashed), failed trials as crosses on the top edge, the batches' starts as faint vertical
@@ -79,12 +108,8 @@ def figure_history(data: Mapping[str, Any], title: str, ylabel: str) -> Figure:
             a.axvline(start - 0.5, color="0.85", linewidth=0.8, zorder=0)
     values = [v for _, v in data["ok"]]
     if values and min(values) > 0 and max(values) / min(values) > 4:
-        from matplotlib.ticker import FuncFormatter
-
         ax.set_yscale("log")  # the few bad draws would flatten the best ones
-        plain = FuncFormatter(lambda v, _pos: f"{v:g}")
-        ax.yaxis.set_major_formatter(plain)
-        ax.yaxis.set_minor_formatter(plain)
+        log_labels(ax.yaxis, min(values), max(values))
     if data["ok"]:
         xs, ys = zip(*data["ok"])
         ax.plot(xs, ys, "o", color="tab:blue", markersize=4, alpha=0.7, label="trial")
@@ -126,14 +151,11 @@ def figure_default_vs_tuned(studies: Sequence[Mapping[str, Any]], specs: Sequenc
     (filled), on a log scale; rows in the order given, a held-out spec's panel says so."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
-    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
-
     fig = Figure(figsize=(4.0 * len(specs) + 1.0, 0.42 * len(studies) + 1.4), dpi=120, layout="constrained")
     FigureCanvasAgg(fig)
     axes = fig.subplots(1, len(specs), sharey=True, squeeze=False)[0]
     labels = [str(r["controller"]) for r in studies]
     ys = list(range(len(studies)))[::-1]
-    plain = FuncFormatter(lambda v, _pos: f"{v:g}")
     for ax, name in zip(axes, specs):
         role = "training"
         for y, r in zip(ys, studies):
@@ -147,9 +169,7 @@ def figure_default_vs_tuned(studies: Sequence[Mapping[str, Any]], specs: Sequenc
             ax.plot(row["default"], y, "o", markerfacecolor="white", markeredgecolor=color, markersize=6)
             ax.plot(row["tuned"], y, "o", color=color, markersize=6)
         ax.set_xscale("log")
-        ax.xaxis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 3.0, 5.0)))
-        ax.xaxis.set_major_formatter(plain)
-        ax.xaxis.set_minor_formatter(NullFormatter())
+        log_labels(ax.xaxis, *_extent(studies, [name]))
         ax.grid(True, axis="x", which="major", alpha=0.3)
         ax.set_title(f"{name} ({role})", fontsize=10)
         ax.set_xlabel("ISE (m²·s), log scale")
