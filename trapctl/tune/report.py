@@ -151,6 +151,7 @@ def figure_default_vs_tuned(studies: Sequence[Mapping[str, Any]], specs: Sequenc
     (filled), on a log scale; rows in the order given, a held-out spec's panel says so."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
+
     fig = Figure(figsize=(4.0 * len(specs) + 1.0, 0.42 * len(studies) + 1.4), dpi=120, layout="constrained")
     FigureCanvasAgg(fig)
     axes = fig.subplots(1, len(specs), sharey=True, squeeze=False)[0]
