@@ -7,7 +7,7 @@
 #   sh configs/tune/baselines.sh [OUT]        # OUT: default tunes/baselines
 #   TRIALS=16 sh configs/tune/baselines.sh    # a smaller budget (the first 16 trials of the same study)
 #
-# Measured on a shared 2-core machine: c1-c4, euler and tanh 15-30 s each, preview-gn 1.5 min,
+# Measured on a shared 2-core machine: c1-c4, euler and tanh 15-30 s each, preview-gn 0.5-1.5 min,
 # nmpc 14 min, ltv-mpc 66 min (under a load of ~10: much less on idle cores); nmpc and ltv-mpc
 # need trapctl[mpc]. Run it again to continue: a finished study is kept, an interrupted one resumed.
 set -eu
