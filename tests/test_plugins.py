@@ -437,3 +437,107 @@ def test_a_worker_without_the_plugin_says_so() -> None:
     assert out["status"] == "error"
     assert "unknown variant 'pure-pursuit'" in out["error"] and "must be importable" in out["error"]
     assert out["error"].startswith("worker ")
+
+
+# --- a plugin's declared search space (trapctl tune) ----------------------------------------
+
+
+def _example_spec(folder: Path, duration: float = 3.0) -> Path:
+    """A short kinematic circle with the example's pure-pursuit class as a file target."""
+    spec = {
+        "name": "pp",
+        "duration": duration,
+        "trajectory": {"type": "circle", "radius": 1.5, "speed": 0.3},
+        "controller": {"variant": "custom", "target": f"{EXAMPLE / 'trapctl_pure_pursuit.py'}:PurePursuit"},
+        "robot": {"model": "kinematic"},
+    }
+    path = folder / "pp.yaml"
+    path.write_text(yaml.safe_dump(spec, sort_keys=False))
+    return path
+
+
+def test_the_example_plugin_declares_its_space_and_tune_uses_it(tmp_path: Path) -> None:
+    """With no --space, the study searches what the plugin's TUNABLE declares, as params.<field>,
+    each range checked against its Params like a built-in's (every end a valid value, the
+    default inside)."""
+    pytest.importorskip("optuna")
+    from trapctl.tune.space import declared_space, field_value
+    from trapctl.tune.study import make_study
+
+    exp = load_spec(_example_spec(tmp_path))
+    PurePursuit = plugins.load_target(str(exp.controller.target)).obj  # the class the spec names
+    study = make_study([exp], "custom", trials=2)
+    assert [(d.path, d.scale, d.low, d.high) for d in study.space] == [
+        (f"params.{k}", scale, low, high) for k, (low, high, scale) in PurePursuit.TUNABLE.items()
+    ]
+    assert study.default_in_space()  # the plugin's defaults are trial 0
+    for dim in study.space:
+        field = PurePursuit.Params.model_fields[dim.path.removeprefix("params.")]
+        assert dim.contains(field.default) and field_value(study.base, dim.path) == field.default
+    assert declared_space(study.base)[1].endswith("trapctl_pure_pursuit.py:PurePursuit.TUNABLE)")
+
+
+@pytest.mark.parametrize(
+    "declared, message",
+    [
+        ('{"lookahead": (0.1, 20.0, "log")}', "params.lookahead: log [0.1, 20] holds a value the field does not take"),
+        ('{"nope": (0.1, 1.0, "float")}', "custom has no field 'params.nope'"),
+        ('{"lookahead": (1.0, 0.5, "log")}', "lookahead"),
+        ('{"lookahead": (0.1, 1.0, "cubic")}', "expected (low, high, scale) with scale one of float, log, int"),
+        ('{"horizon": (1.0, 5.0, "float")}', "params.horizon: an integer field; give {int: [lo, hi]}"),
+        ('[("lookahead", 0.1, 1.0)]', "expected a mapping of field: (low, high, scale), got list"),
+        ("{}", "no field to tune"),
+    ],
+)
+def test_a_bad_declared_space_is_one_line_exit_2_naming_the_plugin(tmp_path: Path, declared: str, message: str) -> None:
+    pytest.importorskip("optuna")
+    src = (EXAMPLE / "trapctl_pure_pursuit.py").read_text()
+    start = src.index("    TUNABLE = {")
+    end = src.index("    }\n", start) + len("    }\n")
+    write_plugin(tmp_path, src[:start] + f"    TUNABLE = {declared}\n" + src[end:], "pp_ctrl.py")
+    spec = yaml.safe_load(_example_spec(tmp_path).read_text())
+    spec["controller"]["target"] = "pp_ctrl.py:PurePursuit"
+    (tmp_path / "pp.yaml").write_text(yaml.safe_dump(spec))
+    before = sorted(os.listdir(tmp_path))
+    r = in_process(["tune", "pp.yaml", "--controller", "custom", "--trials", "2", "--out", "t"], tmp_path)
+    assert r.exit_code == 2, r
+    assert message in r.stderr and "pp_ctrl.py:PurePursuit.TUNABLE" in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert sorted(os.listdir(tmp_path)) == before
+
+
+def test_a_plugin_that_declares_no_space_says_how_to_give_one(tmp_path: Path) -> None:
+    pytest.importorskip("optuna")
+    write_plugin(tmp_path, """
+        from trapctl.controllers import Command
+        class Still:
+            def __init__(self, setup): pass
+            def step(self, n, x, y, theta): return Command(0.0, 0.0)
+    """)
+    (tmp_path / "s.yaml").write_text(yaml.safe_dump(
+        {"name": "s", "duration": 2.0, "robot": {"model": "kinematic"},
+         "controller": {"variant": "custom", "target": "my_ctrl.py:Still"}}))
+    r = in_process(["tune", "s.yaml", "--controller", "custom", "--out", "t"], tmp_path)
+    assert r.exit_code == 2 and "controller custom has nothing to tune" in r.stderr, r
+    assert "--space" in r.stderr and "declare TUNABLE in the plugin" in r.stderr, r.stderr
+    assert not (tmp_path / "t").exists()
+
+
+@pytest.mark.slow
+def test_the_installed_plugin_is_tuned_over_its_declared_space(installed: tuple[dict[str, str], Path]) -> None:
+    pytest.importorskip("optuna")
+    env, work = installed
+    (work / "tc.yaml").write_text(
+        "name: tc\nduration: 3\ntrajectory: {type: circle, radius: 1.5, speed: 0.3}\n"
+        "controller: {variant: pure-pursuit}\nrobot: {model: kinematic}\n"
+    )
+    r = trapctl(env, work, "tune", "tc.yaml", "--controller", "pure-pursuit", "--trials", "3", "--batch", "3",
+                "--workers", "1", "--out", "tuned", "--quiet")
+    assert r.returncode == 0, r.stderr
+    study = yaml.safe_load((work / "tuned" / "study.yaml").read_text())
+    assert study["space"] == {
+        "params.lookahead": {"loguniform": [0.1, 3.0]},
+        "params.speed_gain": {"loguniform": [0.05, 10.0]},
+    }
+    best = yaml.safe_load((work / "tuned" / "best.yaml").read_text())
+    assert best["variant"] == "pure-pursuit" and 0.1 <= best["params"]["lookahead"] <= 3.0

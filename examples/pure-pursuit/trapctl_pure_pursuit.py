@@ -15,6 +15,7 @@ import math
 from pydantic import BaseModel, ConfigDict, Field
 
 from trapctl.controllers import Command, Setup
+from trapctl.controllers.tunable import LOG
 
 
 class Params(BaseModel):
@@ -29,6 +30,13 @@ class Params(BaseModel):
 
 class PurePursuit:
     Params = Params
+    # What `trapctl tune --controller pure-pursuit` searches when no --space is given: a field of
+    # Params -> (low, high, scale), scale "float", "log" or "int", as trapctl's built-ins declare
+    # theirs. Each range holds the default and lies inside the field's bounds.
+    TUNABLE = {
+        "lookahead": (0.1, 3.0, LOG),  # m
+        "speed_gain": (0.05, 10.0, LOG),  # 1/s
+    }
 
     def __init__(self, setup: Setup) -> None:
         self.p: Params = setup.params

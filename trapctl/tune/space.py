@@ -1,7 +1,8 @@
 """The search space of a study: which fields of the controller block are tuned, and over what.
 
 A space is a tuple of :class:`Dim`, one per field, in the order of the study's parameters.
-Each built-in controller has a default (:data:`trapctl.controllers.tunable.TUNABLE`); a
+Each built-in controller has a default (:data:`trapctl.controllers.tunable.TUNABLE`), a
+plugin may declare one (its class's ``TUNABLE``, :func:`declared_space`); a
 ``--space`` file replaces it whole. The file is a YAML mapping from a field path inside the
 controller block (``k_v``, ``k_bounds.0``; ``controller.k_v`` is read the same) to a range,
 in the syntax of a sweep's random axes plus integers:
@@ -28,6 +29,7 @@ from typing import Annotated, Any
 
 from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, TypeAdapter, ValidationError, model_validator
 
+from trapctl import plugins
 from trapctl.controllers.tunable import FLOAT, INT, LOG, TUNABLE
 from trapctl.errors import SpecError
 from trapctl.spec import NotBool, format_validation_error, read_yaml
@@ -38,7 +40,9 @@ __all__ = [
     "Dim",
     "Space",
     "IntRange",
+    "PLUGIN_SPACE",
     "default_space",
+    "declared_space",
     "read_space",
     "space_from_document",
     "space_document",
@@ -50,6 +54,8 @@ __all__ = [
 ]
 
 CHOICE = "choice"
+#: The attribute of a plugin's controller class that declares its search space.
+PLUGIN_SPACE = "TUNABLE"
 #: Fields of a block that name the controller rather than parametrise it.
 _IDENTITY = ("variant", "target", "sha256")
 _PREFIX = "controller."
@@ -160,11 +166,46 @@ def _dim(path: str, rng: Any) -> Dim:
 
 
 def default_space(variant: str) -> Space:
-    """The variant's declared space (empty for a controller that declares none, e.g. a plugin)."""
+    """A built-in variant's declared space (empty for one that declares none, e.g. a plugin:
+    see :func:`declared_space`)."""
     return tuple(
         Dim(path, scale, low, high) if scale != INT else Dim(path, INT, int(low), int(high))
         for path, (low, high, scale) in TUNABLE.get(variant, {}).items()
     )
+
+
+def declared_space(block: Mapping[str, Any]) -> tuple[Space, str]:
+    """The space the controller of ``block`` (a resolved controller block) declares, and how
+    messages name it.
+
+    A built-in's is its entry of :data:`~trapctl.controllers.tunable.TUNABLE`. A plugin's is
+    the :data:`PLUGIN_SPACE` attribute of its class, next to its ``Params``: a mapping from a
+    field of ``Params`` to ``(low, high, scale)`` as the built-ins write it (``scale`` one of
+    ``float``, ``log``, ``int``), tuned as ``params.<field>`` of the block. It is read like a
+    ``--space`` file (a bad range is refused naming the plugin); :func:`check_space` then
+    checks its fields and ends against ``Params`` as for the built-ins. A plugin without the
+    attribute declares nothing (an empty space)."""
+    variant = str(block.get("variant"))
+    if variant in TUNABLE or "params" not in block:
+        return default_space(variant), f"the default space of {variant}"
+    target = block.get("target")
+    loaded = plugins.load_target(str(target)) if target else plugins.load_entry_point(variant)
+    source = f"the space {variant} declares ({loaded.origin}.{PLUGIN_SPACE})"
+    declared = getattr(loaded.obj, PLUGIN_SPACE, None)
+    if declared is None:
+        return (), source
+    if not isinstance(declared, Mapping):
+        raise SpecError(f"{source}: expected a mapping of field: (low, high, scale), got {type(declared).__name__}")
+    kinds = {FLOAT: "uniform", LOG: "loguniform", INT: "int"}
+    document: dict[str, Any] = {}
+    for key, value in declared.items():
+        ok = isinstance(value, (tuple, list)) and len(value) == 3 and value[2] in kinds and isinstance(key, str)
+        if not ok:
+            raise SpecError(
+                f"{source}: {key}: expected (low, high, scale) with scale one of {', '.join(kinds)}, got {value!r}"
+            )
+        document[f"params.{key}"] = {kinds[value[2]]: [value[0], value[1]]}
+    return space_from_document(document, source), source
 
 
 def space_from_document(data: Any, source: str, lines: dict[tuple[Any, ...], int] | None = None) -> Space:
@@ -265,6 +306,7 @@ def check_space(
         raise SpecError(
             f"controller {variant} has nothing to tune: it declares no search space; give one with "
             "--space FILE (field: {uniform: [lo, hi]}, one line per field)"
+            + ("" if variant in TUNABLE or "params" not in block else f", or declare {PLUGIN_SPACE} in the plugin")
         )
     for dim in space:
         source = where if dim.line is None else f"{where}:{dim.line}"

@@ -192,7 +192,7 @@ def make_study(
     ``space_source`` names it in messages (the ``--space`` file).
     """
     from trapctl.spec import controller_variants, parse_spec
-    from trapctl.tune.space import default_space
+    from trapctl.tune.space import declared_space
 
     require_optuna()
     if not train:
@@ -225,7 +225,7 @@ def make_study(
             {**train[0].model_dump(mode="json"), "controller": {"variant": variant}}, f"--controller {variant}"
         ).controller.model_dump(mode="json")
     if space is None:
-        space, space_source = default_space(variant), f"the default space of {variant}"
+        space, space_source = declared_space(base)
     source = space_source or "--space"
 
     def validate(block: dict[str, Any], label: str) -> None:
@@ -238,7 +238,12 @@ def make_study(
         try:
             Experiment.model_validate({**train[0].model_dump(mode="json"), "controller": block})
         except ValidationError as err:
-            fields = [e for e in err.errors() if len(e["loc"]) > 2]  # ("controller", variant, field, …)
+            # ("controller", variant, field, …), or a plugin's Params refusing one of its fields
+            fields = [
+                e
+                for e in err.errors()
+                if len(e["loc"]) > 2 or str((e.get("ctx") or {}).get("field", "")).startswith("controller.params.")
+            ]
             if fields:
                 raise SpecError(format_validation_error(err, label)) from None
 
