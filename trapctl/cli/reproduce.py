@@ -39,6 +39,16 @@ def reproduce(
             "the optimum's path to Figs. 2, 7, 14; needs trapctl[mpc].",
         ),
     ] = False,
+    tuned: Annotated[
+        list[Path] | None,
+        typer.Option(
+            "--tuned",
+            metavar="DIR",
+            help="A tune folder (trapctl tune) of c1, c2, c3, c4, euler or tanh: also run its tuned "
+            "controller on the eight, labelled c2*, and judge claim 5 both ways, at the paper's "
+            "defaults and with the tuned controllers; repeatable, one folder per controller.",
+        ),
+    ] = None,
 ) -> None:
     """Rerun the paper's experiments and judge each of its claims: reproduced, partly or not.
 
@@ -47,7 +57,12 @@ def reproduce(
     ZOH); writes the run folders, the figures named after the paper's (Figs. 2-11, 14-17),
     results.json and report.md (report.html with --format html).
 
+    With --tuned DIR… (tune folders, e.g. one per controller of C1-C4 tuned with the same
+    budget), claim 5 (C1 has the lowest ISE of C1-C4 on the eight) is judged twice: with the
+    paper's defaults and with each tuned controller in place of its variant.
+
     Example: trapctl reproduce --plant both --format html
+    Example: trapctl reproduce --tuned tunes/c1 --tuned tunes/c2 --tuned tunes/c3 --tuned tunes/c4
     """
     from trapctl.errors import SpecError
     from trapctl.reproduce import PLANTS
@@ -63,12 +78,18 @@ def reproduce(
         from trapctl.optimum import require_casadi
 
         require_casadi()
+    from trapctl.reproduce import Tuned, check_tuned
+    from trapctl.tune.store import load_tuned, tuned_budget
+
+    tuned_controllers = [Tuned(load_tuned(folder)[1], str(folder), tuned_budget(folder)) for folder in tuned or []]
+    check_tuned(tuned_controllers)
     kwargs: dict[str, Any] = {
         "out": out,
         "plants": plants,
         "fmt": format_,
         "overrides": list(set_ or []),
         "bound": bound,
+        "tuned": tuned_controllers,
     }
     errors = make_console(stderr=True)
     if errors.is_terminal and not quiet:
@@ -98,6 +119,14 @@ def reproduce(
             *(c["results"][p]["verdict"] if p in c["results"] else "—" for p in res["plants"]),
             c["verdict"],
         )
+        t = c.get("tuned")
+        if t:
+            table.add_row(
+                f"{c['number']}. {c['id']}, tuned ({', '.join(x['label'] for x in t['controllers'])})",
+                c["where"],
+                *(t["results"][p]["verdict"] if p in t["results"] else "—" for p in res["plants"]),
+                t["verdict"],
+            )
     console = make_console()
     if not console.is_terminal:
         console.width = 160

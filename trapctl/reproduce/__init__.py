@@ -42,6 +42,7 @@ from trapctl.reproduce.claims import (
     Claim,
     Verdict,
     judge,
+    judge_comparison_tuned,
     lap_s,
     measure_appendix,
     measure_circles,
@@ -70,7 +71,7 @@ from trapctl.reproduce.experiments import (
     SCENARIO_VARIANTS,
 )
 from trapctl.reproduce.figures import FIGURES_DIR
-from trapctl.reproduce.plan import RunSpec, paper_experiment, plan_runs, split_overrides
+from trapctl.reproduce.plan import RunSpec, Tuned, check_tuned, paper_experiment, plan_runs, split_overrides
 from trapctl.reproduce.report import RESULTS_FILE, render_html, render_markdown
 from trapctl.reproduce.run import (
     DEFAULT_ROOT,
@@ -115,6 +116,9 @@ __all__ = [
     "measure_one_step",
     "rule_one_step",
     "RunSpec",
+    "Tuned",
+    "check_tuned",
+    "judge_comparison_tuned",
     "ReproduceResult",
     "plan_runs",
     "paper_experiment",

@@ -11,7 +11,7 @@ constants below are the thresholds of the rules, stated in the report with each 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Collection, Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -23,6 +23,8 @@ from trapctl.reproduce.experiments import (
     K_ZERO,
     PAPER_COMPARISON,
     SCENARIO_VARIANTS,
+    tuned_key,
+    variant_label,
 )
 
 if TYPE_CHECKING:
@@ -62,6 +64,7 @@ __all__ = [
     "rule_square",
     "measure_comparison",
     "rule_comparison",
+    "judge_comparison_tuned",
     "measure_appendix",
     "rule_appendix",
     "measure_one_step",
@@ -481,30 +484,37 @@ def rule_square(m: Mapping[str, Any]) -> Verdict:
 # Claim 5: comparison ----------------------------------------------------------------------
 
 
-def measure_comparison(runs: Runs) -> dict[str, Any]:
+def measure_comparison(runs: Runs, tuned: Collection[str] = ()) -> dict[str, Any]:
     """ISE (eq. 28) and its x and y parts per controller on the eight; C1's rank among C1–C4,
-    C4/C1 and C1/(lowest of C1–C4)."""
+    C4/C1 and C1/(lowest of C1–C4).
+
+    ``tuned``: the variants measured tuned instead, each from its run ``eight/<v>*`` and
+    labelled ``<v>*`` (``reproduce --tuned``); the others at the paper's defaults."""
     from trapctl.metrics import ise
 
+    label = {v: tuned_key(v) if v in tuned else v for v in SCENARIO_VARIANTS["eight"]}
     rows: dict[str, Any] = {}
     for v in SCENARIO_VARIANTS["eight"]:
-        tr = runs[f"eight/{v}"]
+        tr = runs[f"eight/{label[v]}"]
         T0 = tr.experiment.sample_time
-        rows[v] = {
+        rows[label[v]] = {
             "ise": ise(tr),
             "ise_x": float(T0 * (tr.e_x**2).sum()),
             "ise_y": float(T0 * (tr.e_y**2).sum()),
             "clipped_samples": int(tr.clipped.sum()),
         }
-    paper = sorted(PAPER_COMPARISON, key=lambda v: (rows[v]["ise"], v))
+    paper = sorted((label[v] for v in PAPER_COMPARISON), key=lambda x: (rows[x]["ise"], x))
+    c1, c4 = label["c1"], label["c4"]
     return {
         "controllers": rows,
+        "paper_controllers": [label[v] for v in PAPER_COMPARISON],
+        "tuned": [label[v] for v in SCENARIO_VARIANTS["eight"] if v in tuned],
         "ranking_c1_c4": paper,
-        "ranking_all": sorted(rows, key=lambda v: (rows[v]["ise"], v)),
-        "c1_rank_c1_c4": paper.index("c1") + 1,
-        "c4_over_c1": rows["c4"]["ise"] / rows["c1"]["ise"],
-        "c1_over_lowest": rows["c1"]["ise"] / rows[paper[0]]["ise"],
-        "coverage": _coverage(runs, [f"eight/{v}" for v in SCENARIO_VARIANTS["eight"]]),
+        "ranking_all": sorted(rows, key=lambda x: (rows[x]["ise"], x)),
+        "c1_rank_c1_c4": paper.index(c1) + 1,
+        "c4_over_c1": rows[c4]["ise"] / rows[c1]["ise"],
+        "c1_over_lowest": rows[c1]["ise"] / rows[paper[0]]["ise"],
+        "coverage": _coverage(runs, [f"eight/{label[v]}" for v in SCENARIO_VARIANTS["eight"]]),
     }
 
 
@@ -515,18 +525,29 @@ def rule_comparison(m: Mapping[str, Any]) -> Verdict:
     short = _too_short(m["coverage"])
     if short:
         return Verdict("not reproduced", short)
+    names = [variant_label(x) for x in m.get("paper_controllers", PAPER_COMPARISON)]
+    c1, c4 = names[0], names[-1]
+    four = f"{c1}–{c4}" if len({n.endswith("*") for n in names}) == 1 else ", ".join(names)
     a = m["c1_rank_c1_c4"] == 1
     b = abs(m["c4_over_c1"] - 1.0) <= C4_CLOSE_REL
-    rk = " < ".join(v.upper() for v in m["ranking_c1_c4"])
+    rk = " < ".join(variant_label(v) for v in m["ranking_c1_c4"])
     sa = (
-        "C1 has the lowest ISE"
+        f"{c1} has the lowest ISE"
         if a
-        else f"C1 is {m['c1_rank_c1_c4']}th of C1–C4, {m['c1_over_lowest'] - 1:.1%} above {m['ranking_c1_c4'][0].upper()}"
+        else f"{c1} is {m['c1_rank_c1_c4']}th of {four}, {m['c1_over_lowest'] - 1:.1%} above "
+        f"{variant_label(m['ranking_c1_c4'][0])}"
     )
-    sb = f"C4 is {'within' if b else 'not within'} {C4_CLOSE_REL:.0%} of C1 ({m['c4_over_c1'] - 1:+.1%})"
+    sb = f"{c4} is {'within' if b else 'not within'} {C4_CLOSE_REL:.0%} of {c1} ({m['c4_over_c1'] - 1:+.1%})"
     reason = f"Ranking by ISE: {rk}; {sa}, and {sb}."
     verdict = "reproduced" if a and b else "partly" if a or b else "not reproduced"
     return Verdict(verdict, reason.replace("1th", "1st").replace("2th", "2nd").replace("3th", "3rd"))
+
+
+def judge_comparison_tuned(runs: Runs, tuned: Collection[str]) -> tuple[dict[str, Any], Verdict]:
+    """Claim 5 judged with the variants of ``tuned`` tuned (their runs ``eight/<v>*``), the
+    rest at the paper's defaults: the same measure and rule as the defaults' verdict."""
+    measured = measure_comparison(runs, tuned)
+    return measured, rule_comparison(measured)
 
 
 # Claim 6: the appendix --------------------------------------------------------------------

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from trapctl.compare import TUNED_MARK
+
 __all__ = [
     "PLANTS",
     "PAPER_SPECS",
@@ -22,6 +24,7 @@ __all__ = [
     "FOH_K",
     "APPENDIX_SPECS",
     "variant_label",
+    "tuned_key",
 ]
 
 PLANTS = ("kinematic", "pioneer3at")
@@ -138,5 +141,13 @@ APPENDIX_SPECS = _appendix_specs()
 
 
 def variant_label(v: str) -> str:
-    """The paper's name of a controller variant: c1, c2 … as C1, C2 …; the others (euler, tanh) as they are."""
-    return v.upper() if v[0] == "c" and v[1:].isdigit() else v
+    """The paper's name of a controller variant: c1, c2 … as C1, C2 …; the others (euler, tanh)
+    as they are; a tuned one keeps its mark (``c2*`` as C2*)."""
+    base = v.removesuffix(TUNED_MARK)
+    name = base.upper() if base[:1] == "c" and base[1:].isdigit() else base
+    return name + v[len(base) :]
+
+
+def tuned_key(v: str) -> str:
+    """The label of the tuned ``v`` (``c2*``): its run key on a scenario (``eight/c2*``)."""
+    return v + TUNED_MARK

@@ -9,7 +9,16 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from trapctl.reproduce.claims import heading_errors
-from trapctl.reproduce.experiments import APPENDIX_KS, CIRCLES, K_ZERO, PAPER_SPECS, SCENARIO_VARIANTS, variant_label
+from trapctl.reproduce.experiments import (
+    APPENDIX_KS,
+    CIRCLES,
+    K_ZERO,
+    PAPER_COMPARISON,
+    PAPER_SPECS,
+    SCENARIO_VARIANTS,
+    tuned_key,
+    variant_label,
+)
 
 if TYPE_CHECKING:
     from trapctl.trace import Trace
@@ -38,6 +47,7 @@ _FIG_SLUGS = {
     "fig15": "eight-abs-ex",
     "fig16": "eight-abs-ey",
     "fig17": "eight-ise",
+    "fig17t": "eight-ise-tuned",
     "figA": "appendix-decay",
 }
 
@@ -48,10 +58,13 @@ def draw_figures(
     folder: Path,
     tick: Callable[[str], None],
     optima: Mapping[str, Any] | None = None,
+    tuned: Sequence[str] = (),
 ) -> list[dict[str, Any]]:
     """Draw the figures into ``folder``; return [{file, paper, caption, plant}] (file relative
     to the reproduce folder). With ``optima`` (``<plant>/<scenario>`` → Optimum, ``--bound``),
-    the paths figures (Figs. 2, 7, 14) also draw each scenario's optimum path."""
+    the paths figures (Figs. 2, 7, 14) also draw each scenario's optimum path. With ``tuned``
+    (variants whose tuned runs ``<plant>/eight/<v>*`` exist), Fig. 17 is drawn a second time
+    (``fig17t``) with C1–C4 and every tuned controller beside its defaults."""
     from trapctl import plots
     from trapctl.plots import figure_appendix, figure_velocity_panels, save_png
 
@@ -156,6 +169,21 @@ def draw_figures(
             p,
             lambda f: plots.plot_ise(eight, f),
         )
+        if tuned:
+            both: dict[str, Trace] = {
+                variant_label(x): traces[f"{p}/eight/{x}"]
+                for v in SCENARIO_VARIANTS["eight"]
+                if v in PAPER_COMPARISON or v in tuned
+                for x in ((v, tuned_key(v)) if v in tuned else (v,))
+            }
+            add(
+                "fig17t",
+                "Fig. 17, tuned",
+                "Eight: tracking cost (ISE, eq. 28) of C1–C4 at the paper's defaults and of each tuned "
+                "controller (C2*: tuned by trapctl tune) beside its defaults.",
+                p,
+                lambda f: plots.plot_ise(both, f),
+            )
 
     def appendix(f: Path) -> Any:
         import numpy as np

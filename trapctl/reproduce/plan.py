@@ -6,18 +6,28 @@ run another experiment than the paper's refused, naming the claims it would touc
 from __future__ import annotations
 
 import copy
-from collections.abc import Sequence
-from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
 
+from trapctl.compare import label_name
 from trapctl.errors import SpecError
 from trapctl.reproduce.claims import CLAIMS
-from trapctl.reproduce.experiments import APPENDIX_SPECS, PAPER_SPECS, PLANTS, SCENARIO_VARIANTS
+from trapctl.reproduce.experiments import APPENDIX_SPECS, PAPER_SPECS, PLANTS, SCENARIO_VARIANTS, tuned_key
 
 if TYPE_CHECKING:
     from trapctl.spec import Experiment
 
-__all__ = ["RUNS_DIR", "RunSpec", "split_overrides", "paper_experiment", "plan_runs"]
+__all__ = [
+    "RUNS_DIR",
+    "TUNED_SCENARIO",
+    "RunSpec",
+    "Tuned",
+    "check_tuned",
+    "split_overrides",
+    "paper_experiment",
+    "plan_runs",
+]
 
 RUNS_DIR = "runs"
 
@@ -33,6 +43,49 @@ class RunSpec:
     plant: str
     scenario: str
     variant: str
+
+
+#: The experiment the tuned controllers run on: claim 5's, the eight.
+TUNED_SCENARIO = "eight"
+
+
+@dataclass(frozen=True)
+class Tuned:
+    """A tuned controller for ``reproduce --tuned``: its whole controller block (a tune
+    folder's best.yaml), where it comes from (the folder, for messages and the report), and
+    the budget it was tuned under (trials, sampler, seed, objective, training specs: a tune
+    folder's study), compared across the tuned controllers in the report."""
+
+    block: Mapping[str, Any]
+    source: str
+    budget: Mapping[str, Any] = field(default_factory=dict)
+
+    @property
+    def variant(self) -> str:
+        return str(self.block.get("variant"))
+
+    @property
+    def label(self) -> str:
+        """``c2*``."""
+        return tuned_key(self.variant)
+
+
+def check_tuned(tuned: Sequence[Tuned]) -> None:
+    """Refuse a tuned controller reproduce does not run on the eight, or two of one variant."""
+    runs = SCENARIO_VARIANTS[TUNED_SCENARIO]
+    seen: dict[str, str] = {}
+    for t in tuned:
+        if t.variant not in runs:
+            raise SpecError(
+                f"--tuned {t.source}: a tuned {t.variant}, and reproduce runs {', '.join(runs)} on the eight; "
+                f"rank it with trapctl compare configs/eight.yaml --tuned {t.source}"
+            )
+        if t.variant in seen:
+            raise SpecError(
+                f"--tuned {t.source}: tunes {t.variant}, as --tuned {seen[t.variant]} does; give one tune folder "
+                f"per controller"
+            )
+        seen[t.variant] = t.source
 
 
 def _variants() -> tuple[str, ...]:
@@ -206,11 +259,28 @@ def _for_scenario(general: Sequence[str]) -> dict[str, list[str]]:
     return out
 
 
-def plan_runs(plants: Sequence[str] = PLANTS, overrides: Sequence[str] = ()) -> list[RunSpec]:
+def _tuned_experiment(t: Tuned, plant: str, overrides: Sequence[str]) -> Experiment:
+    """The eight with ``t``'s block on ``plant``, the general ``overrides`` applied (not a
+    ``<variant>.<field>`` one: the tuned block is run as it was tuned)."""
+    from trapctl.spec import apply_overrides, parse_spec
+
+    data = copy.deepcopy(PAPER_SPECS[TUNED_SCENARIO])
+    data["controller"] = copy.deepcopy(dict(t.block))
+    data["robot"] = {**data["robot"], "model": plant}
+    data = apply_overrides(data, list(overrides), source="--set")
+    return parse_spec(data, f"--tuned {t.source}: {TUNED_SCENARIO} · {t.label} · {plant}")
+
+
+def plan_runs(
+    plants: Sequence[str] = PLANTS, overrides: Sequence[str] = (), tuned: Sequence[Tuned] = ()
+) -> list[RunSpec]:
     """Every run of the reproduction, validated before anything runs: per plant the circles
-    and the square with C1 and C2, the eight with C1-C4, euler and tanh; then the appendix's
-    kinematic ZOH runs (which ``overrides`` do not touch)."""
+    and the square with C1 and C2, the eight with C1-C4, euler and tanh, then each of
+    ``tuned`` on the eight (key ``<plant>/eight/c2*``, folder ``eight-c2-tuned``); then the
+    appendix's kinematic ZOH runs (which ``overrides`` do not touch)."""
     from trapctl.spec import parse_spec
+
+    check_tuned(tuned)
 
     for p in plants:
         if p not in PLANTS:
@@ -238,6 +308,11 @@ def plan_runs(plants: Sequence[str] = PLANTS, overrides: Sequence[str] = ()) -> 
                     RunSpec(f"{plant}/{scenario}/{v}", exp, f"{RUNS_DIR}/{plant}/{scenario}-{v}", plant, scenario, v)
                 )
     _refuse_off_paper(plan, overrides)
+    for t in tuned:  # after the paper's runs of every plant, so their keys keep the order they had
+        for plant in plants:
+            folder = f"{RUNS_DIR}/{plant}/{TUNED_SCENARIO}-{label_name(t.label)}"
+            exp = _tuned_experiment(t, plant, by_scenario[TUNED_SCENARIO])
+            plan.append(RunSpec(f"{plant}/{TUNED_SCENARIO}/{t.label}", exp, folder, plant, TUNED_SCENARIO, t.label))
     for name, data in APPENDIX_SPECS.items():
         exp = parse_spec(data, f"appendix {name}")
         plan.append(RunSpec(f"appendix/{name}", exp, f"{RUNS_DIR}/appendix/{name}", "kinematic", name, "c2"))

@@ -76,6 +76,13 @@ def choices(plants: Sequence[str], overrides: Sequence[str]) -> list[dict[str, s
             "`trapctl run configs/<x>.yaml --set …`",
         },
         {
+            "choice": "tuning of the compared controllers (claim 5)",
+            "ours": "each at its defaults (C2: the paper's gains; C3, C4: ours); a fair ranking tunes every one "
+            "with the same budget",
+            "how": "`trapctl tune … --controller c2 --out tunes/c2` for each, then `--tuned tunes/c1 --tuned "
+            "tunes/c2 …`: claim 5 is judged both ways",
+        },
+        {
             "choice": "thresholds of the rules",
             "ours": f"close to zero {CLOSE_TO_ZERO_M * 100:g} cm; follows within {FOLLOW_BAND_M * 100:g} cm; "
             f"C4 close within {C4_CLOSE_REL:.0%}; exceeding a limit > (1 + {EXCEED_RTOL:g})·limit; "
@@ -85,11 +92,14 @@ def choices(plants: Sequence[str], overrides: Sequence[str]) -> list[dict[str, s
     ]
 
 
-def command_line(plants: Sequence[str], fmt: str, overrides: Sequence[str], bound: bool = False) -> str:
+def command_line(
+    plants: Sequence[str], fmt: str, overrides: Sequence[str], bound: bool = False, tuned: Sequence[str] = ()
+) -> str:
     plant = "both" if tuple(plants) == PLANTS else ",".join(plants)
     parts = ["trapctl reproduce", f"--plant {plant}", f"--format {fmt}"]
     parts += [f"--set {o}" for o in overrides]
     parts += ["--bound"] if bound else []
+    parts += [f"--tuned {t}" for t in tuned]
     return " ".join(parts)
 
 
@@ -217,7 +227,7 @@ def _measured_tables(claim_id: str, m: Mapping[str, Any], folders: Mapping[str, 
             [
                 [
                     i + 1,
-                    variant_label(v),
+                    variant_label(v) + (" (tuned)" if v in m.get("tuned", ()) else ""),
                     m["controllers"][v]["ise"],
                     m["controllers"][v]["ise_x"],
                     m["controllers"][v]["ise_y"],
@@ -303,6 +313,11 @@ def render_markdown(results: Mapping[str, Any]) -> str:
             cells.append(c["results"][p]["verdict"] if p in c["results"] else "—")
         cells.append(f"**{c['verdict']}**")
         rows.append(cells)
+        t = c.get("tuned")
+        if t:
+            cells = [f"{c['number']}, tuned. The same, with {_tuned_names(t)}", f"{c['where']}, Fig. 17 tuned"]
+            cells += [t["results"][p]["verdict"] if p in t["results"] else "—" for p in plants]
+            rows.append([*cells, f"**{t['verdict']}**"])
     L += _table(head, rows)
     L += [
         "Claims 6a and 6b are checked once, on the kinematic plant with the command held over the "
@@ -316,6 +331,8 @@ def render_markdown(results: Mapping[str, Any]) -> str:
             L += [f"### Measured: {label}", ""]
             L += _measured_tables(c["id"], r["measured"], folders, scope)
             L += [f"**Verdict ({label}): {r['verdict']}.** {r['reason']}", ""]
+        if c.get("tuned"):
+            L += _tuned_section(c["tuned"], folders)
         shown = [f for f in figs if f["id"] in c["figures"]]
         if shown:
             L += [
@@ -357,7 +374,13 @@ def render_markdown(results: Mapping[str, Any]) -> str:
         "## Every run",
         "",
         "`trapctl run configs/<x>.yaml --controller <variant> --set robot.model=<plant>` gives the same "
-        "numbers as the §V runs here.",
+        "numbers as the §V runs here"
+        + (
+            "; a tuned run (`eight/c2*`) is `configs/eight.yaml` with its tune folder's `best.yaml` as the "
+            "controller block."
+            if any("tuned" in c for c in results["claims"])
+            else "."
+        ),
         "",
     ]
     gap_head = ["gap to best known", "gap at most"] if optima else []
@@ -398,6 +421,70 @@ def render_markdown(results: Mapping[str, Any]) -> str:
         ],
     )
     return "\n".join(L).rstrip("\n") + "\n"
+
+
+def _tuned_names(tuned: Mapping[str, Any]) -> str:
+    """``C1*, C2*, C3*, C4* tuned`` or ``C2* tuned (C1, C3, C4 at their defaults)``."""
+    names = ", ".join(variant_label(c["label"]) for c in tuned["controllers"])
+    rest = [variant_label(v) for v in tuned["at_defaults"] if v in ("c1", "c2", "c3", "c4")]
+    return f"{names} tuned" + (f" ({', '.join(rest)} at their defaults)" if rest else "")
+
+
+def _budget_text(b: Mapping[str, Any]) -> str:
+    if not b:
+        return "budget not recorded"
+    train = ", ".join(b.get("train", [])) or "—"
+    return (
+        f"{b.get('trials')} trials of {str(b.get('sampler', '?')).upper()} in batches of {b.get('batch')}, "
+        f"seed {b.get('seed')}, objective {b.get('objective')} over {train}"
+    )
+
+
+def _param(value: Any) -> str:
+    """A tuned block's value, floats to 4 significant digits (lists element by element)."""
+    if isinstance(value, list):
+        return "[" + ", ".join(_param(v) for v in value) + "]"
+    return f"{value:.4g}" if isinstance(value, float) else str(value)
+
+
+def _tuned_section(tuned: Mapping[str, Any], folders: Mapping[str, str]) -> list[str]:
+    """Claim 5 judged again with the tuned controllers: who was tuned, from where and with what
+    budget, then per plant the same table and rule as the defaults'."""
+    L = [
+        f"### With the controllers tuned: {_tuned_names(tuned)}",
+        "",
+        "The paper compares C1 with baselines at fixed gains; a ranking is only as fair as the baselines' "
+        "tuning. Here the same rule is applied to the eight with each tuned controller (a tune folder's "
+        "`best.yaml`, labelled with `*`) in place of its variant at the paper's defaults.",
+        "",
+    ]
+    L += _table(
+        ["controller", "tune folder", "budget", "tuned block"],
+        [
+            [
+                variant_label(c["label"]),
+                f"`{c['source']}`",
+                _budget_text(c["budget"]),
+                ", ".join(f"{k} {_param(v)}" for k, v in c["block"].items() if k != "variant"),
+            ]
+            for c in tuned["controllers"]
+        ],
+    )
+    if len(tuned["controllers"]) > 1:
+        L += [
+            "Every tuned controller had the same budget."
+            if tuned["same_budget"]
+            else "**The budgets are not the same** (they differ in "
+            + ", ".join(tuned["budget_differs_in"])
+            + "): the tuned ranking is not under one budget.",
+            "",
+        ]
+    for plant, r in tuned["results"].items():
+        label = f"{plant} plant, tuned"
+        L += [f"#### Measured: {label}", ""]
+        L += _measured_tables("comparison", r["measured"], folders, plant)
+        L += [f"**Verdict ({label}): {r['verdict']}.** {r['reason']}", ""]
+    return L
 
 
 def _optima_section(optima: Mapping[str, Any]) -> list[str]:

@@ -18,12 +18,13 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from trapctl.compare import label_name
 from trapctl.errors import OutputError, SpecError
 from trapctl.folders import FolderKind, placed_folder
-from trapctl.reproduce.claims import CLAIMS, PAPER_K_BOUNDS, PAPER_LIMITS, judge, overall
+from trapctl.reproduce.claims import CLAIMS, PAPER_K_BOUNDS, PAPER_LIMITS, judge, judge_comparison_tuned, overall
 from trapctl.reproduce.experiments import PLANTS, SCENARIO_VARIANTS
 from trapctl.reproduce.figures import FIGURES_DIR, draw_figures
-from trapctl.reproduce.plan import RUNS_DIR, plan_runs
+from trapctl.reproduce.plan import RUNS_DIR, TUNED_SCENARIO, Tuned, check_tuned, plan_runs
 from trapctl.reproduce.report import RESULTS_FILE, choices, command_line, render_html, render_markdown
 from trapctl.version import __version__
 
@@ -138,6 +139,7 @@ def reproduce(
     overrides: Sequence[str] = (),
     progress: Progress | None = None,
     bound: bool = False,
+    tuned: Sequence[Tuned] = (),
 ) -> ReproduceResult:
     """Run the paper's experiments, judge every claim and write the reproduce folder.
 
@@ -152,6 +154,11 @@ def reproduce(
         once per plant and scenario; needs ``trapctl[mpc]``): ``optimum_ise`` and
         ``gap_to_optimum`` (ISE / optimum − 1) in every §V run's summary, ``optima`` in
         results.json, a gap column in the report, and the optimum's path on Figs. 2, 7 and 14.
+    tuned : tuned controllers (``reproduce --tuned``, one per variant of the eight): each also
+        runs on the eight of every plant, labelled ``c2*``, and claim 5 is judged a second time
+        with each of them in place of its variant at the paper's defaults (``tuned`` in claim
+        5's entry of results.json, a row of the verdicts, a section of the report, Fig. 17
+        with both).
 
     Raises
     ------
@@ -165,7 +172,9 @@ def reproduce(
     plants = tuple(dict.fromkeys(plants))
     if not plants:
         raise SpecError("--plant: give kinematic, pioneer3at or both")
-    plan = plan_runs(plants, overrides)  # validates everything before anything is written
+    tuned = tuple(tuned)
+    check_tuned(tuned)
+    plan = plan_runs(plants, overrides, tuned)  # validates everything before anything is written
     if bound:
         from trapctl.optimum import require_casadi
 
@@ -181,7 +190,7 @@ def reproduce(
             "installed; install it with: pip install matplotlib"
         )
     final, numbered = _final_folder(out, root)
-    n_figs = 14 * len(plants) + 1
+    n_figs = (15 if tuned else 14) * len(plants) + 1
     total = len(plan) + n_figs + 1 + (len(scenarios) if bound else 0)
     done = 0
 
@@ -233,7 +242,7 @@ def reproduce(
                     s["optimum_lower_bound"] = opt.lower_bound
                     s["gap_to_optimum"], s["gap_bound"] = gaps(s["ise"], opt.ise, opt.lower_bound)
         t_runs = time.perf_counter()
-        _write_compare_logs(tmp, plants, traces)
+        _write_compare_logs(tmp, plants, traces, [t.label for t in tuned])
         claims = []
         for c in CLAIMS:
             scopes = ("appendix",) if c.appendix else plants
@@ -248,23 +257,25 @@ def reproduce(
                     "reason": v.reason,
                     "runs": [f"{prefix}{k}" for k in c.runs],
                 }
-            claims.append(
-                {
-                    "id": c.id,
-                    "number": c.number,
-                    "text": c.text,
-                    "where": c.where,
-                    "rule": c.rule_text,
-                    "figures": list(c.figures),
-                    "results": per,
-                    "verdict": overall([r["verdict"] for r in per.values()]),
-                }
-            )
-        figures = draw_figures(plants, traces, tmp / FIGURES_DIR, tick, optima)
+            entry: dict[str, Any] = {
+                "id": c.id,
+                "number": c.number,
+                "text": c.text,
+                "where": c.where,
+                "rule": c.rule_text,
+                "figures": list(c.figures),
+                "results": per,
+                "verdict": overall([r["verdict"] for r in per.values()]),
+            }
+            if c.id == "comparison" and tuned:
+                entry["tuned"] = _judged_tuned(plants, traces, tuned)
+                entry["figures"] = [*c.figures, "fig17t"]
+            claims.append(entry)
+        figures = draw_figures(plants, traces, tmp / FIGURES_DIR, tick, optima, [t.variant for t in tuned])
         t_figs = time.perf_counter()
         results: dict[str, Any] = {
             "trapctl_version": __version__,
-            "command": command_line(plants, fmt, overrides, bound),
+            "command": command_line(plants, fmt, overrides, bound, [t.source for t in tuned]),
             "plants": list(plants),
             "overrides": list(overrides),
             "paper": {"limits": PAPER_LIMITS, "k_bounds": list(PAPER_K_BOUNDS)},
@@ -295,11 +306,52 @@ def reproduce(
     return ReproduceResult(path=path, results=results, files=[path / f.relative_to(tmp) for f in files])
 
 
-def _write_compare_logs(tmp: Path, plants: Sequence[str], traces: Mapping[str, Trace]) -> None:
+def _write_compare_logs(
+    tmp: Path, plants: Sequence[str], traces: Mapping[str, Trace], tuned: Sequence[str] = ()
+) -> None:
     """One ``eight-compare.mcap`` per plant: every controller on the eight under its own topic
-    prefix (``/c1/…``), so Foxglove replays them side by side, as ``trapctl compare`` does."""
+    prefix (``/c1/…``; a tuned one ``/c2-tuned/…``), so Foxglove replays them side by side, as
+    ``trapctl compare`` does."""
     from trapctl.mcaplog import TraceLogWriter
 
     for p in plants:
         with TraceLogWriter(tmp / RUNS_DIR / p / "eight-compare.mcap") as w:
-            w.add_many([(traces[f"{p}/eight/{v}"], f"/{v}") for v in SCENARIO_VARIANTS["eight"]])
+            labels = [*SCENARIO_VARIANTS["eight"], *tuned]
+            w.add_many([(traces[f"{p}/eight/{v}"], f"/{label_name(v)}") for v in labels])
+
+
+def _judged_tuned(plants: Sequence[str], traces: Mapping[str, Trace], tuned: Sequence[Tuned]) -> dict[str, Any]:
+    """Claim 5 with the tuned controllers: per plant the measured numbers, verdict and reason
+    (as for the defaults), the tuned controllers with their folders and budgets, and whether
+    the budgets are one (every field of a budget equal)."""
+    variants = [t.variant for t in tuned]
+    per: dict[str, Any] = {}
+    for p in plants:
+        prefix = f"{p}/"
+        sub = {k[len(prefix) :]: tr for k, tr in traces.items() if k.startswith(prefix)}
+        measured, v = judge_comparison_tuned(sub, variants)
+        per[p] = {
+            "measured": measured,
+            "verdict": v.verdict,
+            "reason": v.reason,
+            "runs": [f"{prefix}{TUNED_SCENARIO}/{x}" for x in measured["controllers"]],
+        }
+    budgets = [dict(t.budget) for t in tuned]
+    differ = sorted({k for b in budgets for k in b if any(b.get(k) != o.get(k) for o in budgets)})
+    return {
+        "controllers": [
+            {
+                "label": t.label,
+                "variant": t.variant,
+                "source": t.source,
+                "block": dict(t.block),
+                "budget": dict(t.budget),
+            }
+            for t in tuned
+        ],
+        "at_defaults": [v for v in SCENARIO_VARIANTS[TUNED_SCENARIO] if v not in variants],
+        "same_budget": not differ,
+        "budget_differs_in": differ,
+        "results": per,
+        "verdict": overall([r["verdict"] for r in per.values()]),
+    }

@@ -59,6 +59,7 @@ __all__ = [
     "best_text",
     "tuned_label",
     "load_tuned",
+    "tuned_budget",
     "dumps_json",
 ]
 
@@ -207,11 +208,16 @@ def tuned_label(variant: str) -> str:
 
 
 def load_tuned(folder: str | Path) -> tuple[str, dict[str, Any]]:
-    """(label, controller block) of a finished tune folder: ``("c2*", {variant: c2, …})``."""
+    """(label, controller block) of a finished tune folder: ``("c2*", {variant: c2, …})``.
+
+    Refused (one :class:`SpecError` naming ``--tuned`` and the folder) unless it is a tune
+    folder as trapctl writes it, finished, whose best.yaml is a block of the study's controller."""
     from trapctl.spec import read_yaml
 
     folder = Path(folder)
     path = folder / BEST_FILE
+    if not folder.is_dir():
+        raise SpecError(f"--tuned {folder}: not a folder; give a folder that `trapctl tune` wrote")
     if regular_stat(path) is None:
         why = (
             f"an unfinished study (no {BEST_FILE}): finish it with `trapctl tune --resume {folder}`"
@@ -219,10 +225,33 @@ def load_tuned(folder: str | Path) -> tuple[str, dict[str, Any]]:
             else f"no {BEST_FILE} here; give a folder that `trapctl tune` wrote"
         )
         raise SpecError(f"--tuned {folder}: {why}")
+    entries = entries_of(folder)
+    problem = "unreadable" if entries is None else tune_folder_problem(folder, entries)
+    if problem:
+        raise SpecError(f"--tuned {folder}: not a tune folder ({problem}); give a folder that `trapctl tune` wrote")
     data, _ = read_yaml(path)
     if not isinstance(data, dict) or not isinstance(data.get("variant"), str):
         raise SpecError(f"{path}: not a controller block (a mapping with a variant)")
+    study = yaml_object(folder / STUDY_FILE) or {}
+    if study.get("controller") != data["variant"]:
+        raise SpecError(
+            f"{path}: a block of {data['variant']}, but the study in {folder / STUDY_FILE} tunes "
+            f"{study.get('controller')}; this is not a tune folder as trapctl wrote it"
+        )
     return tuned_label(data["variant"]), data
+
+
+def tuned_budget(folder: str | Path) -> dict[str, Any]:
+    """What a finished tune folder was tuned with: trials, batch, sampler, seed, objective and
+    the training specs' names (from its study.yaml); two studies with equal budgets had the
+    same rule."""
+    study = yaml_object(Path(folder) / STUDY_FILE) or {}
+    budget = {k: study.get(k) for k in ("trials", "batch", "sampler", "seed", "objective")}
+    train = study.get("train")
+    budget["train"] = (
+        [str(s.get("name")) if isinstance(s, dict) else "?" for s in train or ()] if isinstance(train, list) else []
+    )
+    return budget
 
 
 _FILES = (TRIALS_FILE, OPTIMA_FILE, BEST_FILE, RESULTS_FILE, REPORT_FILE, TIMING_FILE)
