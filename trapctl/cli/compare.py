@@ -98,6 +98,7 @@ def compare(
     prefix), comparison.csv/.json/.md and the paper's figures. With run folders, rebuilds the
     same table and figures from their MCAP logs alone.
 
+    \b
     Example: trapctl compare configs/eight.yaml --controllers c1,c2,c3,c4,euler,tanh
     Example: trapctl compare configs/eight.yaml --controllers c1,c2 --tuned tunes/c2
     Example: trapctl compare runs/A runs/B

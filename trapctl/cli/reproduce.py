@@ -61,6 +61,7 @@ def reproduce(
     budget), claim 5 (C1 has the lowest ISE of C1-C4 on the eight) is judged twice: with the
     paper's defaults and with each tuned controller in place of its variant.
 
+    \b
     Example: trapctl reproduce --plant both --format html
     Example: trapctl reproduce --tuned tunes/c1 --tuned tunes/c2 --tuned tunes/c3 --tuned tunes/c4
     """
