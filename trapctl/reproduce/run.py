@@ -24,7 +24,7 @@ from trapctl.folders import FolderKind, placed_folder
 from trapctl.reproduce.claims import CLAIMS, PAPER_K_BOUNDS, PAPER_LIMITS, judge, judge_comparison_tuned, overall
 from trapctl.reproduce.experiments import PLANTS, SCENARIO_VARIANTS
 from trapctl.reproduce.figures import FIGURES_DIR, draw_figures
-from trapctl.reproduce.plan import RUNS_DIR, TUNED_SCENARIO, Tuned, check_tuned, plan_runs
+from trapctl.reproduce.plan import RUNS_DIR, TUNED_SCENARIO, Tuned, plan_runs
 from trapctl.reproduce.report import RESULTS_FILE, choices, command_line, render_html, render_markdown
 from trapctl.version import __version__
 
@@ -173,7 +173,6 @@ def reproduce(
     if not plants:
         raise SpecError("--plant: give kinematic, pioneer3at or both")
     tuned = tuple(tuned)
-    check_tuned(tuned)
     plan = plan_runs(plants, overrides, tuned)  # validates everything before anything is written
     if bound:
         from trapctl.optimum import require_casadi
