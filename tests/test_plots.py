@@ -220,6 +220,16 @@ def test_ise_bars_are_in_rank_order(traces: dict[str, Trace]) -> None:
     assert [b.get_gid() for b in sorted(bars, key=lambda b: b.get_x())] == [f"ise/{k}" for k in ranked]
 
 
+def test_a_tuned_bar_has_its_variants_colour_hatched(traces: dict[str, Trace]) -> None:
+    both = {**traces, "C3*": traces["C3"]}
+    (ax,) = plots.figure_ise(both).axes
+    bars = {p.get_gid(): p for p in ax.patches if isinstance(p, Rectangle) and p.get_gid()}
+    assert bars["ise/C3*"].get_facecolor() == bars["ise/C3"].get_facecolor()
+    assert bars["ise/C3*"].get_hatch() and not bars["ise/C3"].get_hatch()
+    others = [bars[f"ise/{k}"].get_facecolor() for k in traces if k != "C3"]
+    assert bars["ise/C3"].get_facecolor() not in others and len(set(others)) == len(others)
+
+
 def test_prepare_functions_return_the_trace_arrays(traces: dict[str, Trace]) -> None:
     tr = traces["C3"]
     vel = plots.prepare_velocities({"C3": tr})["C3"]

@@ -144,17 +144,25 @@ def figure_velocity_comparison(traces: Traces) -> Figure:
     return fig
 
 
+def _untuned(label: str) -> str:
+    """The variant of a tuned controller's label (``c2*``, as trapctl.compare marks it): ``c2``."""
+    return label.removesuffix("*")
+
+
 def figure_ise(traces: Traces) -> Figure:
     """ISE (eq. 28) per controller as bars in rank order (lowest first, ties by label), values
-    written on the bars."""
+    written on the bars. A tuned controller (``c2*``) has its variant's colour, hatched."""
     ts = as_mapping(traces)
     data = prepare_ise(ts)
     fig, (ax,) = new_figure(width=max(5.0, 1.2 * len(data) + 2.5), height=4.5)
-    col = colors(list(ts))
+    col = colors(list(dict.fromkeys(_untuned(k) for k in ts)))
     labels = sorted(data, key=lambda k: (data[k], k))  # the comparison table's ranking
-    bars = ax.bar(labels, [data[k] for k in labels], color=[col[k] for k in labels])
+    bars = ax.bar(labels, [data[k] for k in labels], color=[col[_untuned(k)] for k in labels])
     for label, bar in zip(labels, bars):
         bar.set_gid(f"ise/{label}")
+        if label != _untuned(label):
+            bar.set_hatch("//")
+            bar.set_edgecolor("white")
     ax.bar_label(bars, labels=[f"{data[k]:.3g}" for k in labels], padding=2, fontsize="small")
     ax.set_ylabel("ISE [m²·s]")
     ax.set_xlabel("controller (ranked by ISE)")
