@@ -53,6 +53,8 @@ __all__ = [
     "with_controller",
     "label_name",
     "TUNED_MARK",
+    "REPORT_HTML",
+    "write_report_html",
 ]
 
 PAPER_CONTROLLERS = ("c1", "c2", "c3", "c4")
@@ -109,6 +111,8 @@ BOUND_COLUMNS: tuple[tuple[str, str, str], ...] = tuple(
 )
 
 COMPARE_LOG = "compare.mcap"
+#: The interactive report of a compare folder (``--html``; :func:`write_report_html`).
+REPORT_HTML = "report.html"
 #: The label of a run imported from a robot's recording in a comparison of finished runs.
 REAL_LABEL = "real"
 
@@ -157,7 +161,7 @@ def compare_folder_problem(folder: Path, entries: list[Path]) -> str | None:
     for e in entries:
         if e.name in ("comparison.json", COMPARE_LOG):
             continue
-        if e.name in ("comparison.csv", "comparison.md"):
+        if e.name in ("comparison.csv", "comparison.md", REPORT_HTML):
             if regular_stat(e) is None:
                 return f"{e.name} is not a regular file"
         elif e.name in COMPARISON_FIGURE_FILES:
@@ -375,6 +379,7 @@ def run_comparison(
     bound: bool = False,
     variant_overrides: Mapping[str, Sequence[Any]] | None = None,
     tuned: Mapping[str, Mapping[str, Any]] | None = None,
+    html: bool = False,
 ) -> Comparison:
     """Run every controller in ``variants`` on ``experiment``'s scenario and write the compare folder.
 
@@ -386,8 +391,15 @@ def run_comparison(
     (png, svg, pdf) and ``dpi`` are the figures'; ``tag`` ends an automatic folder name.
     ``bound``: add the gap to the best known whole-run optimum and to its certified lower bound
     to every row (:func:`trapctl.optimum.add_gap_to_optimum`); every run is one more start of it.
+    ``html``: also write the interactive ``report.html`` (needs ``trapctl[html]``, checked
+    before anything runs).
     """
     from trapctl.runs import run_experiment
+
+    if html:
+        from trapctl.plots.html import require_plotly
+
+        require_plotly()
 
     tuned = dict(tuned or {})
     if not variants and not tuned:
@@ -421,7 +433,7 @@ def run_comparison(
             traces[v] = res.trace
         meta = {"scenario": experiment.name, "source": "spec", "controllers": list(exps)}
         rows, files = _fill(
-            folder.tmp, traces, f"Comparison: {experiment.name}", meta, figures, fig_format, dpi, bound, progress
+            folder.tmp, traces, f"Comparison: {experiment.name}", meta, figures, fig_format, dpi, bound, progress, html
         )
     return _placed(folder, rows, traces, files)
 
@@ -436,8 +448,10 @@ def _fill(
     dpi: float | None = None,
     bound: bool = False,
     progress: Progress | None = None,
+    html: bool = False,
 ) -> tuple[list[dict[str, Any]], list[Path]]:
-    """Write the table, compare.mcap and figures into ``tmp``; return the rows and the files.
+    """Write the table, compare.mcap and figures (and report.html with ``html``) into ``tmp``;
+    return the rows and the files.
 
     With ``bound``, ``progress("best known optimum", done, total)`` reports the optimum's starts."""
     rows = comparison_rows(traces)
@@ -457,7 +471,22 @@ def _fill(
             from trapctl.plots import plot_optimum_path
 
             files.append(plot_optimum_path(traces, opt, tmp / f"optimum_path.{fig_format}", dpi=dpi))
+    if html:
+        files.append(write_report_html(tmp, rows, traces, title))
     return rows, files
+
+
+def write_report_html(folder: Path, rows: Sequence[dict[str, Any]], traces: Mapping[str, Trace], title: str) -> Path:
+    """Write the compare folder's ``report.html`` (:func:`trapctl.plots.html.compare_report_html`:
+    the table of every column, sortable, and the paths, V, W, gains and error with hover) into
+    ``folder`` atomically; its path. Needs ``trapctl[html]``."""
+    from trapctl.folders import atomic_write
+    from trapctl.plots.html import compare_report_html
+
+    columns = list(COLUMNS) + [c for c in BOUND_COLUMNS if rows and c[0] in rows[0]]
+    path = Path(folder) / REPORT_HTML
+    atomic_write(path, compare_report_html(title, rows, traces, columns).encode("utf-8"))
+    return path
 
 
 def _placed(folder: Placement, rows: list[dict[str, Any]], traces: dict[str, Trace], files: list[Path]) -> Comparison:
@@ -524,12 +553,17 @@ def compare_runs(
     fig_format: str = "png",
     dpi: float | None = None,
     bound: bool = False,
+    html: bool = False,
 ) -> Comparison:
     """The comparison of finished runs, from their logs.
 
     ``force`` replaces an existing ``out`` (only a compare folder trapctl wrote); ``mixed``
-    allows runs of different scenarios (refused otherwise).
+    allows runs of different scenarios (refused otherwise); ``html``: also ``report.html``.
     """
+    if html:
+        from trapctl.plots.html import require_plotly
+
+        require_plotly()
 
     if len(run_dirs) < 1:
         raise SpecError("compare: give a spec or at least one run folder")
@@ -551,6 +585,6 @@ def compare_runs(
     ) as folder:
         meta = {"scenario": name, "source": "logs", "runs": [str(Path(d)) for d in run_dirs]}
         rows, files = _fill(
-            folder.tmp, traces, f"Comparison: {name} (from logs)", meta, figures, fig_format, dpi, bound
+            folder.tmp, traces, f"Comparison: {name} (from logs)", meta, figures, fig_format, dpi, bound, html=html
         )
     return _placed(folder, rows, traces, files)

@@ -61,6 +61,14 @@ def compare(
         bool, typer.Option("--mixed", help="Compare finished runs even if their scenarios differ.")
     ] = False,
     plots: Annotated[bool, typer.Option("--plots/--no-plots", help="Write the figures.")] = True,
+    html: Annotated[
+        bool,
+        typer.Option(
+            "--html",
+            help="Also write report.html: the table (sortable), the paths, V, W and gains over time, "
+            "interactive and self-contained; needs trapctl[html].",
+        ),
+    ] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Print only the folder.")] = False,
     allow_large: AllowLarge = False,
     fig_format: Annotated[str, FORMAT_OPTION] = "png",
@@ -114,6 +122,10 @@ def compare(
         from trapctl.optimum import require_casadi
 
         require_casadi()
+    if html:
+        from trapctl.plots.html import require_plotly
+
+        require_plotly()
     fig_format, dpi = figure_options(fig_format, dpi)
     if columns is not None:  # a bad --columns must fail before anything runs or is written
         from trapctl.compare import BOUND_COLUMNS
@@ -162,6 +174,7 @@ def compare(
             tag=tag,
             bound=bound,
             tuned=tuned_blocks,
+            html=html,
         )
         errors = make_console(stderr=True)
         if errors.is_terminal and not quiet:
@@ -198,7 +211,15 @@ def compare(
         if set_ or seed is not None or tuned:
             raise SpecError("compare: --set, --seed and --tuned apply to a spec, not to finished runs")
         result = compare_runs(
-            targets, out=out, force=force, mixed=mixed, figures=plots, fig_format=fig_format, dpi=dpi, bound=bound
+            targets,
+            out=out,
+            force=force,
+            mixed=mixed,
+            figures=plots,
+            fig_format=fig_format,
+            dpi=dpi,
+            bound=bound,
+            html=html,
         )
         title = f"{len(result.rows)} runs (from their logs), ranked by ISE"
     completed(f"compare folder {result.path}")

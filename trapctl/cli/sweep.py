@@ -61,6 +61,14 @@ def sweep(
     allow_large: AllowLarge = False,
     fig_format: Annotated[str, FORMAT_OPTION] = "png",
     dpi: Annotated[float | None, DPI_OPTION] = None,
+    html: Annotated[
+        bool,
+        typer.Option(
+            "--html",
+            help="Also write report.html: the results table, metrics vs each axis and the heatmaps, "
+            "interactive and self-contained; needs trapctl[html].",
+        ),
+    ] = False,
 ) -> None:
     """Run a grid, random or Monte Carlo study: many runs from one sweep file, with statistics.
 
@@ -75,8 +83,8 @@ def sweep(
     from trapctl.errors import SpecError
     from trapctl.sweep.executors import CONNECT_TIMEOUT_S, EXECUTORS, cap_workers, usable_cores
     from trapctl.sweep.expand import expand, load_sweep
-    from trapctl.sweep.runner import calibrate, run_sweep
-    from trapctl.sweep.store import SWEEP_FILE, SweepStore, default_folder
+    from trapctl.sweep.runner import calibrate, folder_expansion, run_sweep
+    from trapctl.sweep.store import SWEEP_FILE, default_folder
 
     if executor not in EXECUTORS:
         raise SpecError(f"--executor {executor!r}: expected one of {', '.join(EXECUTORS)}")
@@ -95,24 +103,15 @@ def sweep(
         from trapctl.optimum import require_casadi
 
         require_casadi()
+    if html:
+        from trapctl.plots.html import require_plotly
+
+        require_plotly()
     if sweep_file is not None:
         sweep_def, base = load_sweep(sweep_file)
         expansion = expand(sweep_def, base, str(sweep_file), allow_large=allow_large)
     elif resume is not None:
-        from pydantic import ValidationError
-
-        from trapctl.spec import format_validation_error
-        from trapctl.sweep.model import SweepFile
-
-        document = SweepStore.stored_document(resume)
-        source = str(resume / SWEEP_FILE)
-        try:
-            sweep_def = SweepFile.model_validate(document["sweep"])
-        except ValidationError as err:
-            raise SpecError(format_validation_error(err, source, model=SweepFile)) from None
-        base_input = document.get("base_input")
-        base_map = base_input if isinstance(base_input, dict) else dict(sweep_def.base)  # type: ignore[arg-type]
-        expansion = expand(sweep_def, base_map, source, allow_large=allow_large)
+        expansion = folder_expansion(resume, allow_large=allow_large)
     else:
         raise SpecError("give a sweep file (or --resume DIR)")
     if executor == "ray" and address:
@@ -161,6 +160,7 @@ def sweep(
         connect_timeout=timeout,
         fig_format=fig_format,
         dpi=fig_dpi,
+        html=html,
     )
     try:
         if errors.is_terminal and not quiet:

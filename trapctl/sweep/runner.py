@@ -12,6 +12,7 @@ from collections.abc import Callable
 from contextlib import closing
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from trapctl.sweep.executors import (
     CONNECT_TIMEOUT_S,
@@ -23,9 +24,9 @@ from trapctl.sweep.executors import (
     usable_cores,
 )
 from trapctl.sweep.expand import Expansion
-from trapctl.sweep.store import SweepStore
+from trapctl.sweep.store import OPTIMA_DIR, SWEEP_FILE, SweepStore
 
-__all__ = ["SweepResult", "run_sweep", "calibrate", "Progress"]
+__all__ = ["SweepResult", "run_sweep", "calibrate", "Progress", "folder_expansion", "folder_rows", "is_sweep_folder"]
 
 Progress = Callable[[int, int, int], None]
 
@@ -75,6 +76,7 @@ def run_sweep(
     connect_timeout: float = CONNECT_TIMEOUT_S,
     fig_format: str = "png",
     dpi: float | None = None,
+    html: bool = False,
 ) -> SweepResult:
     """Run every run of ``expansion`` not yet done in ``out``, writing as results arrive.
 
@@ -83,7 +85,8 @@ def run_sweep(
     ``address`` may take to show it is a Ray head, s.
 
     ``progress`` counts the optima as units of work too (they run first). ``fig_format`` (png,
-    svg, pdf) and ``dpi`` are the figures'.
+    svg, pdf) and ``dpi`` are the figures'. ``html``: also the interactive ``report.html``
+    (:mod:`trapctl.sweep.html`; needs ``trapctl[html]``, checked before anything runs).
 
     ``bound``: also solve each scenario's whole-run optimum once, in the workers (needs
     ``trapctl[mpc]``), and add ``gap_to_optimum`` and the optimum's columns to the tables
@@ -107,6 +110,10 @@ def run_sweep(
         from trapctl.optimum import require_casadi
 
         require_casadi()
+    if html:
+        from trapctl.plots.html import require_plotly
+
+        require_plotly()
     # This machine's workers, capped as `trapctl sweep` reports it (a cluster brings its own).
     if executor == "ray" and address:
         n_workers = workers or usable_cores()
@@ -127,6 +134,7 @@ def run_sweep(
             bound=bound,
             fig_format=fig_format,
             dpi=dpi,
+            html=html,
         )
 
 
@@ -144,6 +152,7 @@ def _run(
     bound: bool = False,
     fig_format: str = "png",
     dpi: float | None = None,
+    html: bool = False,
 ) -> SweepResult:
     t0 = time.perf_counter()
     document = expansion.document()
@@ -173,6 +182,7 @@ def _run(
             optima=optima,
             fig_format=fig_format,
             dpi=dpi,
+            html=html,
         )
 
 
@@ -191,6 +201,7 @@ def _fill(
     optima: dict[str, str] | None,
     fig_format: str = "png",
     dpi: float | None = None,
+    html: bool = False,
 ) -> SweepResult:
     done = store.done_ids(expansion)
     todo = {r.run_id: r for r in expansion.runs if r.run_id not in done}
@@ -247,6 +258,10 @@ def _fill(
         from trapctl.sweep.stats import write_analysis
 
         files = write_analysis(store.path, expansion, rows, fmt=fig_format, dpi=dpi)
+        if html:
+            from trapctl.sweep.html import write_html
+
+            files.append(write_html(store.path, expansion, rows))
     opt_records = store.optimum_records() if optima is not None else {}
     return SweepResult(
         path=store.path,
@@ -275,3 +290,51 @@ def calibrate(expansion: Expansion, runs: int = 4) -> float:
         run_one(expansion.spec_json(run))
         times.append(time.perf_counter() - t)
     return sum(times) / len(times)
+
+
+def is_sweep_folder(path: str | Path) -> bool:
+    """Whether ``path`` is a folder holding a resolved sweep (``sweep.yaml``)."""
+    return Path(path).is_dir() and (Path(path) / SWEEP_FILE).is_file()
+
+
+def folder_expansion(path: str | Path, *, allow_large: bool = True) -> Expansion:
+    """The expansion of the sweep in the folder ``path``, from its own ``sweep.yaml`` (what
+    ``--resume DIR`` continues and ``trapctl plot DIR`` draws).
+
+    Raises
+    ------
+    SpecError
+        No sweep.yaml there, or one that is not a resolved sweep (the message names the file).
+    """
+    from pydantic import ValidationError
+
+    from trapctl.errors import SpecError
+    from trapctl.spec import format_validation_error
+    from trapctl.sweep.expand import expand
+    from trapctl.sweep.model import SweepFile
+
+    path = Path(path)
+    document = SweepStore.stored_document(path)
+    source = str(path / SWEEP_FILE)
+    try:
+        sweep_def = SweepFile.model_validate(document["sweep"])
+    except ValidationError as err:
+        raise SpecError(format_validation_error(err, source, model=SweepFile)) from None
+    base_input = document.get("base_input")
+    base_map = base_input if isinstance(base_input, dict) else dict(sweep_def.base)  # type: ignore[arg-type]
+    return expand(sweep_def, base_map, source, allow_large=allow_large)
+
+
+def folder_rows(path: str | Path, expansion: Expansion) -> list[dict[str, Any]]:
+    """The rows of the sweep folder's results.csv, rebuilt from its run records as
+    :meth:`SweepStore.write_table` builds them (with the optimum columns when the folder has
+    ``optima/``), without writing anything."""
+    from trapctl.sweep.store import table_rows
+
+    store = SweepStore(Path(path))
+    rows = table_rows(expansion, store.records(expansion))
+    if (Path(path) / OPTIMA_DIR).is_dir():
+        from trapctl.sweep.bound import add_optimum_columns, plan_optima
+
+        add_optimum_columns(rows, plan_optima(expansion)[1], store.optimum_records())
+    return rows
