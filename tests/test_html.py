@@ -374,6 +374,19 @@ def test_sweep_report_renders_in_chromium(
         "document.getElementById('vs-limits_v_max').data.filter(function (t) { return t.visible === true; }).length"
     )
     assert visible == len(PLOTTED) * 2
+    # hover: a marker names its point, seeds and interval; a heatmap cell its paired statistics
+    hover = browser.evaluate(
+        "(function () { var gd = document.getElementById('vs-limits_v_max');"
+        " Plotly.Fx.hover(gd, [{curveNumber: 0, pointNumber: 0}]);"
+        " return gd.querySelector('.hoverlayer').textContent; })()"
+    )
+    assert "ise: mean" in hover and "over 3 seed(s)" in hover and "95 % CI" in hover
+    hover = browser.evaluate(
+        "(function () { var gd = document.getElementById('heatmap-c1-vs-c2');"
+        " Plotly.Fx.hover(gd, {xval: 0, yval: 0}, 'xy');"
+        " return gd.querySelector('.hoverlayer').textContent; })()"
+    )
+    assert "% of ISE(c2)" in hover and "3 seed(s)" in hover and "verdict" in hover
     assert browser.evaluate("document.querySelectorAll('#results-table tbody tr').length") == len(rows)
     got = browser.evaluate(_SORTED % (json.dumps("results-table"), json.dumps("ise")))
     assert got["up"] == sorted(r["ise"] for r in rows)
