@@ -454,3 +454,29 @@ def test_compare_html_and_plot_html_in_a_compare_folder(tmp_path: Path) -> None:
         ["compare", str(spec), "--controllers", "c1,c3", "--out", "cmp", "--force", "--no-plots", "-q"], tmp_path
     )
     assert code == 0, err  # report.html is trapctl's: --force replaces the folder
+
+
+@pytest.mark.slow
+def test_sweep_html_and_plot_of_a_sweep_folder(tmp_path: Path) -> None:
+    """``run_sweep(html=True)`` (``sweep --html``) writes report.html with the rest; ``plot DIR
+    --html`` writes the same bytes from the folder's run records, and ``plot DIR`` the same
+    stats.csv and report.md."""
+    from conftest import in_process
+
+    from trapctl.sweep.runner import run_sweep
+
+    doc = {**SWEEP, "seeds": 2, "grid": {"limits.w_max": [0.3, 0.6]}}
+    expansion = expand(SweepFile.model_validate(doc), dict(doc["base"]), "<test>")
+    res = run_sweep(expansion, tmp_path / "s", workers=1, html=True)
+    folder = res.path
+    assert folder / "report.html" in res.files
+    saved = {name: (folder / name).read_bytes() for name in ("report.html", "stats.csv", "report.md")}
+    for name in saved:
+        (folder / name).unlink()
+    code, _, err = in_process(["plot", str(folder), "--html"], tmp_path)
+    assert code == 0, err
+    assert (folder / "report.html").read_bytes() == saved["report.html"]
+    code, _, err = in_process(["plot", str(folder)], tmp_path)
+    assert code == 0, err
+    assert (folder / "stats.csv").read_bytes() == saved["stats.csv"]
+    assert (folder / "report.md").read_bytes() == saved["report.md"]
