@@ -370,7 +370,7 @@ def test_help_shows_plain_metavars(command: str) -> None:
     assert not TYPER_LABELS.search(r.stdout), TYPER_LABELS.findall(r.stdout)
     assert "\\[" not in r.stdout  # the help is plain text: no markup escapes show
     if command == "plot":
-        assert "[default: the run folder]" in r.stdout
+        assert "[default: the folder itself]" in r.stdout
     if command == "layout":  # a "[default: …]" in any option's help survives rich's markup
         assert "[default: print to stdout]" in r.stdout and "[default: 0.55]" in r.stdout
     if command == "run":

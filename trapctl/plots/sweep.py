@@ -1,10 +1,11 @@
 """The figures of a sweep (docs/architecture.md#sweeps), drawn from the numbers that
-:mod:`trapctl.sweep.stats` computes: the figures of merit against one axis, and the paired ISE
+:mod:`trapctl.sweep.stats` computes: the metrics against one axis, and the paired ISE
 difference of two controllers over two axes as a heatmap.
 """
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -18,10 +19,10 @@ __all__ = ["figure_sweep_axis", "figure_sweep_heatmap"]
 
 
 def figure_sweep_axis(data: dict[str, Any]) -> Figure:
-    """A sweep's figures of merit against one axis (``trapctl.sweep.stats.axis_figure_data``
+    """A sweep's metrics against one axis (``trapctl.sweep.stats.axis_figure_data``
     gives ``data``): a row per metric, a column per facet (trajectory, plant); lines with a band
     on a numeric axis, markers with bars dodged per controller on a categorical one."""
-    from matplotlib.ticker import MaxNLocator
+    from matplotlib.ticker import FuncFormatter, LogLocator, MaxNLocator, NullFormatter
 
     facets, metrics, controllers = data["facets"], data["metrics"], data["controllers"]
     ncols = len(facets)
@@ -62,6 +63,12 @@ def figure_sweep_axis(data: dict[str, Any]) -> Figure:
         positive = [v for v in values if v > 0]
         if positive and len(positive) == len(values) and max(positive) / min(positive) > 10:
             ax.set_yscale("log")  # a breakdown spans decades: keep the rest readable
+            # plain labels (20, 50, 100), at 2 and 5 too when few decades show, never 2×10¹ 3×10¹ …
+            plain = FuncFormatter(lambda v, _pos: f"{v:g}")
+            ax.yaxis.set_major_formatter(plain)
+            ax.yaxis.set_minor_locator(LogLocator(subs=(2.0, 5.0)))
+            few = math.log10(max(positive) / min(positive)) < 2.5
+            ax.yaxis.set_minor_formatter(plain if few else NullFormatter())
         title = f"{metric} ({metric_unit})"
         ax.set_title(f"{facets[col]}: {title}" if facets[col] else title, fontsize=8)
         ax.set_xlabel(data["xlabel"], fontsize=8)
@@ -70,7 +77,7 @@ def figure_sweep_axis(data: dict[str, Any]) -> Figure:
             ax.set_xlim(-0.5, len(xs) - 0.5)
         elif data["integer"]:
             ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-        ax.tick_params(labelsize=7)
+        ax.tick_params(which="both", labelsize=7)
     fig.legend(list(handles.values()), list(handles), loc="outside right upper", fontsize=8)
     stat = (
         "marker: mean over the other axes' points (each a mean over its seeds); band or bar: "

@@ -399,7 +399,7 @@ def axis_figure_data(expansion: Expansion, ok: list[dict[str, Any]], axis: str) 
                 if xx:
                     series[(col, row_i, ctrl)] = (xx, mean, lo, hi)
     return {
-        "title": f"{expansion.sweep.name}: figures of merit vs {axis}",
+        "title": f"{expansion.sweep.name}: metrics vs {axis}",
         "xlabel": axis_label(axis),
         "metrics": [(m, unit(m)) for m in PLOTTED],
         "facets": [", ".join(fk) for fk in facet_keys] if facet_axes else [""],
@@ -422,7 +422,7 @@ def write_figures(
     fmt: str = "png",
     dpi: float | None = None,
 ) -> list[Path]:
-    """The figures of merit against each axis (:func:`axis_figure_data`), and the pairwise
+    """The metrics against each axis (:func:`axis_figure_data`), and the pairwise
     heatmaps (:func:`heatmap_figure_data`), drawn by :mod:`trapctl.plots`. ``fmt``: png, svg or
     pdf; ``dpi``: default 80 (800 × 560 px for one panel set)."""
     from trapctl.plots import figure_sweep_axis, figure_sweep_heatmap
