@@ -139,7 +139,6 @@ def heatmap_panels(expansion: Expansion, ok: list[dict[str, Any]], a: str, b: st
     if layout is None:
         return None
     ax_x, ax_y, others, facet_keys, xv, yv = layout
-    points = {p.index: p.values for p in expansion.points}
     by = {(r["point"], r["controller"], r["replica"]): r for r in ok}
     paired = {
         s["point"]: s
@@ -175,7 +174,6 @@ def heatmap_panels(expansion: Expansion, ok: list[dict[str, Any]], a: str, b: st
             }
         title = ", ".join(f"{o} = {k}" for o, k in zip(others, fk)) or "every point"
         panels.append({"title": title, "z": z, "info": info})
-    del points
     return {"a": a, "b": b, "x": ax_x, "y": ax_y, "xv": xv, "yv": yv, "panels": panels}
 
 
@@ -201,7 +199,7 @@ def _axis_figure(data: dict[str, Any]) -> Any:
     for s, sl in enumerate(data["slices"]):
         mask = []
         for mi, metric in enumerate(PLOTTED):
-            for ci, ctrl in enumerate(ctrls):
+            for ctrl in ctrls:
                 got = sl["series"].get((metric, ctrl))
                 if got is None:
                     continue
@@ -242,7 +240,6 @@ def _axis_figure(data: dict[str, Any]) -> Any:
                     col=1,
                 )
                 mask.append(s)
-                del ci
         visible_sets.append(mask)
     owners = [s for mask in visible_sets for s in mask]
     menus = []
