@@ -244,8 +244,7 @@ def test_foxglove_schemas_are_the_sdks_under_their_exact_names(log_path: Path) -
     assert summary is not None
     embedded = {s.name: s for s in summary.schemas.values()}
     assert set(mcaplog.FOXGLOVE_SCHEMAS) == {
-        "foxglove.FrameTransforms", "foxglove.PoseInFrame", "foxglove.PosesInFrame",
-        "foxglove.SceneUpdate", "foxglove.Log"}
+        "foxglove.FrameTransforms", "foxglove.PoseInFrame", "foxglove.SceneUpdate", "foxglove.Log"}
     for name in mcaplog.FOXGLOVE_SCHEMAS:
         sdk = getattr(fm, name.split(".")[1]).get_schema()
         assert (embedded[name].encoding, bytes(embedded[name].data)) == (sdk.encoding, sdk.data), name
@@ -267,8 +266,15 @@ def test_foxglove_messages_carry_the_fields_foxglove_checks(log_path: Path) -> N
     assert line["thickness"] > 0 and line["color"]["a"] == 1.0
     assert len(line["points"]) >= 2 and entity["frame_id"] == "world"
     assert all(m["frame_id"] == "world" for m in by_topic["/robot/pose"] + by_topic["/reference/pose"])
-    assert len(by_topic["/robot/path"]) >= 3  # once per simulated second and at the end
-    assert all(m["poses"] for m in by_topic["/robot/path"])
+    *segments, whole = by_topic["/robot/path"]  # a segment per simulated second, the whole trail at the end
+    assert len(segments) >= 2
+    for update in by_topic["/robot/path"]:
+        (entity,) = update["entities"]
+        (line,) = entity["lines"]
+        assert line["type"] == 0 and line["thickness"] > 0 and line["color"]["a"] == 1.0
+        assert len(line["points"]) >= 2 and entity["frame_id"] == "world"
+    assert [u["entities"][0]["id"] for u in segments] == [f"robot_path/{k}" for k in range(1, len(segments) + 1)]
+    assert whole["deletions"][0]["type"] == 1 and whole["entities"][0]["id"] == "robot_path"  # ALL, then the trail
 
 
 def test_custom_schemas_are_plain_objects_without_ref() -> None:
@@ -466,36 +472,39 @@ def test_non_finite_value_names_sample_time_topic_and_field(
         assert make_reader(f).get_summary() is not None
 
 
-@pytest.mark.slow  # ~4 s: a long run's log
-def test_robot_path_stays_bounded_and_spans_the_whole_run(tmp_path: Path) -> None:
-    """A long run: the trail is halved and sampled half as often at each overflow, so every
-    /robot/path message is bounded, starts at the start, ends at the robot, evenly spaced."""
+def robot_path_lines(path: Path) -> list[tuple[int, str, list[tuple[float, float]]]]:
+    """(log time, entity id, points) of each /robot/path message, decoded from protobuf."""
+    out = []
+    for schema, _c, message in messages(path, topics=["/robot/path"]):
+        (entity,) = proto_class(schema).FromString(message.data).entities
+        (line,) = entity.lines
+        out.append((message.log_time, entity.id, [(p.x, p.y) for p in line.points]))
+    return out
+
+
+def test_robot_path_costs_the_same_each_second_and_ends_whole(tmp_path: Path) -> None:
+    """The trail is O(1) per sample: each second's segment carries the points since the last
+    one (every 0.5 s and the robot's pose at its end), the segments chain from the start to the
+    robot, and the last message is the whole trail, thinned evenly to a bounded size."""
     from trapctl.closedloop import simulate
 
-    exp = parse_spec({"name": "long", "duration": 2000.0, "trajectory": {"type": "circle"},
+    exp = parse_spec({"name": "long", "duration": 400.0, "trajectory": {"type": "circle"},
                       "robot": {"model": "kinematic"}})
     trace = simulate(exp)
     path = mcaplog.write_trace(trace, tmp_path / "long.mcap")
-    sample_of = {xy: n for n, xy in enumerate(zip(trace.x.tolist(), trace.y.tolist()))}
+    xy = list(zip(trace.x.tolist(), trace.y.tolist()))
+    *segments, (t_end, whole_id, whole) = robot_path_lines(path)
+    assert len(segments) == 399 and whole_id == "robot_path" and t_end == 4000 * 100_000_000
+    chained = [xy[0]]
+    for k, (t_ns, entity_id, points) in enumerate(segments, start=1):
+        assert entity_id == f"robot_path/{k}" and t_ns == k * 1_000_000_000
+        assert points == [xy[n] for n in range(10 * (k - 1), 10 * k + 1, 5)]  # 0.5 s apart, joined
+        assert points[0] == chained[-1]
+        chained += points[1:]
+    assert chained == xy[:3991:5]  # every 0.5 s from the start to the robot at t = 399 s
     cap = mcaplog.writer._TRAIL_MAX_POSES
-    sizes, counts = [], []
-    final: list[int] = []
-    for schema, _c, message in messages(path, topics=["/robot/path"]):
-        poses = proto_class(schema).FromString(message.data).poses  # 2001 messages: no dicts
-        samples = [sample_of[(p.position.x, p.position.y)] for p in poses]
-        assert samples[0] == 0 and samples[-1] == message.log_time // 100_000_000  # from the start to the robot
-        gaps = np.diff(samples).tolist()
-        if gaps:  # evenly spaced, then at most one such gap to the robot's current pose
-            assert len(set(gaps[:-1])) <= 1 and gaps[-1] <= gaps[0]
-        sizes.append(len(message.data))
-        counts.append(len(poses))
-        final = samples
-    assert len(counts) == 2001  # once per simulated second, t = 0 .. 2000 s
-    assert max(counts) <= cap + 1  # the kept poses and the robot's current pose
-    assert min(counts[len(counts) // 4:]) >= cap // 2  # thinned, never emptied
-    assert max(sizes) <= 200 * (cap + 1)  # bytes bounded, not growing with the run
-    assert max(sizes[-100:]) <= 1.1 * max(sizes[cap // 2:cap])  # what it was after ~250 s
-    assert final[0] == 0 and final[-1] == len(trace) - 1
+    # 4001 samples: a point every 0.5 s is 801 > cap, every 1 s 401: the last sample is one of them.
+    assert whole == xy[::10] and len(whole) <= cap
 
 
 @pytest.mark.parametrize("content", [b"", b"not an mcap file at all", b"\x89MCAP0\r\n garbage"])

@@ -4,7 +4,7 @@ The log is written by the Foxglove SDK (``foxglove-sdk``: its Rust MCAP writer, 
 channels). Log format 2 (metadata record ``trapctl.log_format``, ``version`` 2):
 
 - the Foxglove well-known types (``foxglove.FrameTransforms``, ``foxglove.PoseInFrame``,
-  ``foxglove.PosesInFrame``, ``foxglove.SceneUpdate``, ``foxglove.Log``) are protobuf, with
+  ``foxglove.SceneUpdate``, ``foxglove.Log``) are protobuf, with
   the SDK's FileDescriptorSet embedded as each schema (``encoding="protobuf"``): Foxglove's 3D
   panel and Rerun's ``foxglove`` decoder both recognise them by name;
 - our own types (``trapctl.*``) are JSON (``message_encoding="json"``) with a plain

@@ -28,7 +28,6 @@ from trapctl.mcaplog.schemas import (
     LOG_FORMAT_METADATA,
     MESSAGE_ENCODING,
     POSE_IN_FRAME,
-    POSES_IN_FRAME,
     PREFIX_KEY,
     PROFILE,
     SCENE_UPDATE,
@@ -49,12 +48,17 @@ __all__ = ["TraceLogWriter", "write_trace", "frame_names"]
 # Pioneer 3-AT body, m (paper §V.B: 0.508 long, 0.497 wide, 0.277 high): drawn at base_link.
 _BODY_SIZE = (0.508, 0.497, 0.277)
 _PATH_THICKNESS = 0.03  # m, world units
-_TRAIL_STEP_S = 0.5  # one robot-path pose every half second of simulated time
-_TRAIL_PUBLISH_S = 1.0  # /robot/path republished once per simulated second
-# Past this many poses the trail keeps every other pose and samples half as often, so it spans
-# the whole run evenly at a bounded size: /robot/path costs the same per second in any run.
-# Even, so that halving the cap + 1 poses keeps the first and the newest.
+_TRAIL_STEP_S = 0.5  # one robot-path point every half second of simulated time
+_TRAIL_PUBLISH_S = 1.0  # a /robot/path segment once per simulated second
+# The whole trail, sent once at the end of the run (so that a viewer that shows the last message
+# of each topic shows it all), is thinned to at most this many points: the points every
+# _TRAIL_STEP_S doubled until it fits, so it spans the whole run evenly at a bounded size.
 _TRAIL_MAX_POSES = 500
+_TRAIL_COLOR = (0.9, 0.33, 0.05)  # #e6550d, the layout's first controller colour
+_REFERENCE_COLOR = (0.2, 0.6, 1.0)
+# Points of a smooth /reference/path (one lap at most): 500 on a lap of the paper's 1.5 m circle
+# are 19 mm apart and 0.03 mm from the arc; a fixed cost of every log, so no more than that.
+_REFERENCE_POINTS = 500
 _BLOCK = 1024  # samples turned into JSON text at a time: bounded memory, whatever the run length
 _PREFIX_RE = re.compile(r"^(/[A-Za-z0-9_.-]+)*$")
 
@@ -260,8 +264,8 @@ class _Channels:
     channels: dict[str, Any]  # topic (before the prefix) -> SDK channel
     robot_frame: str
     reference_frame: str
-    trail: list[Any] = field(default_factory=list)  # /robot/path: a foxglove Pose per kept sample
-    trail_stride: int = 1
+    segment: list[Any] = field(default_factory=list)  # /robot/path: the points since the last segment
+    segments: int = 0  # /robot/path segments sent so far (each an entity of its own)
 
 
 # (a channel's bound log method, SDK message object or JSON bytes): logged in this order at
@@ -467,7 +471,6 @@ class TraceLogWriter:
         kinds = {
             FRAME_TRANSFORMS: typed.FrameTransformsChannel,
             POSE_IN_FRAME: typed.PoseInFrameChannel,
-            POSES_IN_FRAME: typed.PosesInFrameChannel,
             SCENE_UPDATE: typed.SceneUpdateChannel,
             FOXGLOVE_LOG: typed.LogChannel,
         }
@@ -547,9 +550,9 @@ class TraceLogWriter:
         from foxglove.messages import (
             FrameTransform,
             FrameTransforms,
+            Point3,
             Pose,
             PoseInFrame,
-            PosesInFrame,
             Quaternion,
             Timestamp,
             Vector3,
@@ -621,16 +624,16 @@ class TraceLogWriter:
                     (reference_pose, PoseInFrame(timestamp=stamp, frame_id=world, pose=ref)),
                 )
                 batch += zip(json_logs, json_rows[i])
-                on_trail = n % (trail_step * ch.trail_stride) == 0 or n == last
-                if on_trail:
-                    ch.trail.append(pose)
-                    if len(ch.trail) > _TRAIL_MAX_POSES:
-                        ch.trail = ch.trail[::2]
-                        ch.trail_stride *= 2
-                if n % publish_step == 0 or n == last:
-                    # The trail ends at the robot, also between the (sparser) trail samples.
-                    trail = ch.trail if on_trail else [*ch.trail, pose]
-                    batch.append((robot_path, PosesInFrame(timestamp=stamp, frame_id=world, poses=trail)))
+                publish = n % publish_step == 0 or n == last
+                if n % trail_step == 0 or publish:
+                    ch.segment.append(Point3(x=x[i], y=y[i]))
+                if publish and n:
+                    # O(1) per sample: each segment carries only the points since the last one
+                    # (from the last one's end, so they join), as an entity of its own that the
+                    # 3D panel keeps beside the others; the end replaces them by the whole trail.
+                    trail = self._whole_trail(trace, trail_step, stamp) if n == last else self._segment(ch, stamp)
+                    batch.append((robot_path, trail))
+                    ch.segment = [ch.segment[-1]]
                 feasible, clipped = values["feasible"][i], values["clipped"][i]
                 if values["solver_failure"][i]:
                     counts["solver_failures"] += 1
@@ -729,25 +732,18 @@ class TraceLogWriter:
     @staticmethod
     def _reference_path(trace: Trace, stamp: Any, prefix: str) -> Any:
         """The /reference/path SceneUpdate: the whole reference as one LINE_STRIP."""
-        from foxglove.messages import Color, LinePrimitive, LinePrimitiveLineType, Point3
+        from foxglove.messages import Point3
 
         from trapctl.reference import path_points
 
         exp = trace.experiment
-        pts = np.asarray(path_points(exp.trajectory, float(trace.t[-1])), dtype=float).reshape(-1, 2)
+        pts = np.asarray(path_points(exp.trajectory, float(trace.t[-1]), _REFERENCE_POINTS), dtype=float).reshape(-1, 2)
         if not np.isfinite(pts).all():
             raise RunError(
                 f"{exp.name}: sample 0 (t = {float(trace.t[0])!r} s) has a non-finite value on "
                 f"{prefix + REFERENCE_PATH}; the log takes finite numbers only"
             )
-        line = LinePrimitive(
-            type=LinePrimitiveLineType.LineStrip,
-            pose=_identity_pose(),
-            thickness=_PATH_THICKNESS,
-            scale_invariant=False,
-            points=[Point3(x=px, y=py) for px, py in pts.tolist()],
-            color=Color(r=0.2, g=0.6, b=1.0, a=1.0),
-        )
+        line = _line_strip([Point3(x=px, y=py) for px, py in pts.tolist()], _REFERENCE_COLOR)
         return _scene_update(stamp, WORLD_FRAME, "reference_path", lines=[line], frame_locked=False)
 
     @staticmethod
@@ -759,6 +755,57 @@ class TraceLogWriter:
         pose = Pose(position=Vector3(x=0.0, y=0.0, z=lz / 2), orientation=Quaternion(w=1.0))
         cube = CubePrimitive(pose=pose, size=Vector3(x=lx, y=ly, z=lz), color=Color(r=0.9, g=0.3, b=0.1, a=0.8))
         return _scene_update(stamp, ch.robot_frame, "robot_body", cubes=[cube], frame_locked=True)
+
+    @staticmethod
+    def _segment(ch: _Channels, stamp: Any) -> Any:
+        """The /robot/path SceneUpdate of one simulated second: the trail's points since the
+        last segment as a LINE_STRIP entity ``robot_path/<k>`` that stays until the end."""
+        ch.segments += 1
+        return _scene_update(
+            stamp,
+            WORLD_FRAME,
+            f"robot_path/{ch.segments}",
+            lines=[_line_strip(ch.segment, _TRAIL_COLOR)],
+            frame_locked=False,
+        )
+
+    @staticmethod
+    def _whole_trail(trace: Trace, trail_step: int, stamp: Any) -> Any:
+        """The last /robot/path SceneUpdate: every segment deleted and the whole trail as one
+        LINE_STRIP entity ``robot_path``, a point every ``trail_step`` samples (doubled until at
+        most _TRAIL_MAX_POSES points) and the last sample."""
+        from foxglove.messages import Point3, SceneEntityDeletion, SceneEntityDeletionType
+
+        last = len(trace) - 1
+        stride = trail_step
+        while last // stride + 1 > _TRAIL_MAX_POSES:
+            stride *= 2
+        samples = [*range(0, last, stride), last]
+        points = [Point3(x=px, y=py) for px, py in zip(trace.x[samples].tolist(), trace.y[samples].tolist())]
+        everything = SceneEntityDeletion(timestamp=stamp, type=SceneEntityDeletionType.All, id="")
+        return _scene_update(
+            stamp,
+            WORLD_FRAME,
+            "robot_path",
+            lines=[_line_strip(points, _TRAIL_COLOR)],
+            frame_locked=False,
+            deletions=[everything],
+        )
+
+
+def _line_strip(points: list[Any], rgb: tuple[float, float, float]) -> Any:
+    """A LINE_STRIP through ``points`` in world units, opaque ``rgb``."""
+    from foxglove.messages import Color, LinePrimitive, LinePrimitiveLineType
+
+    r, g, b = rgb
+    return LinePrimitive(
+        type=LinePrimitiveLineType.LineStrip,
+        pose=_identity_pose(),
+        thickness=_PATH_THICKNESS,
+        scale_invariant=False,
+        points=points,
+        color=Color(r=r, g=g, b=b, a=1.0),
+    )
 
 
 def _reraise(exc: BaseException) -> None:
@@ -779,6 +826,7 @@ def _scene_update(
     frame_locked: bool,
     lines: list[Any] | None = None,
     cubes: list[Any] | None = None,
+    deletions: list[Any] | None = None,
 ) -> Any:
     from foxglove.messages import Duration, SceneEntity, SceneUpdate
 
@@ -791,7 +839,7 @@ def _scene_update(
         cubes=cubes or [],
         lines=lines or [],
     )
-    return SceneUpdate(entities=[entity])
+    return SceneUpdate(deletions=deletions or [], entities=[entity])
 
 
 def _log(stamp: Any, level: int, prefix: str, message: str) -> Any:

@@ -16,10 +16,11 @@ __all__ = ["MAX_LOG_BYTES", "MAX_STEPS", "LOG_BYTES_PER_SAMPLE", "run_cost", "ch
 
 # Limits of a run that trapctl starts without --allow-large (docs/safety.md, "Limits"). Measured on the
 # reference machine: ~120 µs per sample and ~2 µs per RK4 substep of the Pioneer model, and
-# ~1.9 kB of run.mcap per sample; the limits are about 2 minutes and 1 GB of log.
+# ~0.5 kB of run.mcap per sample (the same at any run length); the limits are about 2 minutes and
+# 1 GB of log.
 MAX_LOG_BYTES = 1_000_000_000
 MAX_STEPS = 50_000_000
-LOG_BYTES_PER_SAMPLE = 1_900
+LOG_BYTES_PER_SAMPLE = 500
 
 
 def run_cost(experiment: Experiment) -> dict[str, int]:

@@ -136,12 +136,9 @@ def _three_d(prefixes: Sequence[str]) -> dict[str, Any]:
         color = _COLORS[i % len(_COLORS)]
         topics[prefix + REFERENCE_PATH] = {"visible": True}
         topics[prefix + ROBOT_BODY] = {"visible": True, **({"color": color + "cc"} if multi else {})}
-        topics[prefix + ROBOT_PATH] = {
-            "visible": True,
-            "type": "line",
-            "lineWidth": 0.03,
-            **({"gradient": [color + "ff", color + "ff"]} if multi else {}),
-        }
+        # The trail is a SceneUpdate of one entity per simulated second, which the panel keeps
+        # (lifetime 0) until the last message replaces them all by the whole trail.
+        topics[prefix + ROBOT_PATH] = {"visible": True, **({"color": color + "ff"} if multi else {})}
         topics[prefix + ROBOT_POSE] = {"visible": True, "type": "arrow"}
         topics[prefix + REFERENCE_POSE] = {"visible": True, "type": "axis", "axisScale": 0.3}
     return {
