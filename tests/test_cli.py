@@ -7,6 +7,7 @@ import os
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import jsonschema
 import pytest
@@ -321,3 +322,29 @@ def test_two_runs_in_one_second_get_numbered_folders(tmp_path: Path) -> None:
     assert result.path.name.startswith(run_folder_name(exp, datetime.now(timezone.utc))[:9])
     assert sorted(p.name for p in result.path.iterdir()) == ["run.mcap", "spec.yaml", "summary.json", "timing.json"]
     assert not list(taken.iterdir())  # the empty folder that held the name was not replaced
+
+
+def test_the_lazy_group_says_what_typers_own_says() -> None:
+    """`trapctl` (main) runs a group whose commands are built on first use; its help, each
+    command's help and its usage errors are Typer's own group's, word for word."""
+    import contextlib
+    import io
+
+    import typer.main
+
+    from trapctl.cli import app
+    from trapctl.cli.app import command_group
+
+    def say(group: Any, args: list[str]) -> tuple[Any, str]:
+        out = io.StringIO()
+        with contextlib.redirect_stdout(out):
+            try:
+                code = group.main(args, prog_name="trapctl", standalone_mode=False)
+            except Exception as exc:  # Click's usage errors, as main() catches them
+                code = f"{type(exc).__name__}: {exc}"
+        return code, out.getvalue()
+
+    eager = typer.main.get_command(app)
+    for args in (["--help"], ["run", "--help"], ["sweep", "--help"], ["ruin"], ["run"], []):
+        assert say(command_group(), args) == say(eager, args), args
+    assert "Did you mean 'run'?" in str(say(command_group(), ["ruin"])[0])

@@ -82,3 +82,24 @@ def test_help_is_printed_without_rich_or_numpy(args: list[str]) -> None:
     modules = set(json.loads(out.stderr.splitlines()[-1]))
     heavy = ("rich", "numpy", "yaml", *NOT_FROM_CLI) + (("pydantic",) if args == ["--help"] else ())
     assert imported(modules, heavy) == []
+
+
+def test_help_builds_no_command_and_reads_no_distribution_metadata() -> None:
+    # `trapctl --help` lists the commands from their names and docstrings: Typer builds none of
+    # them (that was most of its time), and the installed plugins, read from the distributions'
+    # entry points, are `trapctl schema`'s to list, not the help's.
+    code = (
+        "import atexit, json, sys, typer.main\n"
+        "built = []\n"
+        "build = typer.main.get_command_from_info\n"
+        "typer.main.get_command_from_info = lambda info, **kw: built.append(info.name) or build(info, **kw)\n"
+        "atexit.register(lambda: print(json.dumps([built, sorted(sys.modules)]), file=sys.stderr))\n"
+        "sys.argv = ['trapctl', '--help']\n"
+        "from trapctl.cli import main\n"
+        "main()\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0 and "Usage: trapctl" in out.stdout, (out.returncode, out.stderr[-500:])
+    built, modules = json.loads(out.stderr.splitlines()[-1])
+    assert built == []
+    assert imported(set(modules), ("importlib.metadata",)) == []

@@ -18,10 +18,11 @@ from __future__ import annotations
 import errno
 import functools
 import importlib
+import inspect
 import io
 import os
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterator, MutableMapping
 from typing import Annotated, Any, NoReturn, TypeVar
 
 import typer
@@ -101,10 +102,26 @@ class _Group(TyperGroup):
     help of :class:`_Command`."""
 
     def get_command(self, ctx: Any, cmd_name: str) -> Any:
+        if self._listing and isinstance(self.commands, _LazyCommands):
+            return self.commands.stand_in(cmd_name)
         command = super().get_command(ctx, cmd_name)
         if type(command) is TyperCommand:
             command.__class__ = _Command
         return command
+
+    _listing = False
+
+    def list_commands(self, ctx: Any) -> list[str]:
+        return list(self.commands)  # the names, in the order registered (Typer's reads the values too)
+
+    def format_commands(self, ctx: Any, formatter: Any) -> None:
+        # The list of commands needs each one's name and first line of help only: not the
+        # commands themselves, which Typer builds from their signatures (most of --help's time).
+        self._listing = True
+        try:
+            super().format_commands(ctx, formatter)
+        finally:
+            self._listing = False
 
     def get_params(self, ctx: Any) -> list[Any]:
         params = super().get_params(ctx)
@@ -117,17 +134,77 @@ class _Group(TyperGroup):
         return super().get_help(ctx)
 
 
-def _controllers_epilog() -> str:
-    """The help's last paragraph: the controllers a spec may name, installed plugins included."""
-    from trapctl.plugins import BUILTIN_VARIANTS, installed
+class _LazyCommands(MutableMapping[str, Any]):
+    """The group's commands by name, in the order registered, each built from its function by
+    Typer when first looked up (``trapctl run`` builds ``run`` alone)."""
 
-    plugins = installed()
-    extra = (
-        "installed plugins: " + ", ".join(f"{name} ({value})" for name, value in plugins.items())
-        if plugins
-        else "no controller plugins installed"
+    def __init__(self, infos: list[Any]) -> None:
+        self._infos = {info.name: info for info in infos}
+        self._built: dict[str, Any] = {}
+
+    def __getitem__(self, name: str) -> Any:
+        if name not in self._built:
+            info = self._infos[name]  # KeyError for an unknown name, as a dict
+            self._built[name] = typer.main.get_command_from_info(
+                info, pretty_exceptions_short=app.pretty_exceptions_short, rich_markup_mode=app.rich_markup_mode
+            )
+        return self._built[name]
+
+    def __setitem__(self, name: str, command: Any) -> None:  # Click's add_command
+        self._infos.setdefault(name, None)
+        self._built[name] = command
+
+    def __delitem__(self, name: str) -> None:
+        del self._infos[name]
+        self._built.pop(name, None)
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._infos)
+
+    def __len__(self) -> int:
+        return len(self._infos)
+
+    def stand_in(self, name: str) -> Any:
+        """A command with ``name``'s help and flags but no parameters, for the list of commands."""
+        if name in self._built:
+            return self._built[name]
+        info = self._infos.get(name)
+        if info is None:  # unknown (or added built, and so found above)
+            return None
+        return TyperCommand(  # its help as typer.main.get_command_from_info gives it
+            name=name,
+            help=inspect.getdoc(info.callback) if info.help is None else inspect.cleandoc(info.help),
+            short_help=info.short_help,
+            hidden=info.hidden,
+            deprecated=info.deprecated,
+            rich_markup_mode=app.rich_markup_mode,
+        )
+
+
+def command_group() -> _Group:
+    """The Click group that runs ``app``, as Typer makes it (``typer.main.get_command``), but
+    with its commands built on first use: the same help, errors and completion."""
+    registered = app.registered_commands
+    app.registered_commands = []
+    try:
+        group = typer.main.get_command(app)
+    finally:
+        app.registered_commands = registered
+    assert isinstance(group, _Group)  # the app has a callback: Typer makes it a group of cls
+    group.commands = _LazyCommands(registered)
+    return group
+
+
+def _controllers_epilog() -> str:
+    """The help's last paragraph: the controllers a spec may name. The installed plugins are
+    listed by ``trapctl schema``, not here: reading the installed distributions' entry points
+    cost a sixth of ``trapctl --help``."""
+    from trapctl.plugins import BUILTIN_VARIANTS
+
+    return (
+        f"Controllers: {', '.join(BUILTIN_VARIANTS)}; installed plugins (`trapctl schema` lists them); "
+        "custom (a module:Class target)."
     )
-    return f"Controllers: {', '.join(BUILTIN_VARIANTS)}; {extra}; custom (a module:Class target)."
 
 
 app = typer.Typer(
@@ -373,7 +450,7 @@ def main() -> None:
     keep_signals_raised_in_finalisers()
     try:
         # Not standalone: Click's usage errors come here, to be said in one line like ours.
-        code = app(prog_name="trapctl", standalone_mode=False) or 0
+        code = command_group()(prog_name="trapctl", standalone_mode=False) or 0
     except NoArgsIsHelpError as exc:  # bare `trapctl`: the help, as before
         typer.echo(exc.ctx.get_help())
         code = 2
