@@ -103,3 +103,24 @@ def test_help_builds_no_command_and_reads_no_distribution_metadata() -> None:
     built, modules = json.loads(out.stderr.splitlines()[-1])
     assert built == []
     assert imported(set(modules), ("importlib.metadata",)) == []
+
+
+def test_a_run_loads_only_what_it_needs(tmp_path) -> None:
+    # `trapctl run` builds its own command alone, and loads neither what only other commands
+    # need (plots are drawn by `trapctl plot`) nor numpy.ma (np.median imports it on first use).
+    (tmp_path / "one.yaml").write_text("duration: 1.0\nrobot: {model: kinematic}\n")
+    code = (
+        "import atexit, json, sys, typer.main\n"
+        "built = []\n"
+        "build = typer.main.get_command_from_info\n"
+        "typer.main.get_command_from_info = lambda info, **kw: built.append(info.name) or build(info, **kw)\n"
+        "atexit.register(lambda: print(json.dumps([built, sorted(sys.modules)]), file=sys.stderr))\n"
+        f"sys.argv = ['trapctl', 'run', {str(tmp_path / 'one.yaml')!r}, '--quiet', '--out', {str(tmp_path / 'o')!r}]\n"
+        "from trapctl.cli import main\n"
+        "main()\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0 and (tmp_path / "o" / "run.mcap").is_file(), out.stderr[-500:]
+    built, modules = json.loads(out.stderr.splitlines()[-1])
+    assert built == ["run"]
+    assert imported(set(modules), ("numpy.ma", "scipy", "matplotlib", "mcap", "rich", "websockets")) == []

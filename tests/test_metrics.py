@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from trapctl.metrics import compute_metrics, ise, settling_times
+from trapctl.metrics import compute_metrics, ise, settling_times, timing_metrics
 from trapctl.closedloop import simulate
 
 from conftest import paper_experiment
@@ -43,6 +43,18 @@ def test_counts_and_maxima() -> None:
     assert m["samples_at_limit"] >= m["clipped_samples"]
     last = tr.t > tr.t[-1] - 10.0 + 1e-9  # a 30 s run: its last third (issue 9)
     assert m["steady_state_max_error"] == float(np.max(tr.e_norm[last]))
+
+
+@pytest.mark.parametrize("duration", [1.0, 1.1])  # 11 and 12 samples: an odd and an even count
+def test_timing_figures_are_numpys(duration: float) -> None:
+    tr = simulate(paper_experiment("square", duration=duration))
+    st = tr.solve_time
+    assert len(set(st.tolist())) > 1  # wall-clock times: the order matters
+    assert timing_metrics(tr) == {
+        "solve_time_median_s": float(np.median(st)),
+        "solve_time_max_s": float(st.max()),
+        "solve_time_total_s": float(st.sum()),
+    }
 
 
 # --- issue 9, item 7: the steady-state window of short runs, times on the sample grid ---------

@@ -163,8 +163,12 @@ def reference_admissibility(trace: Trace) -> Admissibility:
 def timing_metrics(trace: Trace) -> dict[str, float]:
     """Wall-clock figures of the gain selection (not reproducible: timing.json only), s."""
     st = trace.solve_time
+    # The median by sorting: np.median imports numpy.ma on its first call, a tenth of what
+    # the log of a short run costs.
+    ordered, mid = np.sort(st), len(st) // 2
+    median = ordered[mid] if len(st) % 2 else (ordered[mid - 1] + ordered[mid]) / 2
     return {
-        "solve_time_median_s": float(np.median(st)),
+        "solve_time_median_s": float(median),
         "solve_time_max_s": float(np.max(st)),
         "solve_time_total_s": float(np.sum(st)),
     }
