@@ -284,8 +284,9 @@ def trapctl(env: dict[str, str], cwd: Path, *args: str) -> subprocess.CompletedP
 
 def test_the_installed_plugin_is_listed_and_validated(installed: tuple[dict[str, str], Path]) -> None:
     env, work = installed
-    help_text = trapctl(env, work, "--help").stdout
-    assert "pure-pursuit (trapctl_pure_pursuit:PurePursuit)" in " ".join(help_text.split())
+    help_text = " ".join(trapctl(env, work, "--help").stdout.split())
+    # --help reads no distribution's metadata: it sends to `trapctl schema`, which lists the plugin.
+    assert "installed plugins (`trapctl schema` lists them)" in help_text and "pure-pursuit" not in help_text
     schema = json.loads(trapctl(env, work, "schema").stdout)
     entry = schema["$defs"]["Plugin_pure-pursuit"]
     assert set(entry["properties"]["params"]["properties"]) == {"lookahead", "speed_gain", "horizon"}

@@ -6,7 +6,8 @@ Units are in the field names or descriptions; bounds are constraints (the number
 frozen. A ``type: csv`` trajectory reads its file with :mod:`trapctl.spec.trajectory_file`.
 """
 
-from __future__ import annotations
+# No postponed annotations here: pydantic reads these classes' annotations as objects, where from strings
+# it would compile each one again (a quarter of this module's import).
 
 import functools
 import math
@@ -133,7 +134,7 @@ class SquareTrajectory(_Model):
     """A square at constant speed with abrupt (right-continuous) corners."""
 
     @model_validator(mode="after")
-    def _within_reach(self) -> SquareTrajectory:
+    def _within_reach(self) -> "SquareTrajectory":
         if max(map(abs, self.start)) + self.side * math.sqrt(2.0) > MAX_COORD:
             raise ValueError(f"side: the square's corners must lie within ±{MAX_COORD:g} m of the origin")
         return self
@@ -176,7 +177,7 @@ class WaypointsTrajectory(_Model):
     loop: bool = Field(False, description="return to the first point and repeat")
 
     @model_validator(mode="after")
-    def _segments_have_length(self) -> WaypointsTrajectory:
+    def _segments_have_length(self) -> "WaypointsTrajectory":
         pts = list(self.points) + ([self.points[0]] if self.loop else [])
         for i in range(len(pts) - 1):
             if math.dist(pts[i], pts[i + 1]) <= 1e-9:
@@ -217,7 +218,7 @@ class CsvTrajectory(_Model):
 
     @model_validator(mode="wrap")
     @classmethod
-    def _read_file(cls, data: Any, handler: ValidatorFunctionWrapHandler, info: ValidationInfo) -> CsvTrajectory:
+    def _read_file(cls, data: Any, handler: ValidatorFunctionWrapHandler, info: ValidationInfo) -> "CsvTrajectory":
         model = handler(data)
         if model._csv is not None:  # an instance already validated
             return model
@@ -285,7 +286,7 @@ class PluginTrajectory(_Model):
     params: PluginParams = Field(default_factory=dict)
 
     @model_validator(mode="after")
-    def _load(self, info: ValidationInfo) -> PluginTrajectory:
+    def _load(self, info: ValidationInfo) -> "PluginTrajectory":
         _resolve_plugin(self, "trajectory", self.type, info)
         return self
 
@@ -324,7 +325,7 @@ class C1Controller(_Model):
     )
 
     @model_validator(mode="after")
-    def _ordered(self) -> C1Controller:
+    def _ordered(self) -> "C1Controller":
         if self.k_bounds[0] > self.k_bounds[1]:
             raise ValueError("k_bounds must be [k_min, k_max] with k_min <= k_max")
         return self
@@ -553,7 +554,7 @@ class PluginController(_Model):
     params: PluginParams = Field(default_factory=dict)
 
     @model_validator(mode="after")
-    def _load(self, info: ValidationInfo) -> PluginController:
+    def _load(self, info: ValidationInfo) -> "PluginController":
         _resolve_plugin(self, "controller", self.variant, info)
         return self
 
@@ -757,7 +758,7 @@ class Pioneer3ATRobot(_Model):
         return data
 
     @model_validator(mode="after")
-    def _positive_inertias(self) -> Pioneer3ATRobot:
+    def _positive_inertias(self) -> "Pioneer3ATRobot":
         if self.preset == "custom":
             if self.dynamics is None:
                 raise ValueError("preset custom needs dynamics: [θ1, θ2, θ3, θ4, θ5, θ6]")
@@ -862,7 +863,7 @@ class SkidSteerRobot(Pioneer3ATRobot):
     )
 
     @model_validator(mode="after")
-    def _positive_inertias(self) -> SkidSteerRobot:
+    def _positive_inertias(self) -> "SkidSteerRobot":
         if self.preset == "none":
             if self.dynamics is not None:
                 raise ValueError(
@@ -962,7 +963,7 @@ class Experiment(_Model):
         return data
 
     @model_validator(mode="after")
-    def _duration(self) -> Experiment:
+    def _duration(self) -> "Experiment":
         if self.duration < self.sample_time:
             raise ValueError("duration must be >= sample_time")
         if self.duration / self.sample_time > MAX_SAMPLES:
