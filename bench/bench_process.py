@@ -59,6 +59,21 @@ def summary(values: list[float]) -> dict[str, float]:
     return {"median": statistics.median(values), "min": min(values), "max": max(values), "n": len(values)}
 
 
+def compile_bytecode(bin_dir: Path) -> None:
+    """Write the bytecode of the build's trapctl package, as an installed package has it (with
+    PYTHONDONTWRITEBYTECODE set, an editable install would otherwise compile every module on
+    every start, a cost no installed trapctl pays)."""
+    python = str(bin_dir / "python")
+    where = subprocess.run(
+        [python, "-c", "import os, trapctl; print(os.path.dirname(trapctl.__file__))"],
+        capture_output=True,
+        text=True,
+        check=True,
+        cwd=ROOT,
+    ).stdout.strip()
+    subprocess.run([python, "-m", "compileall", "-q", where], check=True, stdout=subprocess.DEVNULL)
+
+
 def fixed_costs(builds: dict[str, Path], repeat: int, tmp: Path) -> dict[str, Any]:
     spec = tmp / "one.yaml"
     spec.write_text(ONE_SECOND_SPEC)
@@ -144,6 +159,8 @@ def main() -> None:
     builds = {"after": BIN}
     if args.before is not None:
         builds = {"before": args.before.resolve(), "after": BIN}
+    for bin_dir in builds.values():
+        compile_bytecode(bin_dir)
     load_start = load_average()
     with tempfile.TemporaryDirectory(prefix="trapctl-bench-process-") as name:
         tmp = Path(name)
