@@ -535,13 +535,14 @@ def test_the_estimate_counts_samples_substeps_and_log() -> None:
 
 @pytest.mark.slow
 def test_the_log_estimate_is_close_to_a_real_log(tmp_path: Path) -> None:
-    """LOG_BYTES_PER_SAMPLE against a real run.mcap of a long-ish run (the trail saturates)."""
+    """LOG_BYTES_PER_SAMPLE against a real run.mcap of a long-ish run: an upper bound (the
+    limits it sets also bound a worker's memory), about four times the ~0.5 kB a log takes."""
     from trapctl.runs import run_experiment
     from trapctl.spec import LOG_BYTES_PER_SAMPLE, parse_spec
 
     exp = parse_spec({"duration": 600, "robot": {"model": "kinematic"}, "controller": {"variant": "c2"}})
     size = (run_experiment(exp, out=tmp_path / "o").path / "run.mcap").stat().st_size
-    assert 0.7 < size / (exp.n_samples + 1) / LOG_BYTES_PER_SAMPLE < 1.3
+    assert 0.15 < size / (exp.n_samples + 1) / LOG_BYTES_PER_SAMPLE < 0.35
 
 
 def test_spec_yaml_bytes_do_not_depend_on_libyaml() -> None:

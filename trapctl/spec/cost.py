@@ -16,11 +16,13 @@ __all__ = ["MAX_LOG_BYTES", "MAX_STEPS", "LOG_BYTES_PER_SAMPLE", "run_cost", "ch
 
 # Limits of a run that trapctl starts without --allow-large (docs/safety.md, "Limits"). Measured on the
 # reference machine: ~120 µs per sample and ~2 µs per RK4 substep of the Pioneer model, and
-# ~0.5 kB of run.mcap per sample (the same at any run length); the limits are about 2 minutes and
-# 1 GB of log.
+# ~1.9 kB of run.mcap per sample; the limits are about 2 minutes and 1 GB of log. The log is now
+# ~0.5 kB per sample at any run length (its trail costs O(1) per sample): 1.9 kB is kept as an
+# upper bound, because the same sample count bounds what a sweep worker holds in memory without
+# a log (5.3e5 samples), and that limit should not move with the log's encoding.
 MAX_LOG_BYTES = 1_000_000_000
 MAX_STEPS = 50_000_000
-LOG_BYTES_PER_SAMPLE = 500
+LOG_BYTES_PER_SAMPLE = 1_900
 
 
 def run_cost(experiment: Experiment) -> dict[str, int]:
