@@ -14,7 +14,7 @@ cpu: the child's own user + system time from ``os.wait4``), as a user waits for 
    duration=D`` for each D and a 1 s run, in ``--pairs`` rounds: run.mcap bytes per sample
    (the file over the samples, and the marginal bytes: (bytes(D) − bytes(1 s)) / (samples(D) −
    samples(1 s))), and the marginal real-time factor, (D − 1 s) / (wall(D) − wall(1 s)) per
-   round (so the start-up cancels), median of the rounds.
+   round (so the start-up cancels), median of the rounds; the same by the children's cpu time.
 
 ``--before BIN`` names the ``bin/`` folder of a second install (a virtual environment with
 ``python`` and ``trapctl``, e.g. one of another checkout): each figure is then measured for
@@ -110,6 +110,7 @@ def fixed_costs(builds: dict[str, Path], repeat: int, tmp: Path) -> dict[str, An
 def run_lengths(builds: dict[str, Path], durations: list[float], pairs: int, tmp: Path) -> dict[str, Any]:
     out = tmp / "len"
     walls: dict[tuple[str, float], list[float]] = {}
+    cpus: dict[tuple[str, float], list[float]] = {}
     sizes: dict[tuple[str, float], int] = {}
     for _round in range(pairs):
         for build, bin_dir in builds.items():
@@ -127,8 +128,9 @@ def run_lengths(builds: dict[str, Path], durations: list[float], pairs: int, tmp
                     "--set",
                     f"duration={d:g}",
                 ]
-                wall, _cpu = child(cmd)
+                wall, cpu = child(cmd)
                 walls.setdefault((build, d), []).append(wall)
+                cpus.setdefault((build, d), []).append(cpu)
                 sizes[(build, d)] = (out / "run.mcap").stat().st_size  # the same bytes every round
     shutil.rmtree(out, ignore_errors=True)
     result: dict[str, Any] = {}
@@ -137,10 +139,13 @@ def run_lengths(builds: dict[str, Path], durations: list[float], pairs: int, tmp
         for d in durations:
             samples = round(d / 0.1) + 1
             marginal = [(d - 1.0) / (w - w1) for w, w1 in zip(walls[(build, d)], walls[(build, 1.0)], strict=True)]
+            # The same by cpu time (the child's own): steadier than the wall clock on a loaded machine.
+            marginal_cpu = [(d - 1.0) / (c - c1) for c, c1 in zip(cpus[(build, d)], cpus[(build, 1.0)], strict=True)]
             result.setdefault(build, {})[f"{d:g}"] = {
                 "wall_s": summary(walls[(build, d)]),
                 "wall_1s_s": summary(walls[(build, 1.0)]),
                 "marginal_real_time_factor": summary(marginal),
+                "marginal_real_time_factor_cpu": summary(marginal_cpu),
                 "mcap_bytes": sizes[(build, d)],
                 "bytes_per_sample": sizes[(build, d)] / samples,
                 "marginal_bytes_per_sample": (sizes[(build, d)] - sizes[(build, 1.0)]) / (samples - samples_1),
@@ -155,6 +160,7 @@ def main() -> None:
     ap.add_argument("--pairs", type=int, default=3, help="rounds of the run-length series")
     ap.add_argument("--durations", type=float, nargs="+", default=[90.0, 900.0, 3600.0])
     ap.add_argument("--json", type=Path)
+    ap.add_argument("--no-fixed", action="store_true", help="the run-length series only")
     args = ap.parse_args()
     builds = {"after": BIN}
     if args.before is not None:
@@ -164,7 +170,7 @@ def main() -> None:
     load_start = load_average()
     with tempfile.TemporaryDirectory(prefix="trapctl-bench-process-") as name:
         tmp = Path(name)
-        fixed = fixed_costs(builds, args.repeat, tmp)
+        fixed = {} if args.no_fixed else fixed_costs(builds, args.repeat, tmp)
         lengths = run_lengths(builds, args.durations, args.pairs, tmp)
     load_end = load_average()
 
@@ -183,10 +189,11 @@ def main() -> None:
     print("\nRun length (kinematic C1 circle):")
     for build in builds:
         for d, row in lengths[build].items():
-            rtf = row["marginal_real_time_factor"]
+            rtf, rtf_cpu = row["marginal_real_time_factor"], row["marginal_real_time_factor_cpu"]
             print(
                 f"  {build:6} {d:>5} s  bytes/sample {row['bytes_per_sample']:7.1f}  marginal {row['marginal_bytes_per_sample']:7.1f}"
-                f"  marginal RTF {rtf['median']:7.0f}x [{rtf['min']:.0f}, {rtf['max']:.0f}]  wall {row['wall_s']['median']:.2f} s"
+                f"  marginal RTF {rtf['median']:7.0f}x [{rtf['min']:.0f}, {rtf['max']:.0f}] (by cpu {rtf_cpu['median']:.0f}x)"
+                f"  wall {row['wall_s']['median']:.2f} s"
             )
         per = [row["bytes_per_sample"] for row in lengths[build].values()]
         print(f"  {build:6} bytes/sample max/min across lengths: {max(per) / min(per):.3f}")
