@@ -15,12 +15,13 @@ import numpy as np
 
 from trapctl.controllers import make_controller
 from trapctl.errors import RunError
+from trapctl.physics import PHYSICS_FIELDS, MujocoPlant
 from trapctl.reference import sample_reference
-from trapctl.robot import make_plant
-from trapctl.spec import Experiment
+from trapctl.robot import Plant, make_plant
+from trapctl.spec import Experiment, MujocoRobot
 from trapctl.trace import Trace
 
-__all__ = ["simulate", "Trace", "clip"]
+__all__ = ["simulate", "plant_of", "Trace", "clip"]
 
 Progress = Callable[[int, int], None]
 
@@ -38,6 +39,14 @@ def clip(value: float, limit: float) -> float:
     return value
 
 
+def plant_of(experiment: Experiment, rng: np.random.Generator) -> Plant | MujocoPlant:
+    """The plant of a spec's robot: the physics plant for ``robot.model: mujoco``, else
+    :func:`trapctl.robot.make_plant`'s."""
+    if isinstance(experiment.robot, MujocoRobot):
+        return MujocoPlant(experiment.robot, experiment.sample_time, rng)
+    return make_plant(experiment.robot, experiment.sample_time, rng)
+
+
 def simulate(experiment: Experiment, *, progress: Progress | None = None, every: int = 100) -> Trace:
     """Run the closed loop and return its :class:`Trace`.
 
@@ -50,7 +59,9 @@ def simulate(experiment: Experiment, *, progress: Progress | None = None, every:
     T0 = experiment.sample_time
     ref = sample_reference(experiment.trajectory, T0, N + 1)
     rng = np.random.default_rng(experiment.seed)
-    plant = make_plant(experiment.robot, T0, rng)
+    plant = plant_of(experiment, rng)
+    physical = plant if isinstance(plant, MujocoPlant) else None
+    physics: list[tuple[float, ...]] | None = None if physical is None else []
     ctrl, sent = make_controller(experiment, ref)
     v_max, w_max = experiment.limits.v_max, experiment.limits.w_max
 
@@ -113,6 +124,8 @@ def simulate(experiment: Experiment, *, progress: Progress | None = None, every:
         ap["iterations"](cmd.iterations)
         ap["solve_time"](cmd.solve_time)
         ap["solver_failure"](cmd.solver_failure)
+        if physical is not None and physics is not None:
+            physics.append(physical.physics_state())
         if n < N:
             sent.v[n] = v
             sent.w[n] = w
@@ -133,5 +146,8 @@ def simulate(experiment: Experiment, *, progress: Progress | None = None, every:
         theta_ref=ref.theta[: N + 1].copy(),
         v_ref=ref.v[: N + 1].copy(),
         w_ref=ref.w[: N + 1].copy(),
+        physics=None
+        if physics is None
+        else {name: np.asarray(col, dtype=np.float64) for (name, _d), col in zip(PHYSICS_FIELDS, zip(*physics))},
         **arr,
     )

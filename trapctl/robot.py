@@ -15,11 +15,12 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from trapctl.spec import KinematicRobot, Pioneer3ATRobot, SkidSteerRobot
+from trapctl.spec import KinematicRobot, MujocoRobot, OdometryNoise, Pioneer3ATRobot, SkidSteerRobot
 
 __all__ = [
     "Plant",
     "KinematicPlant",
+    "Odometry",
     "Pioneer3ATPlant",
     "SkidSteerPlant",
     "icr_coefficient",
@@ -162,6 +163,35 @@ class KinematicPlant:
         self._th = th0 + T0 * (w0 + 0.5 * dw)
 
 
+class Odometry:
+    """Seeded odometry noise: the measured pose is the true pose plus white noise.
+
+    N(0, position_std²) on x and y and N(0, heading_std²) on θ, drawn from ``rng`` once per
+    call (the plants call it once per sample); a zero standard deviation draws nothing, so a
+    noise-free run leaves the generator untouched.
+    """
+
+    def __init__(self, noise: OdometryNoise, rng: np.random.Generator) -> None:
+        self._rng = rng
+        self._pos_std = float(noise.position_std)
+        self._head_std = float(noise.heading_std)
+        self._n_draw = (2 if self._pos_std > 0.0 else 0) + (1 if self._head_std > 0.0 else 0)
+
+    def measure(self, x: float, y: float, th: float) -> tuple[float, float, float]:
+        """The pose the controller sees for the true pose (x m, y m, θ rad)."""
+        if self._n_draw == 0:
+            return (x, y, th)
+        # One generator call per sample (each call costs microseconds): the x, y draws first,
+        # then the heading's, skipping whichever standard deviation is zero.
+        z = self._rng.standard_normal(self._n_draw).tolist()
+        if self._pos_std > 0.0:
+            x += self._pos_std * z[0]
+            y += self._pos_std * z[1]
+        if self._head_std > 0.0:
+            th += self._head_std * z[-1]
+        return (x, y, th)
+
+
 class Pioneer3ATPlant:
     """The unicycle behind the velocity loop of Martins et al. (2008) (docs/architecture.md#robot-models).
 
@@ -212,25 +242,11 @@ class Pioneer3ATPlant:
         self._w = 0.0
         # Unbounded on purpose: step() appends then pops, so it always holds delay_samples items.
         self._fifo: deque[tuple[float, float]] = deque([(0.0, 0.0)] * spec.delay_samples)
-        self._rng = rng
-        self._pos_std = float(spec.noise.position_std)
-        self._head_std = float(spec.noise.heading_std)
-        self._n_draw = (2 if self._pos_std > 0.0 else 0) + (1 if self._head_std > 0.0 else 0)
+        self._odometry = Odometry(spec.noise, rng)
         self._meas = self._measure()
 
     def _measure(self) -> tuple[float, float, float]:
-        x, y, th = self._x, self._y, self._th
-        if self._n_draw == 0:
-            return (x, y, th)
-        # One generator call per sample (each call costs microseconds): the x, y draws first,
-        # then the heading's, skipping whichever standard deviation is zero.
-        z = self._rng.standard_normal(self._n_draw).tolist()
-        if self._pos_std > 0.0:
-            x += self._pos_std * z[0]
-            y += self._pos_std * z[1]
-        if self._head_std > 0.0:
-            th += self._head_std * z[-1]
-        return (x, y, th)
+        return self._odometry.measure(self._x, self._y, self._th)
 
     def pose(self) -> tuple[float, float, float]:
         """True pose (x m, y m, θ rad), θ never wrapped."""
@@ -431,7 +447,9 @@ class SkidSteerPlant(Pioneer3ATPlant):
 AnyPlant = KinematicPlant | Pioneer3ATPlant | SkidSteerPlant
 
 
-def make_plant(robot_spec: KinematicRobot | Pioneer3ATRobot, sample_time: float, rng: np.random.Generator) -> Plant:
+def make_plant(
+    robot_spec: KinematicRobot | Pioneer3ATRobot | MujocoRobot, sample_time: float, rng: np.random.Generator
+) -> Plant:
     """Build the plant a robot spec describes.
 
     Parameters
@@ -451,4 +469,6 @@ def make_plant(robot_spec: KinematicRobot | Pioneer3ATRobot, sample_time: float,
         return SkidSteerPlant(robot_spec, sample_time, rng)
     if isinstance(robot_spec, Pioneer3ATRobot):
         return Pioneer3ATPlant(robot_spec, sample_time, rng)
+    if isinstance(robot_spec, MujocoRobot):
+        raise TypeError("robot.model mujoco is the physics plant: trapctl.physics.MujocoPlant builds it")
     raise TypeError(f"unknown robot model {type(robot_spec).__name__}")

@@ -41,6 +41,8 @@ class Trace:
     solve_time : wall-clock seconds spent choosing the gains (not reproducible; never logged)
     solver_failure : the solver found no feasible point although the NLP has one (certified by
         the exact solver; SLSQP only): counted apart from infeasible samples
+    physics : what a physics plant adds per sample (wheel speeds, slip, contact forces, by the
+        names of ``trapctl.physics.PHYSICS_FIELDS``), or None for the other plants
     """
 
     experiment: Experiment
@@ -70,6 +72,7 @@ class Trace:
     iterations: IntArray
     solve_time: FloatArray
     solver_failure: BoolArray
+    physics: dict[str, FloatArray] | None = None
 
     def __len__(self) -> int:
         return int(self.t.shape[0])
@@ -100,4 +103,4 @@ class Trace:
         return {name: getattr(self, name) for name in TRACE_ARRAYS}
 
 
-TRACE_ARRAYS: tuple[str, ...] = tuple(f.name for f in fields(Trace) if f.name != "experiment")
+TRACE_ARRAYS: tuple[str, ...] = tuple(f.name for f in fields(Trace) if f.name not in ("experiment", "physics"))

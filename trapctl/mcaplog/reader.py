@@ -172,7 +172,7 @@ def read_trace(path: str | Path, prefix: str = "") -> Trace:
             raise LogError(f"{path}: {prefix + topic} misses {missing} of {n_total} samples; the log is incomplete")
     for name in _NOT_LOGGED:
         arrays[name] = np.zeros(n_total, dtype=np.float64)
-    return Trace(experiment=experiment, **{name: arrays[name] for name in TRACE_ARRAYS})
+    return Trace(experiment, **{name: arrays[name] for name in TRACE_ARRAYS})  # type: ignore[arg-type]
 
 
 def read_messages(path: str | Path, topics: Sequence[str] | None = None) -> Iterator[tuple[str, int, dict[str, Any]]]:

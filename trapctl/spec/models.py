@@ -895,6 +895,145 @@ class SkidSteerRobot(Pioneer3ATRobot):
         return self.track if self.firmware_track is None else float(self.firmware_track)
 
 
+# --- physics robot (robot.model: mujoco) ---
+# A Pioneer 3-AT as a rigid body on four wheels in the MuJoCo engine: the geometry and masses of
+# the robot's public description, velocity servos on the wheels, soft tyre contacts with a
+# ground friction. The plant is trapctl.physics.MujocoPlant; docs/robot.md (section mujoco) says
+# what is simulated and where each number comes from.
+
+__all__ += ["GroundPreset", "GROUND_PRESETS", "Ground", "P3AT_BODY", "MujocoRobot"]
+
+
+class GroundPreset(NamedTuple):
+    """A tyre-on-ground sliding friction coefficient with its provenance."""
+
+    friction: float
+    source: str
+
+
+#: Named grounds: the sliding friction coefficient μ between the tyres and the floor.
+GROUND_PRESETS: dict[str, GroundPreset] = {
+    "concrete": GroundPreset(
+        0.8,
+        "rubber on dry concrete, within the 0.6-0.85 of the Engineering ToolBox's table of friction coefficients",
+    ),
+    "carpet": GroundPreset(0.5, "an assumption: no published tyre-on-carpet coefficient was found"),
+    "grass": GroundPreset(
+        0.35, "an assumption: no published coefficient for small tyres on grass; the ground stays rigid"
+    ),
+}
+DEFAULT_GROUND: Final = "concrete"
+_GROUND_HELP = "; ".join(f"{name}: μ = {g.friction:g} ({g.source})" for name, g in GROUND_PRESETS.items())
+
+
+class Ground(_Model):
+    """The floor under a physics robot: a rigid plane and its friction with the tyres."""
+
+    preset: Literal["concrete", "carpet", "grass"] = Field(
+        DEFAULT_GROUND, description=f"named ground, its sliding friction μ. {_GROUND_HELP}"
+    )
+    friction: Annotated[float, bounded(0.0, 10.0, gt=True), NotBool] | None = Field(
+        None, description="sliding friction coefficient μ of tyre on ground; null: the preset's"
+    )
+
+    @property
+    def mu(self) -> float:
+        """μ in use: ``friction``, or the preset's."""
+        return GROUND_PRESETS[self.preset].friction if self.friction is None else float(self.friction)
+
+
+class _Body(NamedTuple):
+    """The Pioneer 3-AT's published geometry and masses (docs/robot.md#mujoco)."""
+
+    size: tuple[float, float, float]  # overall length, width, height, m
+    base_mass: float  # kg
+    base_inertia: tuple[float, float, float]  # about the base's centre of mass, kg m²
+    base_com_height: float  # m above the ground
+    wheel_radius: float  # m
+    wheel_width: float  # m
+    wheel_mass: float  # kg
+    wheel_inertia: tuple[float, float]  # about the axle, about a diameter, kg m²
+    axles: tuple[float, float]  # x of the front and rear axles, m
+    wheel_y: float  # |y| of the wheels' centres, m
+
+
+#: From the manufacturer's data (size) and the P3-AT URDF of the public amr-ros-config
+#: repository (masses, inertias, axle and wheel positions).
+P3AT_BODY: Final = _Body(
+    size=(0.508, 0.497, 0.277),
+    base_mass=21.5,
+    base_inertia=(0.3338, 0.4783, 0.3338),
+    base_com_height=0.177,
+    wheel_radius=0.111,
+    wheel_width=0.075,
+    wheel_mass=1.2,
+    wheel_inertia=(0.015218160428, 0.012411765597),
+    axles=(0.135, -0.134),
+    wheel_y=0.197,
+)
+
+
+class MujocoRobot(_Model):
+    """A Pioneer 3-AT simulated as a rigid body on four wheels by the MuJoCo physics engine.
+
+    The command (V, W), after ``delay_samples``, is clipped to the robot's own limits and turned
+    into wheel speeds as the firmware does (v_l,r = V ∓ W·B/2 over the wheel radius, B
+    ``firmware_track``); a velocity servo on each wheel (gain ``servo_gain``, torque limit
+    ``wheel_torque``) drives the wheels in left and right pairs, and the robot moves by the
+    tyres' soft contacts with the ground (``ground``). ``timestep``, ``solver`` and
+    ``integrator`` are the engine's.
+    """
+
+    model: Literal["mujoco"] = "mujoco"
+    initial_pose: Pose = Field((0.0, 0.0, 0.0), description="(x m, y m, theta rad) at t = 0")
+    ground: Ground = Field(default_factory=Ground)
+    v_limit: Annotated[float, bounded(0.0, 1e3, gt=True), NotBool] = Field(
+        0.7, description="robot's own maximum |V| the firmware accepts, m/s (datasheet)"
+    )
+    w_limit: Annotated[float, bounded(0.0, 1e3, gt=True), NotBool] = Field(
+        math.radians(140.0), description="robot's own maximum |W| the firmware accepts, rad/s (datasheet 140 deg/s)"
+    )
+    firmware_track: Track = Field(
+        2 * P3AT_BODY.wheel_y,
+        description="the track B the firmware turns W into wheel speeds with, m (v_r,l = V ± W·B/2); "
+        "default: the distance between the wheels' centres",
+    )
+    servo_gain: Annotated[float, bounded(0.0, 1e4, gt=True), NotBool] = Field(
+        20.0, description="each wheel's velocity servo: torque per wheel-speed error, N·m·s/rad (an assumption)"
+    )
+    wheel_torque: Annotated[float, bounded(0.0, 1e4, gt=True), NotBool] = Field(
+        5.0, description="each wheel's largest motor torque, N·m (an assumption, see docs/robot.md#mujoco)"
+    )
+    timestep: Annotated[float, bounded(1e-5, 0.1), NotBool] = Field(
+        0.002, description="the engine's step, s (a whole number of steps per sample_time)"
+    )
+    solver: Literal["Newton", "CG", "PGS"] = Field("Newton", description="the engine's constraint solver")
+    integrator: Literal["implicitfast", "implicit", "Euler", "RK4"] = Field(
+        "implicitfast", description="the engine's integrator (implicitfast: the servos' damping implicit)"
+    )
+    delay_samples: Annotated[int, Field(ge=0, le=1000), NotBool] = Field(0, description="command delay, whole samples")
+    noise: OdometryNoise = Field(default_factory=OdometryNoise)
+
+
+def physics_steps(robot: MujocoRobot, sample_time: float) -> int:
+    """Engine steps per sample T0, ``round(T0 / timestep)``."""
+    return max(1, round(sample_time / robot.timestep))
+
+
+__all__ += ["physics_steps"]
+
+
+def _check_timestep(robot: MujocoRobot, sample_time: float) -> None:
+    """Refuse an engine step that does not divide the sample time (the command changes only at samples)."""
+    n = sample_time / robot.timestep
+    if abs(n - round(n)) > 1e-6 * max(1.0, n) or round(n) < 1:
+        raise field_error(
+            "robot.timestep",
+            f"{robot.timestep:g} s does not divide sample_time {sample_time:g} s into whole steps; "
+            f"choose e.g. {sample_time / max(1, round(n)):g} s",
+        )
+
+
 RK4_LIMIT = 2.5  # h·|λ| below RK4's stability bound on the real axis (2.785), with a margin
 
 
@@ -924,7 +1063,7 @@ def _check_rk4(robot: Pioneer3ATRobot, sample_time: float) -> None:
         )
 
 
-Robot = Annotated[KinematicRobot | Pioneer3ATRobot | SkidSteerRobot, Field(discriminator="model")]
+Robot = Annotated[KinematicRobot | Pioneer3ATRobot | SkidSteerRobot | MujocoRobot, Field(discriminator="model")]
 
 # --- experiment ----------------------------------------------------------------------------
 
@@ -976,6 +1115,8 @@ class Experiment(_Model):
             )
         if isinstance(self.robot, Pioneer3ATRobot):
             _check_rk4(self.robot, self.sample_time)
+        if isinstance(self.robot, MujocoRobot):
+            _check_timestep(self.robot, self.sample_time)
         if isinstance(self.trajectory, CsvTrajectory) and not self.trajectory.loop:
             csv = self.trajectory.path
             if self.duration > csv.t_end * (1.0 + 1e-12) + 1e-9:

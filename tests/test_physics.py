@@ -1,0 +1,188 @@
+"""The physics plant (robot.model: mujoco): a Pioneer 3-AT on the MuJoCo engine.
+
+The truths here are not the engine's: a wheel rolling without slip moves at ω·r; a four-wheel
+robot turning in place on Coulomb friction (equal loads, wheels at x = ±a, y = ±b, its sides'
+rims at ∓S) turns at ω = S·b/(a² + b²) whatever μ is, each tyre pushing with μN·a/√(a² + b²)
+along its rim; a robot on flat ground keeps its height and does not tip.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from conftest import in_process, paper_experiment
+
+import trapctl
+from trapctl.spec import GROUND_PRESETS, P3AT_BODY, MujocoRobot
+
+pytest.importorskip("mujoco")
+
+from trapctl.physics import PHYSICS_FIELDS, MujocoPlant  # noqa: E402
+
+T0 = 0.1
+R = P3AT_BODY.wheel_radius
+A = 0.5 * (P3AT_BODY.axles[0] - P3AT_BODY.axles[1])  # half the wheelbase, m
+B = P3AT_BODY.wheel_y  # half the track, m
+G = 9.81
+
+
+def robot(**fields: object) -> MujocoRobot:
+    r = trapctl.load_spec({"robot": {"model": "mujoco", **fields}}).robot
+    assert isinstance(r, MujocoRobot)
+    return r
+
+
+def plant(**fields: object) -> MujocoPlant:
+    return MujocoPlant(robot(**fields), T0, np.random.default_rng(0))
+
+
+def hold(p: MujocoPlant, v: float, w: float, seconds: float) -> list[tuple[float, ...]]:
+    """Apply (v, w) for ``seconds``; the physics state after each sample."""
+    out = []
+    for _ in range(round(seconds / T0)):
+        p.step(v, w)
+        out.append(p.physics_state())
+    return out
+
+
+def field(states: list[tuple[float, ...]], name: str) -> np.ndarray:
+    i = [n for n, _d in PHYSICS_FIELDS].index(name)
+    return np.array([s[i] for s in states])
+
+
+# --- independent truths ---------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("ground", ["concrete", "carpet"])
+def test_a_straight_line_reaches_the_wheel_speed_times_the_radius(ground: str) -> None:
+    p = plant(ground={"preset": ground})
+    states = hold(p, 0.4, 0.0, 4.0)
+    v, w = p.velocity()
+    omega = field(states, "omega_front_left")[-1]
+    assert omega == pytest.approx(0.4 / R, rel=1e-4)  # the servo holds the wheels at the firmware's speed
+    # rolling: V = ω·r_eff, the effective radius of a tyre pressed down to the axle height z lies
+    # between z and the free radius r; the slip it makes is small (the tyres give a few mm)
+    z = field(states, "z")[-1]
+    assert omega * z <= v <= omega * R and v >= 0.985 * omega * R
+    assert abs(w) < 1e-3
+    x, y, th = p.pose()
+    assert abs(y) < 1e-3 and abs(th) < 1e-3 and x > 1.0
+
+
+@pytest.mark.parametrize("mu", [0.3, 0.8])
+def test_turning_in_place_turns_at_the_coulomb_rate_on_any_friction(mu: float) -> None:
+    p = plant(ground={"friction": mu})
+    states = hold(p, 0.0, 1.0, 6.0)[20:]  # after 2 s, steady
+    w_body = np.array(p.velocity()[1])
+    rims = 0.5 * (field(states, "omega_front_right") + field(states, "omega_rear_right")) * R
+    # the Coulomb closed form from the rims' actual speed
+    expected = rims.mean() * B / (A * A + B * B)
+    assert w_body == pytest.approx(expected, rel=0.05)
+    x, y, _th = p.pose()
+    assert math.hypot(x, y) < 0.05  # it turns about its centre
+    # each tyre pushes along its rim with μN·a/√(a²+b²): the motors' torque, N = the weight / 4
+    mass = P3AT_BODY.base_mass + 4 * P3AT_BODY.wheel_mass
+    torque = np.abs(field(states, "torque_front_right")).mean()
+    assert torque == pytest.approx(mu * mass * G / 4 * A / math.hypot(A, B) * R, rel=0.15)
+
+
+def test_turning_in_place_costs_torque_in_proportion_to_friction() -> None:
+    torques = {}
+    for mu in (0.3, 0.6):
+        states = hold(plant(ground={"friction": mu}), 0.0, 1.0, 5.0)[20:]
+        torques[mu] = np.mean([np.abs(field(states, f"torque_{w}")).mean() for w in ("front_left", "rear_right")])
+    assert torques[0.6] / torques[0.3] == pytest.approx(2.0, rel=0.1)
+
+
+def test_too_little_torque_stalls_a_turn_on_high_friction() -> None:
+    # needed per wheel on μ = 0.8: μ·N·r·a/√(a²+b²) ≈ 3.2 N·m; with 1 N·m the wheels cannot skid
+    p = plant(ground={"friction": 0.8}, wheel_torque=1.0)
+    hold(p, 0.0, 1.0, 3.0)
+    assert abs(p.velocity()[1]) < 0.05
+
+
+def test_the_robot_stays_on_the_ground_over_the_circle() -> None:
+    tr = trapctl.simulate(paper_experiment("circle-r1.5", model="mujoco", duration=30.0))
+    assert tr.physics is not None
+    z = tr.physics["z"]
+    assert np.all(np.abs(z - R) < 0.01)  # the axles stay at the wheel radius, within the tyres' give
+    assert np.all(np.abs(tr.physics["roll"]) < 0.02) and np.all(np.abs(tr.physics["pitch"]) < 0.02)
+    weight = (P3AT_BODY.base_mass + 4 * P3AT_BODY.wheel_mass) * G
+    normal = sum(tr.physics[f"normal_{w}"] for w in ("front_left", "rear_left", "front_right", "rear_right"))
+    assert np.all(np.abs(normal[10:] - weight) < 0.05 * weight)  # the tyres carry the weight
+
+
+# --- the spec, the run, the log -------------------------------------------------------------
+
+
+def test_the_ground_presets_and_their_sources_are_in_the_schema() -> None:
+    assert robot().ground.mu == GROUND_PRESETS["concrete"].friction
+    assert robot(ground={"preset": "grass", "friction": 0.2}).ground.mu == 0.2
+    text = json.dumps(trapctl.load_spec({}).model_json_schema(), ensure_ascii=False)
+    for name, g in GROUND_PRESETS.items():
+        assert f"{name}: μ = {g.friction:g}" in text
+
+
+def test_spec_errors_name_the_field() -> None:
+    with pytest.raises(trapctl.SpecError, match=r"robot\.timestep"):
+        robot(timestep=0.003)
+    with pytest.raises(trapctl.SpecError, match=r"robot\.ground\.friction"):
+        robot(ground={"friction": -1})
+    with pytest.raises(trapctl.SpecError, match=r"robot\.solver"):
+        robot(solver="Jacobi")
+
+
+def test_without_mujoco_the_error_names_the_extra(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setitem(sys.modules, "mujoco", None)  # import mujoco now raises ImportError
+    with pytest.raises(trapctl.SpecError, match=r"pip install 'trapctl\[physics\]'") as err:
+        plant()
+    assert err.value.exit_code == 2 and "\n" not in str(err.value)
+
+
+def _spec_file(tmp_path: Path, **robot_fields: object) -> Path:
+    data = yaml.safe_load((Path(__file__).parents[1] / "configs" / "square.yaml").read_text())
+    data.update(duration=10.0, robot={"model": "mujoco", **robot_fields})
+    path = tmp_path / "mujoco.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def test_run_writes_a_valid_run_folder_and_reruns_byte_for_byte(tmp_path: Path) -> None:
+    spec = _spec_file(tmp_path, noise={"position_std": 0.005}, delay_samples=1)
+    for out in ("a", "b"):
+        r = in_process(["run", str(spec), "--out", str(tmp_path / out)], tmp_path)
+        assert r.exit_code == 0, r.stderr
+    assert (tmp_path / "a" / "run.mcap").read_bytes() == (tmp_path / "b" / "run.mcap").read_bytes()
+    summary = json.loads((tmp_path / "a" / "summary.json").read_text())
+    assert summary["robot"] == "mujoco" and math.isfinite(summary["ise"])
+    assert trapctl.verify_run(tmp_path / "a")["mismatches"] == []
+    assert in_process(["inspect", str(tmp_path / "a")], tmp_path).exit_code == 0
+
+
+def test_without_mujoco_run_fails_in_one_line_and_writes_nothing(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setitem(sys.modules, "mujoco", None)
+    r = in_process(["run", str(_spec_file(tmp_path)), "--out", str(tmp_path / "run")], tmp_path)
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert r.exit_code == 2 and len(lines) == 1 and "trapctl[physics]" in lines[0], r.stderr
+    assert not (tmp_path / "run").exists()
+
+
+def test_delay_and_noise_apply_as_on_the_other_robots() -> None:
+    base = trapctl.simulate(paper_experiment("square", model="mujoco", duration=5.0))
+    late = trapctl.simulate(paper_experiment("square", model="mujoco", duration=5.0, delay_samples=2))
+    # a delay of two samples: the robot starts moving two samples later
+    moving = lambda tr: int(np.argmax(np.abs(tr.v_robot) > 1e-3))  # noqa: E731
+    assert moving(late) == moving(base) + 2
+    noisy = trapctl.simulate(
+        paper_experiment("square", model="mujoco", duration=5.0, noise={"position_std": 0.01, "heading_std": 0.0})
+    )
+    assert np.array_equal(noisy.theta_meas, noisy.theta) and not np.array_equal(noisy.x_meas, noisy.x)
+    assert np.std(noisy.x_meas - noisy.x) == pytest.approx(0.01, rel=0.3)
