@@ -186,3 +186,32 @@ def test_delay_and_noise_apply_as_on_the_other_robots() -> None:
     )
     assert np.array_equal(noisy.theta_meas, noisy.theta) and not np.array_equal(noisy.x_meas, noisy.x)
     assert np.std(noisy.x_meas - noisy.x) == pytest.approx(0.01, rel=0.3)
+
+
+# --- the engine's step: halving it changes the ISE by < 0.1 % -------------------------------
+
+
+def _ise(scenario: str, duration: float, **robot_fields: object) -> float:
+    exp = paper_experiment(scenario, model="mujoco", duration=duration, **robot_fields)
+    return float(trapctl.compute_metrics(trapctl.simulate(exp))["ise"])
+
+
+def test_halving_the_default_step_changes_the_ise_by_less_than_a_thousandth() -> None:
+    default = robot().timestep
+    coarse = _ise("eight", 20.0)
+    fine = _ise("eight", 20.0, timestep=default / 2)
+    assert abs(coarse - fine) / fine < 1e-3
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario", ["circle-r1.5", "square", "eight"])
+def test_the_step_size_study_on_the_paper_s_scenarios(scenario: str) -> None:
+    default = robot().timestep
+    ises = [_ise(scenario, 90.0, timestep=default / k) for k in (1, 2, 4)]
+    assert abs(ises[0] - ises[1]) / ises[1] < 1e-3 and abs(ises[1] - ises[2]) / ises[2] < 1e-3
+
+
+def test_rk4_refuses_a_step_too_long_for_the_servo() -> None:
+    with pytest.raises(trapctl.SpecError, match=r"robot\.timestep: .*too long for RK4"):
+        robot(servo_kp=2000.0)
+    assert robot(servo_kp=2000.0, integrator="implicitfast").servo_kp == 2000.0

@@ -1,7 +1,7 @@
 """The physics plant (docs/robot.md#mujoco): a Pioneer 3-AT on the MuJoCo engine.
 
 The robot is built here as an MJCF model from :data:`trapctl.spec.P3AT_BODY` (no file is
-read): a free rigid base, four wheels on hinges driven by velocity servos with a torque limit,
+read): a free rigid base, four wheels on hinges driven by PI speed servos with a torque limit,
 soft tyre contacts on a rigid ground plane. Each sample the command (V, W), after the delay and
 the robot's own limits, becomes the wheel speeds the firmware sets (v_l,r = V ∓ W·B/2 over the
 wheel radius) and the engine advances a whole number of its steps. MuJoCo is an optional extra
@@ -20,7 +20,7 @@ import numpy as np
 
 from trapctl.errors import SpecError
 from trapctl.robot import Odometry
-from trapctl.spec import P3AT_BODY, MujocoRobot, physics_steps
+from trapctl.spec import P3AT_BODY, WHEEL_ARMATURE, MujocoRobot, physics_steps
 
 __all__ = ["MujocoPlant", "p3at_mjcf", "PHYSICS_FIELDS", "WHEELS", "TYRE_SOLREF", "TYRE_SOLIMP", "INSTALL"]
 
@@ -36,9 +36,6 @@ TYRE_SOLREF = (0.05, 1.0)
 #: MuJoCo's solimp (d0, d_width, width m, midpoint, power): the contact's impedance grows from 0 to
 #: 0.95 over 1 cm of tyre deflection, a soft tyre rather than a rigid one.
 TYRE_SOLIMP = (0.0, 0.95, 0.01, 0.5, 2.0)
-#: Rotor inertia reflected to each wheel's axle, kg m² (an assumption of the order of a small
-#: DC motor's through a ~50:1 gearbox); it also damps the wheels' chatter on high friction.
-WHEEL_ARMATURE = 0.01
 
 #: What the plant adds per sample, in the log's order: (name, description with unit).
 PHYSICS_FIELDS: tuple[tuple[str, str], ...] = (
@@ -92,9 +89,12 @@ def p3at_mjcf(robot: MujocoRobot) -> str:
             f'friction="{mu} 0 0" condim="3" solref="{solref}" solimp="{solimp}" rgba="0.12 0.12 0.12 1"/>'
             "</body>"
         )
+        # A PI speed servo: the actuator's state integrates the speed set point, and the motor
+        # pulls the wheel to that angle (kp) with damping (kv), so a load leaves no speed error.
         actuators.append(
-            f'<velocity name="{name}" joint="{name}" kv="{_f(robot.servo_gain)}" '
-            f'forcelimited="true" forcerange="{_f(-robot.wheel_torque)} {_f(robot.wheel_torque)}"/>'
+            f'<intvelocity name="{name}" joint="{name}" kp="{_f(robot.servo_kp)}" kv="{_f(robot.servo_kv)}" '
+            f'actrange="-1e9 1e9" forcelimited="true" '
+            f'forcerange="{_f(-robot.wheel_torque)} {_f(robot.wheel_torque)}"/>'
         )
     return (
         '<mujoco model="pioneer3at"><compiler angle="degree"/>'

@@ -978,7 +978,7 @@ class MujocoRobot(_Model):
 
     The command (V, W), after ``delay_samples``, is clipped to the robot's own limits and turned
     into wheel speeds as the firmware does (v_l,r = V ∓ W·B/2 over the wheel radius, B
-    ``firmware_track``); a velocity servo on each wheel (gain ``servo_gain``, torque limit
+    ``firmware_track``); a PI speed servo on each wheel (``servo_kp``, ``servo_kv``, torque limit
     ``wheel_torque``) drives the wheels in left and right pairs, and the robot moves by the
     tyres' soft contacts with the ground (``ground``). ``timestep``, ``solver`` and
     ``integrator`` are the engine's.
@@ -998,18 +998,27 @@ class MujocoRobot(_Model):
         description="the track B the firmware turns W into wheel speeds with, m (v_r,l = V ± W·B/2); "
         "default: the distance between the wheels' centres",
     )
-    servo_gain: Annotated[float, bounded(0.0, 1e4, gt=True), NotBool] = Field(
-        20.0, description="each wheel's velocity servo: torque per wheel-speed error, N·m·s/rad (an assumption)"
+    servo_kp: Annotated[float, bounded(0.0, 1e5, gt=True), NotBool] = Field(
+        90.0,
+        description="each wheel's PI speed servo: torque per radian of lag behind the integrated speed set "
+        "point, N·m/rad (an assumption, see docs/robot.md#mujoco)",
+    )
+    servo_kv: Annotated[float, bounded(0.0, 1e4), NotBool] = Field(
+        6.0, description="each wheel's servo damping, N·m·s/rad (an assumption, see docs/robot.md#mujoco)"
     )
     wheel_torque: Annotated[float, bounded(0.0, 1e4, gt=True), NotBool] = Field(
         5.0, description="each wheel's largest motor torque, N·m (an assumption, see docs/robot.md#mujoco)"
     )
-    timestep: Annotated[float, bounded(1e-5, 0.1), NotBool] = Field(
-        0.002, description="the engine's step, s (a whole number of steps per sample_time)"
+    timestep: Annotated[float, bounded(1e-5, 0.025), NotBool] = Field(
+        0.01,
+        description="the engine's step, s (a whole number of steps per sample_time; <= 0.025 s, half the "
+        "tyres' contact time constant); 0.01 s with RK4 changes the paper's ISEs by < 0.01 % against 0.005 s",
     )
     solver: Literal["Newton", "CG", "PGS"] = Field("Newton", description="the engine's constraint solver")
-    integrator: Literal["implicitfast", "implicit", "Euler", "RK4"] = Field(
-        "implicitfast", description="the engine's integrator (implicitfast: the servos' damping implicit)"
+    integrator: Literal["RK4", "implicitfast", "implicit", "Euler"] = Field(
+        "RK4",
+        description="the engine's integrator: RK4 (4th order; the default), or the first-order implicitfast, "
+        "implicit, Euler (these need a step of 0.5 ms or less for the same ISE to 0.1 %)",
     )
     delay_samples: Annotated[int, Field(ge=0, le=1000), NotBool] = Field(0, description="command delay, whole samples")
     noise: OdometryNoise = Field(default_factory=OdometryNoise)
@@ -1020,17 +1029,41 @@ def physics_steps(robot: MujocoRobot, sample_time: float) -> int:
     return max(1, round(sample_time / robot.timestep))
 
 
-__all__ += ["physics_steps"]
+__all__ += ["physics_steps", "servo_rate"]
+
+
+#: Rotor inertia reflected to each wheel's axle, kg m² (an assumption of the order of a small DC
+#: motor's through a ~50:1 gearbox); the physics plant adds it to the wheel's own.
+WHEEL_ARMATURE: Final = 0.01
+
+__all__ += ["WHEEL_ARMATURE"]
+
+
+def servo_rate(robot: MujocoRobot) -> float:
+    """The fastest rate of a wheel's servo off the ground, 1/s: the largest |s| of J s² + kv s + kp = 0."""
+    j = P3AT_BODY.wheel_inertia[0] + WHEEL_ARMATURE
+    disc = robot.servo_kv**2 - 4.0 * j * robot.servo_kp
+    if disc >= 0.0:
+        return (robot.servo_kv + math.sqrt(disc)) / (2.0 * j)
+    return math.sqrt(robot.servo_kp / j)
 
 
 def _check_timestep(robot: MujocoRobot, sample_time: float) -> None:
-    """Refuse an engine step that does not divide the sample time (the command changes only at samples)."""
+    """Refuse an engine step that does not divide the sample time (the command changes only at
+    samples), or that RK4 cannot integrate a free wheel's servo with."""
     n = sample_time / robot.timestep
     if abs(n - round(n)) > 1e-6 * max(1.0, n) or round(n) < 1:
         raise field_error(
             "robot.timestep",
             f"{robot.timestep:g} s does not divide sample_time {sample_time:g} s into whole steps; "
             f"choose e.g. {sample_time / max(1, round(n)):g} s",
+        )
+    rate = servo_rate(robot)
+    if robot.integrator == "RK4" and robot.timestep * rate > RK4_LIMIT:
+        raise field_error(
+            "robot.timestep",
+            f"{robot.timestep:g} s is too long for RK4 with the wheels' servo (rate {rate:.3g} 1/s off the "
+            f"ground); take at most {RK4_LIMIT / rate:.3g} s, or lower robot.servo_kp",
         )
 
 
