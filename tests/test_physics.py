@@ -215,3 +215,64 @@ def test_rk4_refuses_a_step_too_long_for_the_servo() -> None:
     with pytest.raises(trapctl.SpecError, match=r"robot\.timestep: .*too long for RK4"):
         robot(servo_kp=2000.0)
     assert robot(servo_kp=2000.0, integrator="implicitfast").servo_kp == 2000.0
+
+
+# --- the log: the physics topic, and the checks every log passes ----------------------------
+
+
+@pytest.fixture(scope="module")
+def physics_log(tmp_path_factory: pytest.TempPathFactory) -> tuple[trapctl.Trace, Path]:
+    from trapctl import mcaplog
+
+    tr = trapctl.simulate(paper_experiment("eight", model="mujoco", duration=4.0))
+    path = tmp_path_factory.mktemp("log") / "run.mcap"
+    mcaplog.write_trace(tr, path)
+    return tr, path
+
+
+def test_the_physics_topic_carries_every_sample_bit_for_bit(physics_log: tuple[trapctl.Trace, Path]) -> None:
+    import jsonschema
+    from mcap.reader import make_reader
+
+    tr, path = physics_log
+    assert tr.physics is not None
+    with open(path, "rb") as f:
+        seen = list(make_reader(f).iter_messages(topics=["/robot/physics"]))
+    assert len(seen) == len(tr)
+    schema, channel, _m = seen[0]
+    assert (schema.name, schema.encoding, channel.message_encoding) == ("trapctl.RobotPhysics", "jsonschema", "json")
+    validator = jsonschema.Draft202012Validator(json.loads(schema.data))
+    t0_ns = round(tr.experiment.sample_time * 1e9)
+    for n, (_s, _c, message) in enumerate(seen):
+        body = json.loads(message.data)
+        validator.validate(body)
+        assert message.log_time == n * t0_ns
+        for name, _desc in PHYSICS_FIELDS:
+            assert body[name] == tr.physics[name][n], (n, name)  # JSON floats round-trip exactly
+
+
+def test_a_physics_log_passes_the_checks_every_log_passes(physics_log: tuple[trapctl.Trace, Path]) -> None:
+    import test_mcaplog as checks
+
+    tr, path = physics_log
+    checks.test_every_message_is_valid_against_its_embedded_schema(path)
+    checks.test_foxglove_schemas_are_the_sdks_under_their_exact_names(path)
+    checks.test_foxglove_messages_carry_the_fields_foxglove_checks(path)
+    checks.test_times_are_integer_sample_nanoseconds_and_every_timestamp_matches(tr, path)
+    checks.test_quaternions_have_unit_norm(path)
+    checks.test_tf_carries_both_frames_on_every_sample_and_every_frame_id_is_in_the_tree(tr, path)
+    back = trapctl.read_trace(path)
+    assert np.array_equal(back.x, tr.x) and np.array_equal(back.theta, tr.theta)
+
+
+def test_the_other_plants_logs_have_no_physics_topic(tmp_path: Path) -> None:
+    from mcap.reader import make_reader
+
+    from trapctl import mcaplog
+
+    tr = trapctl.simulate(paper_experiment("eight", model="skid-steer", duration=2.0))
+    assert tr.physics is None
+    mcaplog.write_trace(tr, tmp_path / "run.mcap")
+    with open(tmp_path / "run.mcap", "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None and "/robot/physics" not in {c.topic for c in summary.channels.values()}

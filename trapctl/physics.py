@@ -21,13 +21,11 @@ import numpy as np
 from trapctl.errors import SpecError
 from trapctl.robot import Odometry
 from trapctl.spec import P3AT_BODY, WHEEL_ARMATURE, MujocoRobot, physics_steps
+from trapctl.topics import PHYSICS_FIELDS, WHEELS
 
 __all__ = ["MujocoPlant", "p3at_mjcf", "PHYSICS_FIELDS", "WHEELS", "TYRE_SOLREF", "TYRE_SOLIMP", "INSTALL"]
 
 INSTALL = "pip install 'trapctl[physics]'"
-
-#: The wheels in the order of the model's actuators and of every per-wheel array.
-WHEELS = ("front_left", "rear_left", "front_right", "rear_right")
 
 #: The tyres' contact softness (MuJoCo's solref: time constant s, damping ratio): a time constant
 #: of 0.05 s and critical damping, so that the four contacts of the rigid base share its weight
@@ -36,22 +34,6 @@ TYRE_SOLREF = (0.05, 1.0)
 #: MuJoCo's solimp (d0, d_width, width m, midpoint, power): the contact's impedance grows from 0 to
 #: 0.95 over 1 cm of tyre deflection, a soft tyre rather than a rigid one.
 TYRE_SOLIMP = (0.0, 0.95, 0.01, 0.5, 2.0)
-
-#: What the plant adds per sample, in the log's order: (name, description with unit).
-PHYSICS_FIELDS: tuple[tuple[str, str], ...] = (
-    *((f"omega_{w}", f"{w.replace('_', ' ')} wheel speed, rad/s") for w in WHEELS),
-    ("omega_cmd_left", "left wheels' speed set over the last sample (v_l / r), rad/s"),
-    ("omega_cmd_right", "right wheels' speed set over the last sample (v_r / r), rad/s"),
-    ("slip_left", "left wheels' mean rim speed minus the ground speed of the base at the left wheels, m/s"),
-    ("slip_right", "right wheels' mean rim speed minus the ground speed of the base at the right wheels, m/s"),
-    ("v_lateral", "sideways speed of the base (body frame, + to the left), m/s"),
-    *((f"normal_{w}", f"{w.replace('_', ' ')} tyre's normal contact force, N") for w in WHEELS),
-    *((f"friction_{w}", f"{w.replace('_', ' ')} tyre's friction force in the ground plane, N") for w in WHEELS),
-    *((f"torque_{w}", f"{w.replace('_', ' ')} wheel's motor torque, N m") for w in WHEELS),
-    ("z", "height of the wheels' axis line above the ground, m (the wheel radius on undeformed tyres)"),
-    ("roll", "roll of the base, rad"),
-    ("pitch", "pitch of the base, rad"),
-)
 
 
 def _mujoco() -> Any:

@@ -16,11 +16,13 @@ from trapctl.errors import SpecError
 from trapctl.topics import (
     CONTROL,
     LOG,
+    PHYSICS_FIELDS,
     REFERENCE_PATH,
     REFERENCE_POSE,
     REFERENCE_STATE,
     ROBOT_BODY,
     ROBOT_PATH,
+    ROBOT_PHYSICS,
     ROBOT_POSE,
     ROBOT_STATE,
     TF,
@@ -39,6 +41,8 @@ __all__ = [
     "CONTROL_SCHEMA",
     "TRACKING_ERROR_SCHEMA",
     "TOPIC_SCHEMAS",
+    "ROBOT_PHYSICS_SCHEMA",
+    "PHYSICS_TOPIC_SCHEMAS",
     "SPEC_METADATA",
     "SUMMARY_METADATA",
     "PREFIX_KEY",
@@ -84,6 +88,11 @@ TOPIC_SCHEMAS: dict[str, str] = {
     LOG: FOXGLOVE_LOG,
 }
 """Every topic (before the prefix) and the name of its schema."""
+
+ROBOT_PHYSICS_SCHEMA = "trapctl.RobotPhysics"
+PHYSICS_TOPIC_SCHEMAS: dict[str, str] = {ROBOT_PHYSICS: ROBOT_PHYSICS_SCHEMA}
+"""The topics a physics plant's log adds to :data:`TOPIC_SCHEMAS` (wheel speeds, slip, contact
+forces: :data:`trapctl.physics.PHYSICS_FIELDS`)."""
 
 SPEC_METADATA = "trapctl.spec"
 SUMMARY_METADATA = "trapctl.summary"
@@ -182,6 +191,9 @@ def schema_for(name: str) -> dict[str, Any]:
     if name in JSON_TYPES:
         _topic, desc, table = JSON_TYPES[name]
         return _custom_schema(name, desc, table)
+    if name == ROBOT_PHYSICS_SCHEMA:
+        table = tuple((field, field, "number", desc) for field, desc in PHYSICS_FIELDS)
+        return _custom_schema(name, "What the physics plant adds at a sample: wheels, slip, contact forces", table)
     raise KeyError(name)
 
 

@@ -27,6 +27,7 @@ from trapctl.mcaplog.schemas import (
     LOG_FORMAT,
     LOG_FORMAT_METADATA,
     MESSAGE_ENCODING,
+    PHYSICS_TOPIC_SCHEMAS,
     POSE_IN_FRAME,
     POSES_IN_FRAME,
     PREFIX_KEY,
@@ -40,7 +41,18 @@ from trapctl.mcaplog.schemas import (
     schema_for,
 )
 from trapctl.signals import HeldSignals
-from trapctl.topics import LOG, REFERENCE_PATH, REFERENCE_POSE, ROBOT_BODY, ROBOT_PATH, ROBOT_POSE, TF, WORLD_FRAME
+from trapctl.topics import (
+    LOG,
+    PHYSICS_FIELDS,
+    REFERENCE_PATH,
+    REFERENCE_POSE,
+    ROBOT_BODY,
+    ROBOT_PATH,
+    ROBOT_PHYSICS,
+    ROBOT_POSE,
+    TF,
+    WORLD_FRAME,
+)
 from trapctl.trace import TRACE_ARRAYS, Trace
 from trapctl.version import __version__
 
@@ -160,6 +172,32 @@ def _sample_templates() -> list[tuple[str, _Template]]:
             body[fname] = _slot(attr)
         payloads.append((topic, body))
     return [(topic, _Template.of(payload)) for topic, payload in payloads]
+
+
+def _physics_template() -> _Template:
+    """The /robot/physics message of a sample (a physics plant's trace only)."""
+    body: dict[str, Any] = {"timestamp": _STAMP_SLOTS}
+    for name, _desc in PHYSICS_FIELDS:
+        body[name] = _slot(name)
+    return _Template.of(body)
+
+
+def _physics_columns(trace: Trace, prefix: str) -> dict[str, np.ndarray] | None:
+    """A physics plant's per-sample arrays, checked for shape and finiteness; None for the other plants."""
+    if trace.physics is None:
+        return None
+    columns = {name: np.asarray(trace.physics[name], dtype=np.float64) for name, _desc in PHYSICS_FIELDS}
+    for name, values in columns.items():
+        if values.shape != (len(trace),):
+            raise RunError(f"physics array {name} has shape {values.shape}, expected ({len(trace)},)")
+        bad = ~np.isfinite(values)
+        if bad.any():
+            n = int(np.argmax(bad))
+            raise RunError(
+                f"{trace.experiment.name}: sample {n} (t = {float(trace.t[n])!r} s) has a non-finite value on "
+                f"{prefix + ROBOT_PHYSICS} ({name} = {float(values[n])!r}); the log takes finite numbers only"
+            )
+    return columns
 
 
 def _logged_columns(trace: Trace) -> dict[str, np.ndarray]:
@@ -455,7 +493,7 @@ class TraceLogWriter:
         reproducibility."""
         self._guard(self._writer.attach, log_time=0, create_time=0, name=name, media_type=media_type, data=data)
 
-    def _register(self, prefix: str) -> _Channels:
+    def _register(self, prefix: str, *, physics: bool = False) -> _Channels:
         import foxglove
         from foxglove import channels as typed
 
@@ -472,7 +510,8 @@ class TraceLogWriter:
             FOXGLOVE_LOG: typed.LogChannel,
         }
         channels: dict[str, Any] = {}
-        for topic, schema in TOPIC_SCHEMAS.items():
+        topics = {**TOPIC_SCHEMAS, **PHYSICS_TOPIC_SCHEMAS} if physics else TOPIC_SCHEMAS
+        for topic, schema in topics.items():
             if schema in kinds:
                 channels[topic] = kinds[schema](prefix + topic, context=ctx)
             else:
@@ -506,7 +545,7 @@ class TraceLogWriter:
             raise SpecError(f"{len(summaries)} summaries given for {len(traces)} traces")
         streams = []
         for index, (trace, prefix) in enumerate(traces):
-            chans = self._register(prefix)
+            chans = self._register(prefix, physics=trace.physics is not None)
             self._write_spec(trace, prefix)
             streams.append(self._trace_messages(index, trace, chans))
         # heapq.merge keeps the merge streaming: one sample of each trace in memory at a time.
@@ -567,6 +606,8 @@ class TraceLogWriter:
         # to its BaseChannel (its documented ``base``); our JSON payloads are bytes already.
         logs = {topic: getattr(channel, "base", channel).log for topic, channel in ch.channels.items()}
         per_sample = [(logs[topic], template) for topic, template in _sample_templates()]
+        physics = _physics_columns(trace, ch.prefix)
+        physics_template = _physics_template() if physics is not None else None
         tf, robot_pose, reference_pose = logs[TF], logs[ROBOT_POSE], logs[REFERENCE_POSE]
         robot_path, log = logs[ROBOT_PATH], logs[LOG]
         world, robot_frame, reference_frame = WORLD_FRAME, ch.robot_frame, ch.reference_frame
@@ -581,6 +622,13 @@ class TraceLogWriter:
             # The JSON messages of each sample, as one tuple per sample beside their channels'.
             json_logs = tuple(log_json for log_json, _t in per_sample)
             json_rows = list(zip(*(template.fill(texts) for _l, template in per_sample)))
+            if physics is not None and physics_template is not None:
+                p_block = {name: arr[start:stop] for name, arr in physics.items()}
+                p_texts = _sample_texts(p_block, {k: a.tolist() for k, a in p_block.items()}, t_block)
+                json_rows = [(*row, extra) for row, extra in zip(json_rows, physics_template.fill(p_texts))]
+                json_logs_here = (*json_logs, logs[ROBOT_PHYSICS])
+            else:
+                json_logs_here = json_logs
             qz, qw = _yaw_halves(values["theta"])
             qz_ref, qw_ref = _yaw_halves(values["theta_ref"])
             x, y, x_ref, y_ref = values["x"], values["y"], values["x_ref"], values["y_ref"]
@@ -620,7 +668,7 @@ class TraceLogWriter:
                     (robot_pose, PoseInFrame(timestamp=stamp, frame_id=world, pose=pose)),
                     (reference_pose, PoseInFrame(timestamp=stamp, frame_id=world, pose=ref)),
                 )
-                batch += zip(json_logs, json_rows[i])
+                batch += zip(json_logs_here, json_rows[i])
                 on_trail = n % (trail_step * ch.trail_stride) == 0 or n == last
                 if on_trail:
                     ch.trail.append(pose)
