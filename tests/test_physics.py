@@ -276,3 +276,41 @@ def test_the_other_plants_logs_have_no_physics_topic(tmp_path: Path) -> None:
     with open(tmp_path / "run.mcap", "rb") as f:
         summary = make_reader(f).get_summary()
     assert summary is not None and "/robot/physics" not in {c.topic for c in summary.channels.values()}
+
+
+def test_bound_refuses_it_in_one_line_naming_the_field(tmp_path: Path) -> None:
+    r = in_process(["bound", str(_spec_file(tmp_path))], tmp_path)
+    assert r.exit_code == 2 and r.stdout == ""
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "robot.model: mujoco" in lines[0], r.stderr
+
+
+@pytest.mark.slow
+def test_compare_runs_it_and_its_bound_is_refused(tmp_path: Path) -> None:
+    spec = _spec_file(tmp_path)
+    r = in_process(["compare", str(spec), "--controllers", "c1,c2", "--out", str(tmp_path / "cmp")], tmp_path)
+    assert r.exit_code == 0, r.stderr
+    assert (tmp_path / "cmp").is_dir()
+    r = in_process(["compare", str(spec), "--controllers", "c1,c2", "--bound", "--out", str(tmp_path / "b")], tmp_path)
+    assert r.exit_code == 2 and "robot.model: mujoco" in r.stderr and not (tmp_path / "b").exists()
+
+
+@pytest.mark.slow
+def test_a_sweep_runs_the_plants_and_grounds_side_by_side(tmp_path: Path) -> None:
+    base = _spec_file(tmp_path)
+    sweep = tmp_path / "plants.yaml"
+    sweep.write_text(
+        yaml.safe_dump(
+            {
+                "name": "plants",
+                "base": str(base),
+                "controllers": ["c1", "c2"],
+                "grid": {"robot.model": ["pioneer3at", "mujoco"]},
+                "seeds": 1,
+            }
+        )
+    )
+    r = in_process(["sweep", str(sweep), "--out", str(tmp_path / "sweep")], tmp_path)
+    assert r.exit_code == 0, r.stderr
+    rows = (tmp_path / "sweep" / "results.csv").read_text().splitlines()
+    assert len(rows) == 1 + 4 and sum("mujoco" in row for row in rows[1:]) == 2

@@ -240,13 +240,20 @@ def optimum_model(experiment: Experiment, model: ModelChoice = "auto") -> str:
 
     ``auto`` is the spec's own plant: ``kinematic-zoh``/``-foh``, or ``pioneer3at-dynamic``;
     ``kinematic`` asks for the kinematic ZOH reference figure of a pioneer3at spec. A
-    skid-steer spec is refused (:class:`SpecError`): no NLP here models its ICR coefficient.
+    skid-steer spec is refused (:class:`SpecError`): no NLP here models its ICR coefficient; nor a
+    mujoco spec: no NLP here models its contacts.
     """
     robot = experiment.robot
     if robot.model == "skid-steer":
         raise SpecError(
             "robot.model: skid-steer: the whole-run optimum has no model of the skid-steer plant (its turn "
             "rate depends on the path through the ICR coefficient); bound the scenario on pioneer3at or "
+            "kinematic (--set robot.model=pioneer3at)"
+        )
+    if robot.model == "mujoco":
+        raise SpecError(
+            "robot.model: mujoco: the whole-run optimum has no model of the physics plant (its motion comes "
+            "from tyre contacts and wheel servos no NLP here expresses); bound the scenario on pioneer3at or "
             "kinematic (--set robot.model=pioneer3at)"
         )
     if robot.model == "kinematic":
