@@ -314,3 +314,14 @@ def test_a_sweep_runs_the_plants_and_grounds_side_by_side(tmp_path: Path) -> Non
     assert r.exit_code == 0, r.stderr
     rows = (tmp_path / "sweep" / "results.csv").read_text().splitlines()
     assert len(rows) == 1 + 4 and sum("mujoco" in row for row in rows[1:]) == 2
+
+
+def test_reproduce_plans_the_paper_s_runs_on_it_and_names_the_choices() -> None:
+    from trapctl.reproduce import plan_runs
+
+    for plant in ("mujoco", "skid-steer"):
+        paper = [rs for rs in plan_runs((plant,)) if not rs.key.startswith("appendix/")]
+        assert len(paper) >= 10 and all(rs.experiment.robot.model == plant for rs in paper)
+        assert all(rs.key.startswith(f"{plant}/") for rs in paper)
+    with pytest.raises(trapctl.SpecError, match="both, skid-steer or mujoco"):
+        plan_runs(("gazebo",))

@@ -17,7 +17,9 @@ def reproduce(
         Path | None,
         typer.Option("--out", "-o", help="Folder to create (refused if it exists) [default: reproduce/<UTC time>]."),
     ] = None,
-    plant: Annotated[str, typer.Option("--plant", help="kinematic, pioneer3at or both.")] = "both",
+    plant: Annotated[
+        str, typer.Option("--plant", help="kinematic, pioneer3at or both; or skid-steer or mujoco alone.")
+    ] = "both",
     format_: Annotated[
         str, typer.Option("--format", help="md (report.md) or html (report.md and a self-contained report.html).")
     ] = "md",
@@ -50,12 +52,12 @@ def reproduce(
     Example: trapctl reproduce --plant both --format html
     """
     from trapctl.errors import SpecError
-    from trapctl.reproduce import PLANTS
+    from trapctl.reproduce import PLANT_CHOICES, PLANTS
     from trapctl.reproduce import reproduce as run_reproduce
 
     choice = plant.strip().lower()
-    if choice not in (*PLANTS, "both"):
-        raise SpecError(f"--plant {plant!r}: expected kinematic, pioneer3at or both")
+    if choice not in (*PLANT_CHOICES, "both"):
+        raise SpecError(f"--plant {plant!r}: expected kinematic, pioneer3at, both, skid-steer or mujoco")
     if format_ not in ("md", "html"):
         raise SpecError(f"--format {format_!r}: expected md or html")
     plants = PLANTS if choice == "both" else (choice,)

@@ -66,6 +66,7 @@ from trapctl.reproduce.experiments import (
     CONFIG_FILES,
     K_ZERO,
     PAPER_SPECS,
+    PLANT_CHOICES,
     PLANTS,
     SCENARIO_VARIANTS,
 )
@@ -84,6 +85,7 @@ from trapctl.reproduce.run import (
 
 __all__ = [
     "PLANTS",
+    "PLANT_CHOICES",
     "VERDICTS",
     "PAPER_LIMITS",
     "PAPER_K_BOUNDS",

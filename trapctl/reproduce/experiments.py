@@ -10,6 +10,7 @@ from typing import Any
 
 __all__ = [
     "PLANTS",
+    "PLANT_CHOICES",
     "PAPER_SPECS",
     "CONFIG_FILES",
     "CIRCLES",
@@ -25,6 +26,9 @@ __all__ = [
 ]
 
 PLANTS = ("kinematic", "pioneer3at")
+#: Every plant ``--plant`` takes: ``both`` is :data:`PLANTS`; the skid-steer and physics plants
+#: one at a time.
+PLANT_CHOICES = (*PLANTS, "skid-steer", "mujoco")
 
 
 # --- the paper's experiments (equal to configs/*.yaml; tests/test_reproduce.py checks) -----

@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING
 
 from trapctl.errors import SpecError
 from trapctl.reproduce.claims import CLAIMS
-from trapctl.reproduce.experiments import APPENDIX_SPECS, PAPER_SPECS, PLANTS, SCENARIO_VARIANTS
+from trapctl.reproduce.experiments import APPENDIX_SPECS, PAPER_SPECS, PLANT_CHOICES, PLANTS, SCENARIO_VARIANTS
 
 if TYPE_CHECKING:
     from trapctl.spec import Experiment
@@ -73,7 +73,9 @@ def split_overrides(overrides: Sequence[str]) -> tuple[list[str], dict[str, list
         elif head == "name":
             raise SpecError(f"--set {item!r}: the experiments keep the paper's names")
         elif keys[:2] == ["robot", "model"] or (head == "robot" and len(keys) == 1):
-            raise SpecError(f"--set {item!r}: choose the plant with --plant kinematic|pioneer3at|both")
+            raise SpecError(
+                f"--set {item!r}: choose the plant with --plant kinematic|pioneer3at|both|skid-steer|mujoco"
+            )
         else:
             general.append(item)
     return general, per
@@ -213,8 +215,8 @@ def plan_runs(plants: Sequence[str] = PLANTS, overrides: Sequence[str] = ()) -> 
     from trapctl.spec import parse_spec
 
     for p in plants:
-        if p not in PLANTS:
-            raise SpecError(f"--plant {p!r}: expected kinematic, pioneer3at or both")
+        if p not in PLANT_CHOICES:
+            raise SpecError(f"--plant {p!r}: expected kinematic, pioneer3at, both, skid-steer or mujoco")
     general, per = split_overrides(overrides)
     unknown = sorted(set(per) - {v for vs in SCENARIO_VARIANTS.values() for v in vs})
     if unknown:
