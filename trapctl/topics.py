@@ -1,8 +1,9 @@
 """The log's topic and frame names (docs/architecture.md#mcap-log), in one place.
 
-Plain strings and no imports (the physics topic's field table too), so that what needs only the names (the Foxglove layout, which
-`trapctl layout` builds without numpy) shares them with the writer in :mod:`trapctl.mcaplog`
-instead of copying them. A comparison log puts a prefix before each (``/c1/control``).
+Plain strings and no imports (the physics topic's field table too), so that what needs only
+the names (the Foxglove layout, which `trapctl layout` builds without numpy) shares them with
+the writer in :mod:`trapctl.mcaplog` instead of copying them. A comparison log puts a prefix
+before each (``/c1/control``).
 """
 
 from __future__ import annotations
