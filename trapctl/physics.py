@@ -13,6 +13,7 @@ Single-threaded MuJoCo is deterministic: the same spec gives the same numbers, b
 from __future__ import annotations
 
 import math
+import os
 from collections import deque
 from typing import Any
 
@@ -37,6 +38,9 @@ TYRE_SOLIMP = (0.0, 0.95, 0.01, 0.5, 2.0)
 
 
 def _mujoco() -> Any:
+    # trapctl never renders: without an OpenGL context the engine imports ~0.2 s faster. A
+    # MUJOCO_GL the user set is kept.
+    os.environ.setdefault("MUJOCO_GL", "disable")
     try:
         import mujoco
     except ImportError:
