@@ -36,8 +36,9 @@ FULL = {
     "growth": ["bench_growth.py", "--repeat", "3", "--repeat-long", "2"],
 }
 # Marked sections of RESULTS.md that this script keeps: bench_controllers.py (issue 14),
-# bench_sweep.py (issue 11) and bench_csv.py (trajectory files) results, in this order.
-KEPT_SECTIONS = ("bench_controllers", "bench_sweep", "bench_csv")
+# bench_sweep.py (issue 11), bench_csv.py (trajectory files) and bench_mujoco.py (the physics
+# plant) results, in this order.
+KEPT_SECTIONS = ("bench_controllers", "bench_sweep", "bench_csv", "bench_mujoco")
 QUICK = {
     "gains": ["bench_gains.py", "--duration", "25", "--repeat", "3"],
     "run": ["bench_run.py", "--repeat", "3"],
