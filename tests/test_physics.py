@@ -78,8 +78,15 @@ def test_a_straight_line_reaches_the_wheel_speed_times_the_radius(ground: str) -
 @pytest.mark.parametrize("mu", [0.3, 0.8])
 def test_turning_in_place_turns_at_the_coulomb_rate_on_any_friction(mu: float) -> None:
     p = plant(ground={"friction": mu})
-    states = hold(p, 0.0, 1.0, 6.0)[20:]  # after 2 s, steady
+    everything = hold(p, 0.0, 1.0, 6.0)
+    states = everything[20:]  # after 2 s, steady
     w_body = np.array(p.velocity()[1])
+    # the firmware's wheel speeds: v_l,r = V ∓ W·B/2 over r, B the wheels' centre distance
+    assert field(states, "omega_cmd_left")[-1] == pytest.approx(-B / R, rel=1e-12)
+    assert field(states, "omega_cmd_right")[-1] == pytest.approx(B / R, rel=1e-12)
+    assert w_body > 0.0  # W > 0 turns counter-clockwise
+    # θ is unwrapped: more than a half turn in 6 s, and it never jumps back
+    assert p.pose()[2] > math.pi
     rims = 0.5 * (field(states, "omega_front_right") + field(states, "omega_rear_right")) * R
     # the Coulomb closed form from the rims' actual speed
     expected = rims.mean() * B / (A * A + B * B)
