@@ -67,6 +67,7 @@ from trapctl.reproduce.experiments import (
     CONFIG_FILES,
     K_ZERO,
     PAPER_SPECS,
+    PLANT_CHOICES,
     PLANTS,
     SCENARIO_VARIANTS,
 )
@@ -85,6 +86,7 @@ from trapctl.reproduce.run import (
 
 __all__ = [
     "PLANTS",
+    "PLANT_CHOICES",
     "VERDICTS",
     "PAPER_LIMITS",
     "PAPER_K_BOUNDS",

@@ -12,6 +12,7 @@ from trapctl.compare import TUNED_MARK
 
 __all__ = [
     "PLANTS",
+    "PLANT_CHOICES",
     "PAPER_SPECS",
     "CONFIG_FILES",
     "CIRCLES",
@@ -28,6 +29,9 @@ __all__ = [
 ]
 
 PLANTS = ("kinematic", "pioneer3at")
+#: Every plant ``--plant`` takes: ``both`` is :data:`PLANTS`; the skid-steer and physics plants
+#: one at a time.
+PLANT_CHOICES = (*PLANTS, "skid-steer", "mujoco")
 
 
 # --- the paper's experiments (equal to configs/*.yaml; tests/test_reproduce.py checks) -----
