@@ -9,6 +9,7 @@ The heading θ is integrated, never wrapped (docs/architecture.md#control-law).
 
 from __future__ import annotations
 
+import functools
 import math
 from collections import deque
 from typing import Protocol, runtime_checkable
@@ -75,6 +76,15 @@ def _arc(x: float, y: float, th: float, v: float, w: float, T0: float) -> tuple[
     return (x + chord * math.cos(mid), y + chord * math.sin(mid), th + w * T0)
 
 
+@functools.cache
+def _gauss_legendre() -> tuple[tuple[float, float], ...]:
+    """The FOH step's quadrature: nodes on [0, 1] and weights summing to 1, as plain floats for
+    the scalar hot loop. Computed once per process (leggauss costs ~0.3 ms, a tenth of a
+    summary-only 90 s run)."""
+    xi, wi = np.polynomial.legendre.leggauss(GAUSS_NODES)
+    return tuple(zip(((xi + 1.0) / 2.0).tolist(), (wi / 2.0).tolist()))
+
+
 class KinematicPlant:
     """The exact unicycle ẋ = V cos θ, ẏ = V sin θ, θ̇ = W (eq. 1), stepped in closed form.
 
@@ -105,9 +115,7 @@ class KinematicPlant:
         self._x, self._y, self._th = (float(c) for c in initial_pose)
         self._v = 0.0
         self._w = 0.0
-        xi, wi = np.polynomial.legendre.leggauss(GAUSS_NODES)
-        # Nodes on [0, 1] and weights summing to 1, as plain floats for the scalar hot loop.
-        self._gl = tuple(zip(((xi + 1.0) / 2.0).tolist(), (wi / 2.0).tolist()))
+        self._gl = _gauss_legendre()
 
     def pose(self) -> tuple[float, float, float]:
         """True pose (x m, y m, θ rad), θ never wrapped."""
