@@ -14,17 +14,19 @@
   controller, so every controller at a point and replica sees the same noise: the pairing of
   the paired comparisons.
 - **Run id**: the first 16 hex digits of SHA-256 of the resolved spec as canonical JSON (sorted
-  keys, no spaces): the same run always has the same id.
+  keys, no spaces): the same run always has the same id. Runs are computed on demand
+  (:class:`Runs`): an expansion holds one template per point and controller and one seed per
+  point and replica, 8 bytes a run.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, overload
 
 from pydantic import ValidationError
 
@@ -43,6 +45,7 @@ from trapctl.sweep.model import SweepFile
 __all__ = [
     "Point",
     "Run",
+    "Runs",
     "Expansion",
     "load_sweep",
     "expand",
@@ -71,17 +74,87 @@ class Point:
         return f"point {self.index} ({label})" if label else f"point {self.index}"
 
 
-@dataclass(frozen=True, slots=True)  # a sweep holds up to 10⁶ of them
+@dataclass(frozen=True, slots=True)
 class Run:
-    """One unit of work: (resolved spec, controller, seed). The spec text is built on demand
-    by :meth:`Expansion.spec_json` so that a large sweep keeps one template per point and
-    controller, not one spec per replica."""
+    """One unit of work: (resolved spec, controller, seed). Built on demand by :class:`Runs`
+    (a sweep of 10⁶ runs holds none of them), its spec text by :meth:`Expansion.spec_json`, so
+    that a large sweep keeps one template per point and controller, not one spec per replica."""
 
     run_id: str
     point: int
     controller: str
     replica: int
     seed: int
+
+
+@dataclass(frozen=True, eq=False)
+class _Template:
+    """A point's and controller's canonical spec around its seed's digits, with the SHA-256
+    state of its head (each replica's id hashes only its seed and the tail)."""
+
+    head: str
+    tail: str
+    hashed_head: Any  # hashlib.sha256 of head, copied per run
+    tail_bytes: bytes
+
+
+class Runs(Sequence[Run]):
+    """Every run of an expansion in order (point, then controller, then replica), computed on
+    demand: the driver of a 10⁶-run sweep holds its templates and one array of seeds, not 10⁶
+    run objects (docs/architecture.md#sweeps)."""
+
+    def __init__(self, templates: list[_Template], labels: list[str], seeds: Any, n_seeds: int) -> None:
+        self._templates = templates  # point-major, then controller (labels' order)
+        self._labels = labels
+        self._seeds = seeds  # numpy int64, point-major then replica
+        self._n_seeds = n_seeds
+
+    def __len__(self) -> int:
+        return len(self._templates) * self._n_seeds
+
+    def at(self, point: int, controller: str, replica: int) -> Run | None:
+        """The run of (point, controller label, replica), or None when the sweep has none."""
+        try:
+            c = self._labels.index(controller)
+        except ValueError:
+            return None
+        n_points = len(self._templates) // max(1, len(self._labels))
+        if not (0 <= point < n_points and 0 <= replica < self._n_seeds):
+            return None
+        return self._run((point * len(self._labels) + c) * self._n_seeds + replica)
+
+    def spec_json(self, run: Run) -> str:
+        """The canonical resolved spec of ``run`` (what its id hashes)."""
+        t = self._templates[run.point * len(self._labels) + self._labels.index(run.controller)]
+        return f"{t.head}{run.seed}{t.tail}"
+
+    def _run(self, i: int) -> Run:
+        spec, replica = divmod(i, self._n_seeds)
+        point, c = divmod(spec, len(self._labels))
+        seed = int(self._seeds[point * self._n_seeds + replica])
+        t = self._templates[spec]
+        h = t.hashed_head.copy()
+        h.update(str(seed).encode("ascii"))
+        h.update(t.tail_bytes)
+        return Run(h.hexdigest()[:16], point, self._labels[c], replica, seed)
+
+    @overload
+    def __getitem__(self, i: int) -> Run: ...
+    @overload
+    def __getitem__(self, i: slice) -> list[Run]: ...
+    def __getitem__(self, i: int | slice) -> Run | list[Run]:
+        if isinstance(i, slice):
+            return [self._run(k) for k in range(*i.indices(len(self)))]
+        n = len(self)
+        if i < 0:
+            i += n
+        if not 0 <= i < n:
+            raise IndexError("run index out of range")
+        return self._run(i)
+
+    def __iter__(self) -> Iterator[Run]:
+        for i in range(len(self)):
+            yield self._run(i)
 
 
 @dataclass
@@ -93,15 +166,12 @@ class Expansion:
     base: dict[str, Any]  # the resolved base spec (every default filled in)
     points: list[Point]
     controllers: list[str]  # labels, in file order
-    runs: list[Run]
-    # Per point and controller, the canonical spec split around its seed's digits.
-    _templates: dict[tuple[int, str], tuple[str, str]] = field(repr=False, default_factory=dict)
+    runs: Runs
     base_input: dict[str, Any] = field(default_factory=dict)  # the base as given: overrides apply to it
 
     def spec_json(self, run: Run) -> str:
         """The canonical resolved spec of ``run`` (what its id hashes)."""
-        head, tail = self._templates[(run.point, run.controller)]
-        return f"{head}{run.seed}{tail}"
+        return self.runs.spec_json(run)
 
     def document(self) -> dict[str, Any]:
         """The resolved sweep (``sweep.yaml``): the sweep with its base inlined. Every point's
@@ -165,11 +235,17 @@ def replica_seeds(sweep_seed: int, n_points: int, seeds: int) -> list[int]:
     four words (a sweep seed below 2⁶⁴, points and replicas below 2³²) mixing them is the
     same arithmetic on every run, done here on arrays; otherwise each seed is derived one by one.
     """
+    return _seed_array(sweep_seed, n_points, seeds).tolist()
+
+
+def _seed_array(sweep_seed: int, n_points: int, seeds: int) -> Any:
+    """:func:`replica_seeds` as a numpy array of int64 (8 bytes per run)."""
     import numpy as np
 
     words = _uint32_words(sweep_seed)
     if len(words) > 2 or n_points * seeds == 0 or max(n_points, seeds) > _MASK32:
-        return [replica_seed(sweep_seed, p, r) for p in range(n_points) for r in range(seeds)]
+        one_by_one = [replica_seed(sweep_seed, p, r) for p in range(n_points) for r in range(seeds)]
+        return np.array(one_by_one, dtype=np.int64)
     n = n_points * seeds
     u32 = np.uint32
     entropy = [np.full(n, w, dtype=u32) for w in words]
@@ -202,7 +278,7 @@ def replica_seeds(sweep_seed: int, n_points: int, seeds: int) -> list[int]:
             word = word * u32(const)
             state.append(word ^ (word >> u32(16)))
     seed64 = state[0].astype(np.uint64) | (state[1].astype(np.uint64) << np.uint64(32))
-    return (seed64 >> np.uint64(1)).tolist()
+    return (seed64 >> np.uint64(1)).astype(np.int64)
 
 
 def value_text(value: Any) -> str:
@@ -357,11 +433,11 @@ def expand(sweep: SweepFile, base: dict[str, Any], source: str = "<sweep>", *, a
     order = sorted(sweep.axes, key=lambda p: p.count("."))  # blocks before their fields
     randoms = _random_values(sweep)
     points: list[Point] = []
-    runs: list[Run] = []
-    templates: dict[tuple[int, str], tuple[str, str]] = {}
-    seen: dict[str, Run] = {}
+    templates: list[_Template] = []
     same_spec: dict[tuple[str, str, str], Point] = {}  # (controller, spec but its seed) -> first point
-    seeds = replica_seeds(sweep.seed, sweep.n_points, sweep.seeds)
+    same_run: dict[tuple[str, str], tuple[Point, str]] = {}  # spec but its seed -> first (point, controller)
+    seeds = _seed_array(sweep.seed, sweep.n_points, sweep.seeds)
+    n_seeds = sweep.seeds
     bases = [
         (label, base if block is None else set_fields(base, [(f"{source}: controller {label}:", "controller", block)]))
         for label, block in controllers
@@ -397,7 +473,6 @@ def expand(sweep: SweepFile, base: dict[str, Any], source: str = "<sweep>", *, a
                         check_cost(exp, f"{source}: {point.where()}, controller {label}")
                         raise  # pragma: no cover
                 head, tail = _split_at_seed(exp.model_dump(mode="json"))
-                templates[(index, label)] = (head, tail)
                 twin = same_spec.setdefault((label, head, tail), point)
                 if twin is not point:
                     differ = [p for p in order if twin.values.get(p) != values.get(p)]
@@ -407,19 +482,19 @@ def expand(sweep: SweepFile, base: dict[str, Any], source: str = "<sweep>", *, a
                         f"{'does' if len(differ) == 1 else 'do'} not apply there (a field its block does not "
                         "have); remove the value or split the sweep"
                     )
-                for replica in range(sweep.seeds):
-                    seed = seeds[index * sweep.seeds + replica]
-                    rid = run_id(f"{head}{seed}{tail}")
-                    run = Run(rid, index, label, replica, seed)
-                    if rid in seen:
-                        other = seen[rid]
+                # Two runs are the same run when their specs but the seed are the same and so are
+                # their seeds: another controller entry at this point (the seeds of a point are
+                # the same for every controller), or one at another point that draws a seed twice.
+                first_point, first_label = same_run.setdefault((head, tail), (point, label))
+                if first_label != label:
+                    mine = seeds[index * n_seeds : (index + 1) * n_seeds]
+                    theirs = seeds[first_point.index * n_seeds : (first_point.index + 1) * n_seeds]
+                    if first_point is point or set(mine.tolist()) & set(theirs.tolist()):
                         raise SpecError(
-                            f"{source}: point {index} controller {label} and point {other.point} "
-                            f"controller {other.controller} resolve to the same run; remove the duplicate"
+                            f"{source}: point {index} controller {label} and point {first_point.index} "
+                            f"controller {first_label} resolve to the same run; remove the duplicate"
                         )
-                    seen[rid] = run
-                    runs.append(run)
+                templates.append(_Template(head, tail, hashlib.sha256(head.encode("utf-8")), tail.encode("utf-8")))
             index += 1
-    return Expansion(
-        sweep, source, base_resolved, points, [c for c, _ in controllers], runs, templates, base_input=base
-    )
+    runs = Runs(templates, [c for c, _ in controllers], seeds, n_seeds)
+    return Expansion(sweep, source, base_resolved, points, [c for c, _ in controllers], runs, base_input=base)

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import itertools
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from contextlib import closing
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,7 +22,7 @@ from trapctl.sweep.executors import (
     run_one,
     usable_cores,
 )
-from trapctl.sweep.expand import Expansion
+from trapctl.sweep.expand import Expansion, Run
 from trapctl.sweep.store import SweepStore
 
 __all__ = ["SweepResult", "run_sweep", "calibrate", "Progress"]
@@ -192,10 +192,19 @@ def _fill(
     fig_format: str = "png",
     dpi: float | None = None,
 ) -> SweepResult:
-    done = store.done_ids(expansion)
-    todo = {r.run_id: r for r in expansion.runs if r.run_id not in done}
-    skipped = len(expansion.runs) - len(todo)
+    done = store.done_ids(expansion)  # ids of this sweep's runs only (records() checks each)
     total = len(expansion.runs)
+    skipped = len(done)
+    n_todo = total - skipped
+    # The runs handed out and not yet written: bounded by the batches in flight, never the sweep.
+    in_flight: dict[str, Run] = {}
+
+    def tasks() -> Iterator[tuple[str, str]]:
+        for run in expansion.runs:
+            if run.run_id not in done:
+                in_flight[run.run_id] = run
+                yield run.run_id, expansion.spec_json(run)
+
     failed = 0
     finished = 0
     complete = False
@@ -215,11 +224,10 @@ def _fill(
 
     if progress is not None:
         progress(skipped, 0, total)
-    tasks = ((rid, expansion.spec_json(run)) for rid, run in todo.items())
     # Each optimum is a batch of its own, first: one solve costs many runs.
-    work = itertools.chain(([task] for task in opt_todo.items()), batches(tasks, batch_size(len(todo), workers)))
+    work = itertools.chain(([task] for task in opt_todo.items()), batches(tasks(), batch_size(n_todo, workers)))
     try:
-        if todo or opt_todo:
+        if n_todo or opt_todo:
             stream = execute(work, executor=executor, workers=workers, address=address, log=log)
             with closing(stream):
                 for results in stream:
@@ -232,7 +240,7 @@ def _fill(
                         results = [r for r in results if not r["run_id"].startswith("optimum-")]
                         if not results:
                             continue
-                    store.write_results(expansion, todo, results)
+                    store.write_results(expansion, {r["run_id"]: in_flight.pop(r["run_id"]) for r in results}, results)
                     finished += len(results)
                     failed += sum(r["status"] != "ok" for r in results)
                     if progress is not None:

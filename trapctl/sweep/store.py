@@ -35,6 +35,7 @@ import io
 import json
 import os
 import secrets
+from collections.abc import Iterator
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -352,15 +353,19 @@ class SweepStore:
 
     # --- runs -----------------------------------------------------------------------------
 
-    def _record_paths(self) -> list[Path]:
+    def _record_paths(self) -> Iterator[Path]:
+        """The record files in run id order; the names alone are held (sorted), not Paths."""
         if not self.runs_dir.is_dir():
-            return []
+            return
         # Temporary files of runs in flight (and of writes killed outright) start with a dot.
-        return sorted(p for p in self.runs_dir.glob("*.json") if not p.name.startswith("."))
+        with os.scandir(self.runs_dir) as it:
+            names = sorted(e.name for e in it if e.name.endswith(".json") and not e.name.startswith("."))
+        for name in names:
+            yield self.runs_dir / name
 
     def done_ids(self, expansion: Expansion) -> set[str]:
-        """Run ids of ``expansion`` with a whole record (see :meth:`records`)."""
-        return {rec["run_id"] for rec in self.records(expansion)}
+        """Run ids of ``expansion`` with a whole record (see :meth:`records`; only the ids are kept)."""
+        return {rec["run_id"] for rec in self.iter_records(expansion)}
 
     def write_results(self, expansion: Expansion, runs: dict[str, Run], results: list[dict[str, Any]]) -> None:
         """Write each result's record atomically, its MCAP with --log, its timing line."""
@@ -447,33 +452,34 @@ class SweepStore:
             A record that is damaged, edited, misnamed or not a run of this sweep (its
             ``sweep.yaml`` was edited after it ran): the message names the file and the fix.
         """
-        by_id = {r.run_id: r for r in expansion.runs}
-        out = []
+        return list(self.iter_records(expansion))
+
+    def iter_records(self, expansion: Expansion) -> Iterator[dict[str, Any]]:
+        """:meth:`records` one at a time, in run id order (the file names'), each checked as it
+        is read; the stale ones are counted to the end and then raised, as :meth:`records` does."""
         stale: list[str] = []
+        n_stale = 0
         for p in self._record_paths():
             rec = _read_json_file(p, "run record")
             problem = _record_problem(rec, p.stem)
             if problem is not None:
                 raise SpecError(f"{p}: damaged run record ({problem}); delete it and --resume")
-            run = by_id.get(rec["run_id"])
-            if run is None or (run.point, run.controller, run.replica, run.seed) != (
-                rec["point"],
-                rec["controller"],
-                rec["replica"],
-                rec["seed"],
-            ):
-                stale.append(f"{p.name}, point {rec['point']} controller {rec['controller']} replica {rec['replica']}")
+            # The run the sweep has at the record's (point, controller, replica), with its id.
+            point, controller, replica = rec["point"], rec["controller"], rec["replica"]
+            run = expansion.runs.at(point, controller, replica)
+            if run is None or (run.run_id, run.seed) != (rec["run_id"], rec["seed"]):
+                n_stale += 1
+                if not stale:
+                    stale.append(f"{p.name}, point {point} controller {controller} replica {replica}")
                 continue
-            out.append(rec)
-        out.sort(key=lambda r: r["run_id"])
-        if stale:
-            n = len(stale)
+            if not n_stale:
+                yield rec
+        if n_stale:
             raise SpecError(
-                f"{self.runs_dir}: {n} run record{'s are' if n > 1 else ' is'} not of this sweep (first: {stale[0]}): "
-                f"they ran another spec, so {self.path / SWEEP_FILE} was changed after they ran; restore it, "
-                f"or start a new sweep"
+                f"{self.runs_dir}: {n_stale} run record{'s are' if n_stale > 1 else ' is'} not of this sweep "
+                f"(first: {stale[0]}): they ran another spec, so {self.path / SWEEP_FILE} was changed after they "
+                f"ran; restore it, or start a new sweep"
             )
-        return out
 
     # --- tables ---------------------------------------------------------------------------
 
