@@ -141,6 +141,7 @@ def run_one(spec_text: str, *, log: bool = False) -> dict[str, Any]:
     from trapctl.spec import parse_spec
 
     t0 = time.perf_counter()
+    c0 = time.process_time()
     out: dict[str, Any] = {"status": "ok", "error": None, "summary": None}
     timing: dict[str, Any] = {"worker": f"{socket.gethostname()}:{os.getpid()}"}
     try:
@@ -165,6 +166,7 @@ def run_one(spec_text: str, *, log: bool = False) -> dict[str, Any]:
     except Exception as exc:  # noqa: BLE001 - any failure of one run is a row, not the end of the sweep
         out.update(status="error", error=one_line(exc), summary=None)
     timing["wall_s"] = time.perf_counter() - t0
+    timing["cpu_s"] = time.process_time() - c0  # this process's CPU: the run's cost on a loaded machine
     out["timing"] = timing
     return out
 
