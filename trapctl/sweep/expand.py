@@ -21,6 +21,7 @@
 
 from __future__ import annotations
 
+import array
 import hashlib
 import json
 from collections.abc import Iterator, Sequence
@@ -106,7 +107,7 @@ class Runs(Sequence[Run]):
     def __init__(self, templates: list[_Template], labels: list[str], seeds: Any, n_seeds: int) -> None:
         self._templates = templates  # point-major, then controller (labels' order)
         self._labels = labels
-        self._seeds = seeds  # numpy int64, point-major then replica
+        self._seeds = array.array("q", seeds.tobytes())  # 8 bytes each, point-major then replica
         self._n_seeds = n_seeds
 
     def __len__(self) -> int:
@@ -131,10 +132,10 @@ class Runs(Sequence[Run]):
     def _run(self, i: int) -> Run:
         spec, replica = divmod(i, self._n_seeds)
         point, c = divmod(spec, len(self._labels))
-        seed = int(self._seeds[point * self._n_seeds + replica])
+        seed = self._seeds[point * self._n_seeds + replica]
         t = self._templates[spec]
         h = t.hashed_head.copy()
-        h.update(str(seed).encode("ascii"))
+        h.update(b"%d" % seed)
         h.update(t.tail_bytes)
         return Run(h.hexdigest()[:16], point, self._labels[c], replica, seed)
 
@@ -153,8 +154,17 @@ class Runs(Sequence[Run]):
         return self._run(i)
 
     def __iter__(self) -> Iterator[Run]:
-        for i in range(len(self)):
-            yield self._run(i)
+        # _run's arithmetic, hoisted out of the inner loop (a sweep hands out 10⁶ runs this way)
+        seeds, n_seeds, labels = self._seeds, self._n_seeds, self._labels
+        for spec, t in enumerate(self._templates):
+            point, c = divmod(spec, len(labels))
+            label, head, tail, first = labels[c], t.hashed_head, t.tail_bytes, point * n_seeds
+            for replica in range(n_seeds):
+                seed = seeds[first + replica]
+                h = head.copy()
+                h.update(b"%d" % seed)
+                h.update(tail)
+                yield Run(h.hexdigest()[:16], point, label, replica, seed)
 
 
 @dataclass
