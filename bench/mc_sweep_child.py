@@ -90,6 +90,7 @@ def main() -> None:
         "executor": args.executor, "workers": args.workers, "runs": result.total, "failed": result.failed,
         "duration_s": args.duration, "expand_s": t1 - t0, "sweep_s": t2 - t1, "runs_per_s": result.total / (t2 - t1),
         "ray_start_s": ray_start, "worker_wall_per_run_s": sum(walls) / len(walls),
+        "worker_cpu_per_run_s": sum(cpus) / len(cpus) if cpus else None,
         "worker_cpu_per_run_by_controller_s": {k: sum(v) / len(v) for k, v in by_ctrl.items()},
         "driver_cpu_s": cpu1.ru_utime + cpu1.ru_stime - cpu0.ru_utime - cpu0.ru_stime,
         "driver_peak_rss_mb": vm("VmHWM"), "load_before": load0, "load_after": load1,
