@@ -648,3 +648,30 @@ def test_sweep_figures_in_another_format(tmp_path: Path) -> None:
         text = f.read_text()
         assert text.lstrip().startswith("<?xml") and "<svg" in text and "Date" not in text
 
+
+
+def test_runs_on_demand_are_the_same_by_index_in_order_and_at_their_coordinates() -> None:
+    """Runs computes each run when asked: by index (also negative, and slices), in order, and at
+    (point, controller, replica) give the same run; each id is the hash of its spec text, and
+    the seeds are replica_seed's."""
+    exp = expand(sweep_of(grid={"limits.v_max": [0.4, 0.5, 0.55]}, controllers=["c1", "c2"], seeds=3, seed=7), BASE)
+    runs = exp.runs
+    listed = list(runs)
+    assert len(runs) == len(listed) == 3 * 2 * 3
+    assert [runs[i] for i in range(len(runs))] == listed == runs[:]
+    assert runs[-1] == listed[-1] and runs[2:5] == listed[2:5]
+    with pytest.raises(IndexError):
+        runs[len(runs)]
+    for i, run in enumerate(listed):
+        assert (run.point, run.controller, run.replica) == (i // 6, ["c1", "c2"][i // 3 % 2], i % 3)
+        assert runs.at(run.point, run.controller, run.replica) == run
+        assert run.seed == replica_seed(7, run.point, run.replica)
+        assert run.run_id == hashlib.sha256(exp.spec_json(run).encode()).hexdigest()[:16]
+    assert runs.at(3, "c1", 0) is None and runs.at(0, "c3", 0) is None and runs.at(0, "c1", 3) is None
+
+
+def test_two_controller_entries_that_are_one_spec_at_a_point_are_refused_as_the_same_run() -> None:
+    # The same block under two labels: the same spec and, at one point, the same seeds.
+    sweep = sweep_of(controllers=["c2", {"variant": "c2", "label": "again"}], seeds=2)
+    with pytest.raises(SpecError, match=r"point 0 controller again and point 0 controller c2 resolve to the same run"):
+        expand(sweep, BASE)
