@@ -64,6 +64,13 @@ def law(p: GainProblem, kv: np.ndarray, kw: np.ndarray) -> tuple[np.ndarray, np.
     return V, W, th
 
 
+#: The exact solver builds its candidates on the limits scaled by 1 − 1e-12 (a rounding margin,
+#: gains.py). The grid searches the same set: at a tangency of V(k_v) with V_max that margin
+#: moves the feasible end of k_v by √(2·1e-12)·V_max/|d| (2.2e-8 on the v_tangent family), more
+#: than the grid's own resolution of the objective.
+MARGIN = 1.0 - 1e-12
+
+
 def tolerances(p: GainProblem) -> tuple[float, float]:
     """Rounding of V and W as computed by any implementation of the law (a few ulps of terms)."""
     ref = p.theta if p.theta_ez_prev is None else p.theta_ez_prev
@@ -99,8 +106,8 @@ def grid_best_full(p: GainProblem, kv: np.ndarray, kw: np.ndarray) -> tuple[floa
     W = np.multiply.outer((2.0 / p.T0) * (prev - p.theta), kw)
     np.subtract(w0[:, None], W, out=W)
     np.abs(W, out=W)
-    ok = W <= p.w_max - tol_w
-    ok[V > p.v_max - tol_v] = False
+    ok = W <= p.w_max * MARGIN - tol_w
+    ok[V > p.v_max * MARGIN - tol_v] = False
     rows = ok.any(axis=1)
     if not rows.any():
         return math.inf, math.nan, math.nan
@@ -116,14 +123,14 @@ def grid_best_rows(p: GainProblem, kv: np.ndarray, kw: np.ndarray) -> tuple[floa
     lowest one of each row is then checked by evaluating the law there (the next one up if
     rounding rejects it)."""
     tol_v, tol_w = tolerances(p)
-    w_lim = p.w_max - tol_w
+    w_lim = p.w_max * MARGIN - tol_w
     V, _, th = law(p, kv, kw[:1])
     lo, hi = kw_window(p, th, w_lim)
     best = (math.inf, math.nan, math.nan)
     j = np.searchsorted(kw, lo, side="left")
     for step in (0, 1):
         jj = np.minimum(j + step, len(kw) - 1)
-        rows = (V <= p.v_max - tol_v) & (j + step < len(kw)) & (kw[jj] <= hi)
+        rows = (V <= p.v_max * MARGIN - tol_v) & (j + step < len(kw)) & (kw[jj] <= hi)
         if not rows.any():
             continue
         ki, kj = kv[rows], kw[jj[rows]]
@@ -132,7 +139,7 @@ def grid_best_rows(p: GainProblem, kv: np.ndarray, kw: np.ndarray) -> tuple[floa
         t = ref + (np.mod(np.arctan2(by, bx) - ref + np.pi, 2.0 * np.pi) - np.pi)
         prev = t if p.theta_ez_prev is None else p.theta_ez_prev
         Wp = (2.0 / p.T0) * (t - kj * (prev - p.theta) - p.theta) - (t - prev) / p.T0
-        good = (np.abs(Wp) <= w_lim) & (np.sqrt(bx * bx + by * by) <= p.v_max - tol_v)
+        good = (np.abs(Wp) <= w_lim) & (np.sqrt(bx * bx + by * by) <= p.v_max * MARGIN - tol_v)
         if good.any():
             f = np.where(good, ki * ki + kj * kj, np.inf)
             i = int(np.argmin(f))
