@@ -177,6 +177,7 @@ def api_page_example() -> str:
     return blocks[0]
 
 
+@pytest.mark.slow  # a fresh interpreter (~5 s); the in-process API tests stay in the default run
 def test_api_page_example_runs_in_a_fresh_interpreter(tmp_path: Path) -> None:
     shutil.copytree(ROOT / "configs", tmp_path / "configs")
     p = fresh(api_page_example(), cwd=tmp_path)

@@ -1312,6 +1312,7 @@ def test_the_package_never_uses_an_unsafe_yaml_loader() -> None:
     assert hits == []
 
 
+@pytest.mark.slow  # several processes (~3 s)
 def test_a_python_tag_does_not_run(tmp_path: Path) -> None:
     # The side effect would create `marker`; the spec is refused and the file never appears,
     # in the file, through --set, in validate, run and compare.

@@ -377,7 +377,7 @@ _CLOSED_COMMANDS = [  # (arguments, what must exist afterwards, in the default s
     (["validate", "spec.yaml"], None, False),
     (["run", "spec.yaml", "--out", "r"], "r/summary.json", True),
     (["inspect", "given"], None, False),
-    (["compare", "given", "--out", "c"], "c/comparison.json", True),
+    (["compare", "given", "--out", "c"], "c/comparison.json", False),
     (["sweep", "sw.yaml", "--out", "sw"], "sw/report.md", False),
     (["layout", "--from", "given", "--out", "l.json"], "l.json", False),
     (["bound", "spec.yaml"], None, False),

@@ -6,7 +6,7 @@
 # what a controller tuned on the datasheet does on the real robot. 30 seeds per point, the
 # same noise for every controller (paired comparisons); nmpc is left out (a 90 s run takes
 # seconds, not milliseconds: 240 of its runs would double the study's time).
-# 4 delays × 2 loops × 8 controllers × 30 seeds = 1,920 runs (14.4 min on 2 shared cores).
+# 4 delays × 2 loops × 8 controllers × 30 seeds = 1,920 runs (14 min on 2 cores; 41 min beside other work).
 #   trapctl sweep configs/sweeps/robustness.yaml
 name: robustness
 base: ../eight.yaml
