@@ -130,3 +130,47 @@ def test_an_observer_needs_a_loop_model() -> None:
         parse_spec({**base, "controller": {"variant": "preview-gn", "velocity_loop": "none", "observer": "ekf"}})
     e = parse_spec({**base, "controller": {"variant": "preview-gn", "observer": "ekf"}})
     assert e.controller.observer == "ekf" and e.controller.observer_noise.position_std == 0.01
+
+
+def _bank_run(plant_delay: int, told: int, seconds: float = 30.0, noise: bool = True) -> list[int]:
+    """The DelayBank's estimate at every sample on the pioneer3at plant (a plant_delay-sample
+    command delay, odometry noise) under a varied, known command sequence."""
+    from trapctl.controllers.base import Sent
+    from trapctl.controllers.loop import DelayBank, VelocityLoop
+
+    e = paper_experiment("eight", duration=seconds, model="pioneer3at", delay_samples=plant_delay,
+                         noise={"position_std": 0.01, "heading_std": 0.02} if noise else {})
+    plant = make_plant(e.robot, T0, np.random.default_rng(3))
+    n_samples = int(seconds / T0)
+    sent = Sent(np.zeros(n_samples + 1), np.zeros(n_samples + 1))
+    bank = DelayBank(T0, VelocityLoop.of(AURORA, T0, 4, np.array([4])), told, sent)
+    out = []
+    for n in range(n_samples):
+        t = n * T0
+        out.append(bank.update(n, plant.measured_pose()[2]))
+        sent.v[n] = 0.3
+        sent.w[n] = 0.4 * math.sin(0.5 * t) + 0.15 * np.sign(math.sin(1.7 * t))
+        plant.step(float(sent.v[n]), float(sent.w[n]))
+    return out
+
+
+@pytest.mark.parametrize("plant_delay, told", [(3, 0), (2, 0), (0, 0), (3, 3), (4, 1), (5, 0)])
+def test_the_delay_bank_finds_the_plants_delay(plant_delay: int, told: int) -> None:
+    """On the pioneer3at plant (its loop's cross terms included) without odometry noise, the
+    adaptive observer's delay estimate is the plant's true command delay after ten seconds of
+    varied commands, whatever it was told below it, and never below what it was told."""
+    est = _bank_run(plant_delay, told, noise=False)
+    assert min(est) >= told
+    assert set(est[100:]) == {plant_delay}, est[100:]
+
+
+def test_an_untold_delay_costs_little_with_the_delay_bank() -> None:
+    """preview-gn on the pioneer3at plant with a 3-sample delay it is not told (the eight, 90 s,
+    noise): with its default observer (which estimates the delay) the ISE is within 10 % of the
+    same law told the delay; measured 3.373 against 3.163 told, 5.160 before the estimate."""
+    noise = {"position_std": 0.01, "heading_std": 0.02}
+    untold = ise(simulate(paper_experiment("eight", model="pioneer3at", delay_samples=3, noise=noise,
+                                           controller={"variant": "preview-gn"}).model_copy(update={"seed": 1})))
+    told = ise(simulate(paper_experiment("eight", model="pioneer3at", delay_samples=3, noise=noise,
+                                         controller={"variant": "preview-gn", "delay_samples": 3}).model_copy(update={"seed": 1})))
+    assert untold < 1.10 * told, (untold, told)

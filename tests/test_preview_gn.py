@@ -237,10 +237,13 @@ def test_delay_compensation_pays_on_a_delayed_robot(loop: str, ratio: float) -> 
     """Planned for the delay the robot has, the law tracks it better than planned for none
     (the eight, 30 s, pioneer3at plant, 2 samples), within the limits on every sample. With
     the kinematic model the delay costs much (measured 4.204 against 3.189 compensated); through
-    the velocity loop, whose lag already looks ahead, little (3.184 against 3.163)."""
+    the velocity loop, whose lag already looks ahead, little (3.184 against 3.163). The
+    observer that estimates the delay is left out (``ekf``): the predictor itself is tested."""
     def run(d: int) -> float:
+        observer = "none" if loop == "none" else "ekf"
         exp = paper_experiment("eight", duration=30.0,
-                               controller={"variant": "preview-gn", "delay_samples": d, "velocity_loop": loop},
+                               controller={"variant": "preview-gn", "delay_samples": d, "velocity_loop": loop,
+                                           "observer": observer},
                                model="pioneer3at", delay_samples=2)
         tr = simulate(exp)
         assert not tr.clipped.any()

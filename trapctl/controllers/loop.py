@@ -5,7 +5,8 @@ u̇ = (θ3 ω² − θ4 u + u_ref)/θ1, ω̇ = (−θ5 u ω − θ6 ω + ω_ref)
 laws' linear model of it, one first-order lag per channel; :class:`LoopPredictor` keeps the
 model's state from the commands applied (``observer: none``) or from the measured poses through
 the :mod:`~trapctl.controllers.observer` filter (``ekf``, ``adaptive``: then the model's rates
-and gains follow the filter's), and carries pose and state through a command delay. Used by
+and gains follow the filter's, and the command delay is estimated too, from the told one up,
+by :class:`DelayBank`), and carries pose and state through the command delay. Used by
 ``preview-gn`` (:mod:`~trapctl.controllers.preview_gn`, where the equations are derived) and
 ``ltv-mpc`` (:mod:`~trapctl.controllers.mpc`), so that both plan with the same model.
 """
@@ -17,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from trapctl.controllers.base import Setup, sinc
+from trapctl.controllers.base import Sent, Setup, sinc
 from trapctl.controllers.observer import EKF
 from trapctl.spec import ROBOT_PRESETS
 
@@ -46,6 +47,14 @@ class LoopPredictor:
         noise = spec.observer_noise
         self._noise = (float(noise.position_std), float(noise.heading_std))
         self._ekf: EKF | None = None
+        # With the adaptive observer, the command delay is estimated too (:class:`DelayBank`),
+        # from the told one up: the filter and the prediction use the estimate.
+        self._bank = DelayBank(self._T0, self.lag, self._delay, self._sent) if self.observer == "adaptive" else None
+
+    @property
+    def delay(self) -> int:
+        """The command delay the law plans for now, samples (the told one, or the estimate)."""
+        return self._delay
 
     def _rolled(self, n: int) -> np.ndarray:
         """The loop model's (u, ω) at sample n: its state rolled through the commands applied
@@ -71,6 +80,8 @@ class LoopPredictor:
         :mod:`~trapctl.controllers.observer` EKF), the command applied over [n − 1, n) first;
         with ``adaptive``, the loop model follows the filter's rates and gains."""
         lag = self.lag
+        if self._bank is not None:
+            self._delay = self._bank.update(n, s0[2])
         ekf = self._ekf
         if ekf is None:
             ekf = self._ekf = EKF(self._T0, lag.rates, lag.gains, self._noise, self.observer == "adaptive", s0)
@@ -114,6 +125,53 @@ class LoopPredictor:
             y += chord * math.sin(th + half)
             th += T0 * wb
         return (x, y, th), np.array([u, w])
+
+
+#: Delay hypotheses beyond the told one, the forgetting factor of their scores, and how much
+#: lower a score must be to switch.
+DELAY_SPAN = 5
+DELAY_FORGET = 0.98
+DELAY_SWITCH = 0.7
+
+
+class DelayBank:
+    """The command delay, estimated: for each d from the told delay to ``DELAY_SPAN`` more, the
+    heading rate of the nominal loop's W channel rolled through the commands sent d samples
+    earlier, scored by the exponentially forgotten squared miss of the measured heading
+    increments T0·ω̄; the estimate is the best-scoring d (switched only to a score
+    ``DELAY_SWITCH`` times the current one's: the estimate is sticky, so a velocity loop
+    slower than the model is not taken for a delay). With noisy odometry the heading noise sets
+    a floor under every score, and the estimate may stay on a delay near the true one; in
+    closed loop it finds an untold delay (tests/test_observer.py)."""
+
+    def __init__(self, T0: float, lag: VelocityLoop, told: int, sent: Sent) -> None:
+        self._T0 = T0
+        self._alpha, self._beta = float(lag.alpha[1]), float(lag.beta[1])
+        self._phi, self._kappa = float(lag.phi[1]), float(lag.kappa[1])
+        self._d = list(range(told, told + DELAY_SPAN + 1))
+        self._w = [0.0] * len(self._d)
+        self._score = [0.0] * len(self._d)
+        self._best = 0
+        self._sent = sent
+        self._theta: float | None = None
+
+    def update(self, n: int, theta: float) -> int:
+        """The estimate at sample n, given the measured heading."""
+        if self._theta is not None:
+            step = theta - self._theta
+            w_sent = self._sent.w
+            for i, d in enumerate(self._d):
+                j = n - 1 - d
+                c = float(w_sent[j]) if j >= 0 else 0.0
+                w = self._w[i]
+                miss = step - self._T0 * (self._phi * w + self._kappa * c)
+                self._w[i] = self._alpha * w + self._beta * c
+                self._score[i] = DELAY_FORGET * self._score[i] + miss * miss
+            i = min(range(len(self._d)), key=self._score.__getitem__)
+            if self._score[i] < DELAY_SWITCH * self._score[self._best]:
+                self._best = i
+        self._theta = theta
+        return self._d[self._best]
 
 
 class VelocityLoop:

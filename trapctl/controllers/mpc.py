@@ -226,7 +226,7 @@ class NMPC(_MPCBase):
         s0: tuple[float, ...]
         if self._loop is not None:  # the pose and the loop's state at n + d, and the loop model
             pose, x0 = self._loop.predicted(n, (x, y, theta))
-            n = min(n + self._delay, self._N)
+            n = min(n + self._loop.delay, self._N)
             lag = self._loop.lag
             lp = np.array([lag.alpha, lag.beta, lag.phi, lag.kappa]).T.ravel()
             s0 = (*pose, float(x0[0]), float(x0[1]))
@@ -374,7 +374,7 @@ class LTVMPC(_MPCBase):
         x0 = None
         if self._loop is not None:  # the pose and the loop's state at n + d
             s0, x0 = self._loop.predicted(n, (x, y, theta))
-            n = min(n + self._delay, self._N)
+            n = min(n + self._loop.delay, self._N)
         else:
             n, s0 = self._planned_from(n, (x, y, theta))
         U = self._U

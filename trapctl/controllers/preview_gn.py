@@ -356,7 +356,7 @@ class PreviewGN:
         steps = self._first if n == 0 else 1
         if self._loop is not None:
             s0, x0 = self._loop.predicted(n, s0)
-            n = min(n + self._delay, self._N)
+            n = min(n + self._loop.delay, self._N)
             for _ in range(steps):
                 U, it = self._gn_step_lag(n, s0, U, x0)
                 iters += it
