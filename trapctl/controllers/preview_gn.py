@@ -113,7 +113,11 @@ with the plant's loop 1.5× slower than the nominal model, the square 4.689 → 
 optimum 4.549); 1.5× faster, the circle (r = 1.5 m) 3.879 → 3.838 (optimum 3.835); nominal
 and with a told delay within 0.01 % of the law without it on the circle and the eight, the
 square 5.176 → 5.168. The filtered pose's error is ~0.4 of the raw noise's
-(tests/test_observer.py). It costs about 35 µs a step. The loop model and the filter live in
+(tests/test_observer.py). It costs about 35 µs a step. ``adaptive`` also estimates the command
+delay, from ``delay_samples`` up to 5 samples more (:class:`~trapctl.controllers.loop.DelayBank`:
+one nominal W lag per delay hypothesis, scored on the measured heading increments), so that a
+delay it is not told is found rather than mistaken for a slow loop: on the eight with an untold
+3-sample delay 3.373 against 3.163 told (5.160 without the estimate). The loop model and the filter live in
 :mod:`~trapctl.controllers.loop`, which ``ltv-mpc`` plans through too (the same knowledge).
 
 Deterministic: no randomness, fixed iteration counts; ``iterations`` reports the active-set

@@ -461,8 +461,9 @@ class LoopModel(_Model):
         "auto",
         description="how the law estimates the pose and the velocity loop's state from the measured poses: "
         "none (the measured pose, the loop's state rolled from the commands), ekf (an extended Kalman "
-        "filter on pose and loop state), adaptive (the filter estimates the loop's rates and gains too, and "
-        "the plan follows them), or auto (adaptive when the law has a velocity-loop model, none without)",
+        "filter on pose and loop state), adaptive (the filter estimates the loop's rates and gains too, and the "
+        "command delay from delay_samples up; the plan follows them), or auto (adaptive when the law has a "
+        "velocity-loop model, none without)",
     )
     observer_noise: ObserverNoise = Field(default_factory=ObserverNoise)
 
