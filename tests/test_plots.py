@@ -56,6 +56,7 @@ def xy(line: Line2D) -> np.ndarray:
 # --- files ---------------------------------------------------------------------------------
 
 
+@pytest.mark.slow  # every figure drawn (~2.5 s); the fast figure tests stay
 def test_plot_run_writes_valid_pngs(traces: dict[str, Trace], tmp_path: Path) -> None:
     import matplotlib.image as mpimg
 
@@ -372,6 +373,7 @@ def test_dpi_sets_the_png_resolution(traces: dict[str, Trace], tmp_path: Path) -
     assert png_size(path) == (round(wi * 50), round(hi * 50))
 
 
+@pytest.mark.slow  # every figure drawn (~2.5 s); the fast figure tests stay
 def test_plot_and_compare_take_format_and_dpi(tmp_path: Path) -> None:
     from typer.testing import CliRunner
 
@@ -413,6 +415,7 @@ def test_off_scale_commands_are_stated(traces: dict[str, Trace]) -> None:
     assert found >= 1  # C3 commands far more than V_max at the start of the eight
 
 
+@pytest.mark.slow  # every figure drawn (~2.5 s); the fast figure tests stay
 def test_plot_of_a_compare_folder_redraws_the_comparison(tmp_path: Path) -> None:
     """`trapctl plot` of a compare folder draws the comparison's figures again (the same bytes
     compare wrote), never single-run figures of its first controller over them."""

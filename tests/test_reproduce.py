@@ -376,6 +376,7 @@ def short(tmp_path_factory: pytest.TempPathFactory) -> R.ReproduceResult:
     return res
 
 
+@pytest.mark.slow  # the short reproduction fixture (~8 s)
 def test_folder_layout_and_no_partial_left(short: R.ReproduceResult) -> None:
     p = short.path
     for f in (R.RESULTS_FILE, R.REPORT_MD, R.REPORT_HTML, R.TIMING_FILE):
@@ -387,6 +388,7 @@ def test_folder_layout_and_no_partial_left(short: R.ReproduceResult) -> None:
     assert "wall" not in (p / R.RESULTS_FILE).read_text() and "wall" in timing
 
 
+@pytest.mark.slow  # the short reproduction fixture (~8 s)
 def test_results_ise_equal_trapctl_run(short: R.ReproduceResult, tmp_path: Path) -> None:
     runs = json.loads((short.path / R.RESULTS_FILE).read_text())["runs"]
     cli = CliRunner()
@@ -406,6 +408,7 @@ def test_results_ise_equal_trapctl_run(short: R.ReproduceResult, tmp_path: Path)
         0.1 * float(np.sum((tr.x_ref - tr.x) ** 2 + (tr.y_ref - tr.y) ** 2)), rel=1e-12)
 
 
+@pytest.mark.slow  # the short reproduction fixture (~8 s)
 def test_report_is_rendered_from_results_json_alone(short: R.ReproduceResult) -> None:
     results = json.loads((short.path / R.RESULTS_FILE).read_text())
     assert R.render_markdown(results) == (short.path / R.REPORT_MD).read_text(encoding="utf-8")
@@ -416,6 +419,7 @@ def test_report_is_rendered_from_results_json_alone(short: R.ReproduceResult) ->
             assert r["verdict"] in R.VERDICTS and r["reason"]
 
 
+@pytest.mark.slow  # the short reproduction fixture (~8 s)
 def test_report_md_is_valid_markdown_and_its_figures_exist(short: R.ReproduceResult) -> None:
     text = (short.path / R.REPORT_MD).read_text(encoding="utf-8")
     md = MarkdownIt("commonmark").enable("table")
@@ -473,6 +477,7 @@ class _Refs(HTMLParser):
         self._in_style = False
 
 
+@pytest.mark.slow  # the short reproduction fixture (~8 s)
 def test_html_is_one_self_contained_file(short: R.ReproduceResult) -> None:
     text = (short.path / R.REPORT_HTML).read_text(encoding="utf-8")
     p = _Refs()
@@ -492,6 +497,7 @@ def test_html_is_one_self_contained_file(short: R.ReproduceResult) -> None:
         assert base64.b64decode(v.split(",", 1)[1]) in files
 
 
+@pytest.mark.slow  # the short reproduction fixture (~8 s)
 def test_numbers_in_results_json_are_plain_and_finite(short: R.ReproduceResult) -> None:
     def walk(x: Any) -> None:
         if isinstance(x, float):
@@ -505,6 +511,7 @@ def test_numbers_in_results_json_are_plain_and_finite(short: R.ReproduceResult) 
     walk(json.loads((short.path / R.RESULTS_FILE).read_text()))
 
 
+@pytest.mark.slow  # the short reproduction fixture (~8 s)
 def test_existing_out_and_bad_input_write_nothing(short: R.ReproduceResult, tmp_path: Path) -> None:
     before = sorted(p.name for p in short.path.iterdir())
     with pytest.raises(OutputError, match="already exists"):
@@ -564,6 +571,7 @@ def test_cli_bad_input_is_one_line_exit_2(tmp_path: Path) -> None:
 # --- --bound: the gap to the whole-run optimum (issue 14) ------------------------------------
 
 
+@pytest.mark.slow  # the short reproduction fixture (~8 s)
 def test_bound_gives_every_section_v_run_its_gap(short: R.ReproduceResult) -> None:
     results = json.loads((short.path / R.RESULTS_FILE).read_text())
     optima = results["optima"]
@@ -601,6 +609,7 @@ def test_bound_gives_every_section_v_run_its_gap(short: R.ReproduceResult) -> No
         assert (short.path / f["file"]).read_bytes()[:8] == PNG_MAGIC
 
 
+@pytest.mark.slow  # the short reproduction fixture (~8 s)
 def test_bound_figure_draws_each_scenarios_optimum_path(short: R.ReproduceResult) -> None:
     """Fig. 2's optimum lines are the optima's own re-simulated paths, one per circle."""
     import matplotlib

@@ -510,7 +510,8 @@ def test_a_fifo_summary_is_refused(work: Path) -> None:
 
 @pytest.mark.parametrize("text, fields", [
     ("duration: 1.0e6\n", ["duration", "sample_time", "samples", "GB"]),  # 10^7 samples, ~19 GB of log
-    ("duration: 900\nrobot: {model: pioneer3at, substeps: 10000}\n", ["robot.substeps", "integration steps"]),
+    pytest.param("duration: 900\nrobot: {model: pioneer3at, substeps: 10000}\n", ["robot.substeps", "integration steps"],
+                 marks=pytest.mark.slow),
 ])
 def test_a_run_above_the_limits_is_refused_before_it_starts(tmp_path: Path, text: str, fields: list[str]) -> None:
     (tmp_path / "big.yaml").write_text(text)

@@ -155,12 +155,14 @@ def test_the_shared_optimum_equals_each_runs_own(p3: Path) -> None:
     assert own.ise == pytest.approx(float(r["optimum_ise"]), rel=1e-9)
 
 
+@pytest.mark.slow  # the kin fixture: two sweeps with optima (~6 s)
 def test_one_and_two_workers_give_the_same_bytes(kin: tuple[Path, Path]) -> None:
     one, two = kin
     assert (one / "results.csv").read_bytes() == (two / "results.csv").read_bytes()
     assert sorted(p.name for p in (one / "optima").glob("*.json")) == sorted(p.name for p in (two / "optima").glob("*.json"))
 
 
+@pytest.mark.slow  # the kin fixture: two sweeps with optima (~6 s)
 def test_stats_and_report_carry_the_gap(kin: tuple[Path, Path]) -> None:
     one, _ = kin
     rows = read_csv(one / "results.csv")

@@ -214,6 +214,7 @@ def test_ray_gives_the_same_trials(reference: Any, tune_specs: dict[str, Path], 
 # --- interruption and resume --------------------------------------------------------------------
 
 
+@pytest.mark.slow  # a real SIGINT and a resume (~2.5 s)
 def test_interrupt_keeps_finished_trials_and_resume_ends_in_the_same_folder(reference: Any, tune_specs: dict[str, Path],
                                                                            tmp_path: Path) -> None:
     def stop(phase: str, done: int, total: int, best: float | None) -> None:
