@@ -75,7 +75,6 @@ class EKF:
         self.s = np.zeros(n)
         self.s[:3] = pose
         self.nominal = np.array([rates[0], gains[0], rates[1], gains[1]])
-        self._fixed = self.nominal.copy()
         if adapt:
             self.s[5:] = self.nominal
         p0 = [1e-8, 1e-8, 1e-8, P0_VEL**2, P0_VEL**2]
@@ -101,7 +100,7 @@ class EKF:
 
     def parameters(self) -> tuple[float, float, float, float]:
         """The loop's (a_u, g_u, a_ω, g_ω) the filter holds now."""
-        p = self.s[5:] if self.adapt else self._fixed
+        p = self.s[5:] if self.adapt else self.nominal
         return float(p[0]), float(p[1]), float(p[2]), float(p[3])
 
     def transition(self, s: np.ndarray, cu: float, cw: float) -> tuple[np.ndarray, np.ndarray]:
@@ -109,7 +108,7 @@ class EKF:
         T = self.T0
         sl = s.tolist()
         x, y, th, u, w = sl[:5]
-        au, gu, aw, gw = sl[5:9] if self.adapt else self._fixed.tolist()
+        au, gu, aw, gw = sl[5:9] if self.adapt else self.nominal.tolist()
         (un, ub, dun, dub), (wn, wb, dwn, dwb) = _lag(au, gu, u, cu, T), _lag(aw, gw, w, cw, T)
         h = 0.5 * T * wb
         if abs(h) < 1e-4:

@@ -127,15 +127,12 @@ solves of the step, ``solve_time`` the wall time of the whole step.
 from __future__ import annotations
 
 import time
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from trapctl.controllers.base import Command, Setup, predicted_pose
 from trapctl.controllers.loop import LoopPredictor
-
-if TYPE_CHECKING:
-    pass
 
 __all__ = ["PreviewGN", "box_qp", "block_sensitivities"]
 
